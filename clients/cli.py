@@ -1,0 +1,60 @@
+"""The ``slipkb`` command.
+
+Each group of verbs lives in its own module with a ``register(subparsers)`` function that adds
+its sub-commands, each with ``func`` set to a callable ``(args) -> int`` (the exit code):
+
+* ``commands_kb``       validate, test, decide, table, strategies (the knowledge base)
+* ``commands_detect``   detect, calibrate, simulate, evaluate, prototypes (recordings, detectors)
+* ``commands_service``  serve, task, robot, events, strategy (the service and its clients)
+* ``commands_runtime``  worker, demo (the detector worker and the end-to-end demo)
+
+Errors that slipkb raises on purpose are printed as one clear message (exit 2); a traceback
+means a bug in slipkb.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+COMMAND_MODULES = ("commands_kb", "commands_detect", "commands_service", "commands_runtime")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="slipkb",
+        description="Select in-hand slip detectors and grasp controllers from the robot's "
+        "motion and task context.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module_name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"{__package__}.{module_name}")
+        except ModuleNotFoundError as exc:
+            # A command group not written yet must not break the others.
+            if exc.name != f"{__package__}.{module_name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from slipkb.detectors.errors import DetectorsError
+    from slipkb.service.errors import SlipkbError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (SlipkbError, DetectorsError) as exc:
+        print(f"slipkb {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""The push channel between the service and a robot's detector worker (WebSocket, JSON text).
+
+One robot, one worker connection at ``/v1/robots/{robot}/worker``. The channel is
+level-triggered: on every (re)connect the worker says ``hello`` with its full state, and the
+service answers with the robot's current ``decision`` in full, so a lost message or a restart on
+either side converges.
+
+Worker -> service::
+
+    hello    {"type": "hello", "motion": "hold", "confidence": 0.9,
+              "sensors": ["wrench_sensor", "tactile_sensor"],
+              "active": {"revision": 3, "detector": "...", "controller": "..."} | null}
+    motion   {"type": "motion", "motion": "move_base", "confidence": 0.7, "t": 12.5}
+    sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6}
+    slip     {"type": "slip", "detector": "...", "kind": "slip_down", "value": -2.1, "t": 13.0}
+    action   {"type": "action", "controller": "...", "action": "tighten", "grip": 0.7, "t": 13.0}
+    ack      {"type": "ack", "revision": 4, "detector": "...", "controller": "..."}
+
+Service -> worker::
+
+    decision {"type": "decision", "revision": 4, "motion": ..., "task": ..., "sensors": [...],
+              "detector": {"name": ..., "parameters": {...}} | null,
+              "controller": {"name": ..., "parameters": {...}} | null,
+              "activate": ["combined_slip_detector"], "deactivate": ["tactile_slip_detector"],
+              "strategy": "ranked", "kb_revision": "3f2a...", "reason": "one line"}
+
+``revision`` counts this robot's decisions and only ever grows. ``activate`` never names what
+the worker has acknowledged as active (§3.3 of the paper: a detector is activated only if it
+is not already active). A worker that acknowledges a revision the service never sent, or sends a
+message that does not parse, is closed with code 1008 (policy violation) and a reason.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+
+SlipKind = Literal["slip", "slip_up", "slip_down"]
+
+
+class _Message(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ActiveState(_Message):
+    revision: int = Field(ge=0)
+    detector: str | None
+    controller: str | None
+
+
+class Hello(_Message):
+    type: Literal["hello"] = "hello"
+    motion: str | None = None
+    confidence: float = Field(default=1.0, ge=0.0, le=1.0)
+    sensors: list[str]
+    active: ActiveState | None = None
+
+
+class MotionChange(_Message):
+    type: Literal["motion"] = "motion"
+    motion: str
+    confidence: float = Field(ge=0.0, le=1.0)
+    t: float | None = None
+
+
+class SensorsChange(_Message):
+    type: Literal["sensors"] = "sensors"
+    sensors: list[str]
+    t: float | None = None
+
+
+class SlipEvent(_Message):
+    type: Literal["slip"] = "slip"
+    detector: str
+    kind: SlipKind
+    value: float
+    t: float
+
+
+class ControllerAction(_Message):
+    type: Literal["action"] = "action"
+    controller: str
+    action: str
+    grip: float | None = None
+    t: float
+
+
+class Ack(_Message):
+    type: Literal["ack"] = "ack"
+    revision: int = Field(ge=0)
+    detector: str | None
+    controller: str | None
+
+
+WorkerMessage = Annotated[
+    Hello | MotionChange | SensorsChange | SlipEvent | ControllerAction | Ack,
+    Field(discriminator="type"),
+]
+worker_message = TypeAdapter(WorkerMessage)
+
+
+class Selected(_Message):
+    name: str
+    parameters: dict[str, Any]
+
+
+class DecisionMessage(_Message):
+    type: Literal["decision"] = "decision"
+    revision: int = Field(ge=1)
+    motion: str
+    task: str
+    sensors: list[str]
+    detector: Selected | None
+    controller: Selected | None
+    activate: list[str]
+    deactivate: list[str]
+    strategy: str
+    kb_revision: str
+    reason: str
+
+
+def parse_worker_message(text: str | bytes) -> WorkerMessage:
+    """Parse one message from a worker; raises ``pydantic.ValidationError`` on garbage."""
+    return worker_message.validate_json(text)

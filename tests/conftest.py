@@ -1,0 +1,42 @@
+"""Fixtures shared by every test module.
+
+Area-specific fixtures live in the test modules themselves (or in ``tests/fixtures/``), so
+that this file stays small and nobody's change collides with anybody else's.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def shared_data_dir() -> Path:
+    """Where the real recordings are: ``$SLIPKB_DATA`` or ``../shared/data`` beside the repo."""
+    return Path(os.environ.get("SLIPKB_DATA", REPO_ROOT.parent / "shared" / "data"))
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def sdh2_bag() -> Path:
+    """The real SDH-2 tactile recording (static grasp, no slip); skips when absent."""
+    path = shared_data_dir() / "sdh2_tactile" / "no_slippage.bag"
+    if not path.is_file():
+        pytest.skip(f"real recording not found at {path} (set SLIPKB_DATA to ../shared/data)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def baxter_bag() -> Path:
+    """The real Baxter pick-and-place recording (joints, wrench, phase tags); skips if absent."""
+    path = shared_data_dir() / "baxter_pick_place" / "named_success.bag"
+    if not path.is_file():
+        pytest.skip(f"real recording not found at {path} (set SLIPKB_DATA to ../shared/data)")
+    return path
