@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Literal
+from typing import Any, Literal
 
 #: A parameter value as the ontology states it (``slip:value`` literal or a list of them).
 ParameterValue = float | int | str | bool | tuple[float, ...] | tuple[tuple[float, ...], ...]
@@ -202,7 +202,7 @@ class Prototype:
 
     name: str
     concept: str
-    values: Mapping[str, float] = field(default_factory=frozen_mapping)  # type: ignore[arg-type]
+    values: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
 
 @dataclass(frozen=True)
@@ -261,7 +261,7 @@ class KnowledgeBase:
         return _by_name(self.data_types, name, "data type")
 
 
-def _by_name(items: tuple, name: str, kind: str):  # type: ignore[no-untyped-def]
+def _by_name(items: tuple[Any, ...], name: str, kind: str) -> Any:
     from .errors import UnknownNameError
 
     for item in items:
