@@ -1,0 +1,148 @@
+"""SHACL shapes: the shipped knowledge base conforms; violations name subject, path and line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from kb_fixtures import copy_kb, edit
+from slipkb.service.errors import Problem
+from slipkb.service.loader import load_graph
+from slipkb.service.paths import kb_paths
+from slipkb.service.shacl import validate_shapes
+
+COB = "https://slipkb.org/cob3#"
+
+
+def _line_of(path: Path, text: str) -> int:
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if text in line:
+            return number
+    raise AssertionError(f"{text!r} not in {path}")
+
+
+def _violations(tmp_path: Path, *edits: tuple[str, str, str]) -> tuple[Path, list[Problem]]:
+    ontology = copy_kb(tmp_path) / "ontology"
+    for name, old, new in edits:
+        edit(ontology / name, old, new)
+    return ontology, validate_shapes(load_graph(ontology))
+
+
+def test_shipped_kb_conforms() -> None:
+    assert validate_shapes(load_graph(kb_paths(None).ontology_dir)) == []
+
+
+def test_rank_zero_is_reported_with_subject_path_and_line(tmp_path: Path) -> None:
+    ontology, problems = _violations(
+        tmp_path,
+        (
+            "care_o_bot3.ttl",
+            "    slip:forContext cob:grasp ;\n    slip:rank 1 ;",
+            "    slip:forContext cob:grasp ;\n    slip:rank 0 ;",
+        ),
+    )
+    cob = ontology / "care_o_bot3.ttl"
+    assert len(problems) == 1
+    problem = problems[0]
+    assert problem.check == "shacl"
+    assert problem.subject == COB + "ranking_combined_slip_detector_grasp"
+    assert "slip:rank" in problem.message and "integer >= 1" in problem.message
+    assert "found '0'" in problem.message
+    assert (problem.file, problem.line) == (
+        str(cob),
+        _line_of(cob, "cob:ranking_combined_slip_detector_grasp a"),
+    )
+
+
+def test_port_without_type_and_port_without_direction(tmp_path: Path) -> None:
+    ontology, problems = _violations(
+        tmp_path,
+        (
+            "care_o_bot3.ttl",
+            "cob:tactile_flow_out a slip:OutPort ; slip:dataType slip:unsigned_slip_signal .",
+            "cob:tactile_flow_out a slip:OutPort .\n"
+            "cob:tactile_flow_in slip:dataType slip:wrench .",
+        ),
+        (
+            "care_o_bot3.ttl",
+            "cob:place_controller_in a slip:InPort ;",
+            "cob:place_controller_in a slip:Port ;",
+        ),
+    )
+    by_subject = {(p.subject, p.message.split(": ", 2)[1]) for p in problems}
+    assert (COB + "tactile_flow_out", "slip:dataType") in by_subject
+    assert (COB + "tactile_flow_in", "slip:dataType") in by_subject  # now two types
+    assert any(
+        p.subject == COB + "place_controller_in" and "exactly one direction" in p.message
+        for p in problems
+    )
+    cob = ontology / "care_o_bot3.ttl"
+    assert all(p.file == str(cob) and p.line for p in problems)
+
+
+def test_counts_above_trials_and_missing_trials(tmp_path: Path) -> None:
+    _, problems = _violations(
+        tmp_path,
+        ("care_o_bot3.ttl", "slip:falsePositives 51 ;", "slip:falsePositives 70 ;"),
+        (
+            "care_o_bot3.ttl",
+            "    slip:falsePositives 89 ;\n    slip:negativeTrials 120 ;",
+            "    slip:falsePositives 89 ;",
+        ),
+    )
+    messages = {(p.subject, p.message) for p in problems}
+    assert any(
+        s == COB + "ranking_force_slip_detector_move_base" and "at most" in m and "'70'" in m
+        for s, m in messages
+    )
+    assert any(
+        s == COB + "ranking_tactile_slip_detector_hold" and "needs slip:negativeTrials" in m
+        for s, m in messages
+    )
+
+
+def test_detector_structure_violations_point_at_the_detector(tmp_path: Path) -> None:
+    ontology, problems = _violations(
+        tmp_path,
+        (
+            "care_o_bot3.ttl",
+            "        slip:outputComponent cob:tactile_flow ; slip:outputPort cob:tactile_flow_out\n"
+            "    ] ;",
+            "        slip:outputComponent cob:tactile_flow ; slip:outputPort cob:tactile_flow_out\n"
+            "    ] , [ a slip:GraphOutput ; slip:outputComponent cob:tactile_flow ;\n"
+            "          slip:outputPort cob:tactile_flow_in ] ;",
+        ),
+    )
+    cob = ontology / "care_o_bot3.ttl"
+    detector_line = _line_of(cob, "cob:tactile_slip_detector a slip:SlipDetector")
+    texts = [str(p) for p in problems]
+    assert any("exactly one slip:hasOutput" in t for t in texts)
+    # the second output names an in port: reported on the blank GraphOutput, located at its owner
+    assert any(
+        "GraphOutput of tactile_slip_detector: slip:outputPort" in p.message
+        and p.line == detector_line
+        for p in problems
+    )
+
+
+def test_prototype_coordinate_must_name_a_dimension(tmp_path: Path) -> None:
+    ontology, problems = _violations(
+        tmp_path,
+        (
+            "motion_space.ttl",
+            "[ slip:dimension ms:base_theta ; slip:value 0.3 ]",
+            "[ slip:dimension cob:move_base ; slip:value 0.3 ]",
+        ),
+    )
+    space = ontology / "motion_space.ttl"
+    assert any(
+        p.subject
+        and p.subject.endswith("move_base_turn")
+        and p.line == _line_of(space, "ms:move_base_turn a")
+        for p in problems
+    )
+
+
+def test_no_shapes_means_no_shacl_problems(tmp_path: Path) -> None:
+    ontology = copy_kb(tmp_path) / "ontology"
+    (ontology / "shapes.ttl").unlink()
+    assert validate_shapes(load_graph(ontology)) == []
