@@ -1,0 +1,304 @@
+"""The worker's WebSocket connection to the service, and the loop that steps the worker.
+
+The contract is :mod:`slipkb.service.protocol` (level-triggered): on every (re)connect the
+link sends ``hello`` with the worker's full state and the service answers with the robot's
+current decision in full. The link then sends what the worker produced (motion and sensor
+changes, slip events, controller actions, acks) and hands every decision it receives to
+:meth:`~slipkb.detectors.worker.Worker.push`; the worker applies it between two steps and
+acknowledges.
+
+Faults:
+
+* The service is away (refused, reset, closed, restarted): the worker keeps stepping with its
+  last decision; the link retries with exponential backoff (``backoff_initial`` doubling up to
+  ``backoff_max``, each delay jittered by +-``jitter``) and resynchronises with a new hello.
+  Changes that happened meanwhile are in that hello; acks of the old connection are dropped
+  (the hello's ``active`` says what runs); slip events and actions are kept (the last
+  ``keep_events``) and sent after the hello.
+* The service closes with 4000 (a newer worker took the robot over): the link stops and says
+  so; the worker goes on with its last decision.
+* A message from the service that does not parse is logged and ignored.
+
+:func:`run_worker` steps the worker on the same asyncio loop as the link (so a step and a
+pushed decision never race): in real time, or as fast as the machine goes ("fast"), where the
+order of messages stays real: after a change that brings a decision the loop waits (bounded)
+for that decision before simulated time goes on, and while the robot waits for the planner
+it runs at wall-clock pace.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import random
+import time
+from collections import deque
+from collections.abc import Callable
+from urllib.parse import quote, urlsplit, urlunsplit
+
+from pydantic import ValidationError
+from slipkb.detectors.worker import OutMessage, Worker
+from slipkb.service.protocol import Ack, ControllerAction, DecisionMessage, SlipEvent
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+
+from .errors import ClientError
+
+#: Close code of a connection replaced by a newer worker for the same robot.
+CLOSE_REPLACED = 4000
+
+
+def worker_url(service_url: str, robot: str) -> str:
+    """``http://host:port`` -> ``ws://host:port/v1/robots/{robot}/worker`` (https -> wss).
+
+    Raises:
+        ClientError: the URL is not http(s):// or ws(s):// with a host.
+    """
+    parts = urlsplit(service_url)
+    scheme = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}.get(parts.scheme)
+    if scheme is None or not parts.netloc:
+        raise ClientError(
+            f"service URL {service_url!r}: expected http://HOST:PORT (or https://, ws://, wss://)"
+        )
+    path = parts.path.rstrip("/") + f"/v1/robots/{quote(robot, safe='')}/worker"
+    return urlunsplit((scheme, parts.netloc, path, "", ""))
+
+
+class WorkerLink:
+    """Keeps one worker connected to the service.
+
+    Args:
+        worker: the worker (set up) whose messages go out and who gets the decisions.
+        service_url: the service, e.g. ``http://127.0.0.1:8000``.
+        backoff_initial: first reconnect delay (s).
+        backoff_max: the delay's cap (s).
+        jitter: relative jitter of each delay (0.2: +-20 %).
+        open_timeout: seconds to wait for a connection and its handshake.
+        keep_events: slip events and actions kept while disconnected (oldest dropped).
+        on_status: called with a one-line text on every connect, disconnect and give-up.
+    """
+
+    def __init__(
+        self,
+        worker: Worker,
+        service_url: str,
+        *,
+        backoff_initial: float = 0.1,
+        backoff_max: float = 5.0,
+        jitter: float = 0.2,
+        open_timeout: float = 3.0,
+        keep_events: int = 256,
+        on_status: Callable[[str], None] | None = None,
+    ) -> None:
+        self.worker = worker
+        self.url = worker_url(service_url, worker.robot)
+        self.backoff_initial = backoff_initial
+        self.backoff_max = backoff_max
+        self.jitter = jitter
+        self.open_timeout = open_timeout
+        self.on_status = on_status
+        self.connected = False
+        self.stopped_reason: str | None = None
+        self.connects = 0
+        self.disconnects = 0
+        self.decisions = 0
+        self.sent = 0
+        self._held: deque[OutMessage] = deque(maxlen=keep_events)
+        self._received: set[int] = set()
+        self._wake = asyncio.Event()
+        self._rng = random.Random()
+
+    def notify(self) -> None:
+        """The worker produced messages: send them now."""
+        self._wake.set()
+
+    def backoff(self, attempt: int) -> float:
+        """The delay before reconnect attempt ``attempt`` (0-based), jittered and capped."""
+        base = min(self.backoff_max, self.backoff_initial * (2.0**attempt))
+        return base * self._rng.uniform(1.0 - self.jitter, 1.0 + self.jitter)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Connect, serve, reconnect until ``stop`` is set (or the robot was taken over)."""
+        attempt = 0
+        while not stop.is_set():
+            try:
+                async with connect(
+                    self.url,
+                    open_timeout=self.open_timeout,
+                    ping_interval=5.0,
+                    ping_timeout=5.0,
+                    close_timeout=1.0,
+                    proxy=None,
+                ) as ws:
+                    attempt = 0
+                    await self._serve(ws, stop)
+            except ConnectionClosed as exc:
+                self._lost(f"connection closed ({_close_text(exc)})")
+                if exc.rcvd is not None and exc.rcvd.code == CLOSE_REPLACED:
+                    self.stopped_reason = "replaced by a newer worker for this robot"
+                    self._status(f"link: {self.stopped_reason}; not reconnecting")
+                    return
+            except (OSError, TimeoutError, InvalidHandshake) as exc:
+                self._lost(f"cannot connect to {self.url}: {exc}")
+            except InvalidURI as exc:
+                self.stopped_reason = f"bad service URL: {exc}"
+                self._status(f"link: {self.stopped_reason}")
+                return
+            if stop.is_set():
+                break
+            delay = self.backoff(attempt)
+            attempt += 1
+            self._status(f"link: reconnecting in {delay:.2f} s (attempt {attempt})")
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), delay)
+        self.connected = False
+
+    async def _serve(self, ws: ClientConnection, stop: asyncio.Event) -> None:
+        # Level-triggered resync: what queued up while away is superseded by the hello,
+        # except the events (kept, sent after it).
+        self._hold(self.worker.drain())
+        self.worker.discard_pending()
+        self._received.clear()
+        await ws.send(self.worker.hello().model_dump_json())
+        self.connected = True
+        self.connects += 1
+        self._status(f"link: connected to {self.url} (connection {self.connects})")
+        while self._held:
+            await ws.send(self._held.popleft().model_dump_json())
+            self.sent += 1
+        receiver = asyncio.create_task(self._receive(ws))
+        stopper = asyncio.create_task(stop.wait())
+        try:
+            while True:
+                self._wake.clear()
+                await self._flush(ws)
+                waker = asyncio.create_task(self._wake.wait())
+                done, _ = await asyncio.wait(
+                    {receiver, stopper, waker},
+                    timeout=0.05,
+                    return_when=asyncio.FIRST_COMPLETED,
+                )
+                waker.cancel()
+                if receiver in done:
+                    receiver.result()  # raises ConnectionClosed
+                    return
+                if stopper in done:
+                    await self._flush(ws)  # what the worker said last, then goodbye
+                    await ws.close(1000, "worker stopping")
+                    return
+        finally:
+            if self.connected:
+                self.disconnects += 1
+            self.connected = False
+            for task in (receiver, stopper):
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, ConnectionClosed):
+                    await task
+
+    async def _flush(self, ws: ClientConnection) -> None:
+        for message in self.worker.drain():
+            if isinstance(message, Ack) and message.revision not in self._received:
+                continue  # a decision of an earlier connection: the hello covered it
+            await ws.send(message.model_dump_json())
+            self.sent += 1
+
+    async def _receive(self, ws: ClientConnection) -> None:
+        async for text in ws:
+            try:
+                decision = DecisionMessage.model_validate_json(text)
+            except ValidationError as exc:
+                self._status(f"link: ignored a message that is not a decision: {exc.errors()[0]}")
+                continue
+            self.decisions += 1
+            self._received.add(decision.revision)
+            self.worker.push(decision)
+        # The iterator ends on a normal close; report it like an abnormal one.
+        proto = ws.protocol
+        raise ConnectionClosed(proto.close_rcvd, proto.close_sent, proto.close_rcvd_then_sent)
+
+    def _hold(self, messages: list[OutMessage]) -> None:
+        for message in messages:
+            if isinstance(message, SlipEvent | ControllerAction):
+                self._held.append(message)
+
+    def _lost(self, text: str) -> None:
+        self.connected = False
+        self._hold(self.worker.drain())
+        self._status(f"link: {text}; the worker keeps its last decision")
+
+    def _status(self, text: str) -> None:
+        self.worker.note(text)
+        if self.on_status is not None:
+            self.on_status(text)
+
+
+def _close_text(exc: ConnectionClosed) -> str:
+    frame = exc.rcvd or exc.sent
+    if frame is None:
+        return "no close frame"
+    return f"code {frame.code}" + (f": {frame.reason}" if frame.reason else "")
+
+
+async def run_worker(
+    worker: Worker,
+    link: WorkerLink | None,
+    *,
+    realtime: bool = True,
+    duration: float | None = None,
+    stop: asyncio.Event | None = None,
+    sync_timeout: float = 0.5,
+    max_steps: int | None = None,
+    connect_first: float = 0.0,
+) -> None:
+    """Step ``worker`` until its source ends, ``duration`` s of its time pass, or ``stop``.
+
+    Args:
+        worker: a worker after ``setup()``.
+        link: its connection (None: run without a service).
+        realtime: pace the worker's time to the wall clock; False runs as fast as possible,
+            waiting (at most ``sync_timeout`` s) for the decision a change should bring, and at
+            wall-clock pace while the robot waits for the planner.
+        duration: seconds of the worker's time to run (None: until the source ends).
+        stop: set it to end the run early.
+        max_steps: a hard bound on steps (a safety net for tests).
+        connect_first: wait up to this many seconds for the first connection before stepping
+            (the demo starts its robot connected; a real worker starts at once).
+    """
+    stop = stop or asyncio.Event()
+    link_stop = asyncio.Event()
+    link_task = asyncio.create_task(link.run(link_stop)) if link is not None else None
+    waited = time.monotonic()
+    while link is not None and not link.connected and time.monotonic() - waited < connect_first:
+        await asyncio.sleep(0.005)
+    start_wall = time.monotonic()
+    start_t = worker.t
+    steps = 0
+    try:
+        while not stop.is_set() and not worker.done:
+            if duration is not None and worker.t - start_t >= duration:
+                break
+            if max_steps is not None and steps >= max_steps:
+                break
+            worker.step()
+            steps += 1
+            if link is not None:
+                link.notify()
+            if realtime:
+                ahead = (worker.t - start_t) - (time.monotonic() - start_wall)
+                await asyncio.sleep(max(ahead, 0.0))
+                continue
+            if link is not None and link.connected and worker.awaiting_decision:
+                waited = time.monotonic()
+                while worker.awaiting_decision and link.connected and not stop.is_set():
+                    if worker.has_pending() or time.monotonic() - waited > sync_timeout:
+                        break
+                    await asyncio.sleep(0.001)
+            if worker.source.waiting_for is not None:
+                await asyncio.sleep(worker.step_dt)  # the planner lives at wall-clock pace
+            else:
+                await asyncio.sleep(0)
+    finally:
+        link_stop.set()
+        if link_task is not None:
+            with contextlib.suppress(asyncio.CancelledError, TimeoutError):
+                await asyncio.wait_for(link_task, timeout=3.0)

@@ -1,0 +1,298 @@
+"""The worker runtime without a network: lifecycle, changes only, decisions between steps."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from slipkb.detectors.worker import BagSource, Worker, WorkerError, open_source
+from slipkb.service.protocol import (
+    Ack,
+    ControllerAction,
+    DecisionMessage,
+    MotionChange,
+    Selected,
+    SensorsChange,
+    SlipEvent,
+)
+from slipkb.service.snapshot import load_snapshot
+
+
+@pytest.fixture(scope="module")
+def snapshot():
+    return load_snapshot()
+
+
+def decision(snapshot, revision, motion, task, sensors=None) -> DecisionMessage:
+    """What the service would push for this context (built from the real engine)."""
+    kb = snapshot.kb
+    d = snapshot.decide(motion, task, sensors)
+    return DecisionMessage(
+        revision=revision,
+        motion=motion,
+        task=task,
+        sensors=sorted(d.sensors),
+        detector=Selected(name=d.detector, parameters=dict(kb.detector(d.detector).parameters))
+        if d.detector
+        else None,
+        controller=Selected(
+            name=d.controller, parameters=dict(kb.controller(d.controller).parameters)
+        )
+        if d.controller
+        else None,
+        activate=[],
+        deactivate=[],
+        strategy=d.strategy,
+        kb_revision=d.revision,
+        reason=d.explanation.summary,
+    )
+
+
+def make(snapshot, spec="sim:carry", **kw) -> Worker:
+    worker = Worker("r1", open_source(spec, kb=snapshot.kb), snapshot.kb, **kw)
+    worker.setup()
+    return worker
+
+
+def closed_loop(worker: Worker, snapshot, task: str, steps: int) -> list:
+    """Answer every change like the service would (the engine's decision); returns messages."""
+    sent, revision, motion, sensors = [], 0, None, None
+    for _ in range(steps):
+        if worker.done:
+            break
+        worker.step()
+        for message in worker.drain():
+            sent.append(message)
+            if isinstance(message, MotionChange | SensorsChange):
+                motion = message.motion if isinstance(message, MotionChange) else motion
+                sensors = message.sensors if isinstance(message, SensorsChange) else sensors
+                revision += 1
+                worker.push(decision(snapshot, revision, motion, task, sensors))
+    return sent
+
+
+# --- lifecycle ----------------------------------------------------------------------------------
+
+
+def test_lifecycle(snapshot):
+    worker = Worker("r1", open_source("sim:carry", kb=snapshot.kb), snapshot.kb)
+    with pytest.raises(WorkerError, match="setup"):
+        worker.step()
+    worker.setup()
+    with pytest.raises(WorkerError, match="ready"):
+        worker.setup()
+    hello = worker.hello()
+    assert hello.active is None
+    assert hello.sensors == ["tactile_sensor", "wrench_sensor"]
+    worker.step()
+    assert worker.t == pytest.approx(0.01)
+    worker.activate("force_slip_detector")
+    assert worker.detector_name == "force_slip_detector"
+    worker.deactivate("tactile_slip_detector")  # not the active one: nothing happens
+    assert worker.detector_name == "force_slip_detector"
+    worker.deactivate()
+    assert worker.detector is None
+    worker.shutdown()
+    assert worker.done
+    with pytest.raises(WorkerError):
+        worker.step()
+
+
+def test_unknown_source_spec_says_what_is_valid(snapshot):
+    with pytest.raises(WorkerError, match=r"sim:SCENARIO .* or bag:PATH"):
+        open_source("camera:front", kb=snapshot.kb)
+
+
+def test_a_decision_naming_an_unknown_detector_is_refused(snapshot):
+    worker = make(snapshot)
+    with pytest.raises(WorkerError, match="known: combined_slip_detector"):
+        worker.activate("vision_slip_detector")
+
+
+# --- motion: only changes -----------------------------------------------------------------------
+
+
+def test_only_motion_context_changes_are_sent(snapshot):
+    worker = make(snapshot)
+    sent = []
+    for _ in range(900):  # 9 s: grasp, lift, hold, drive, drive back, stop, drive ...
+        worker.step()
+        sent += worker.drain()
+    motions = [m.motion for m in sent if isinstance(m, MotionChange)]
+    assert motions[:5] == ["hold", "grasp", "move_arm", "hold", "move_base"]
+    assert all(a != b for a, b in itertools.pairwise(motions))
+    assert len(motions) < 12  # 450 joint-state samples, a handful of changes
+    assert worker.motion == motions[-1]
+
+
+# --- decisions ----------------------------------------------------------------------------------
+
+
+def test_decisions_are_applied_between_steps_and_acknowledged(snapshot):
+    worker = make(snapshot)
+    worker.step()
+    worker.drain()
+    worker.push(decision(snapshot, 1, "hold", "carry"))
+    assert worker.detector_name is None  # queued, not applied
+    assert worker.drain() == []
+    worker.step()
+    expected = snapshot.decide("hold", "carry")
+    assert worker.detector_name == expected.detector
+    assert worker.controller_name == expected.controller
+    acks = [m for m in worker.drain() if isinstance(m, Ack)]
+    assert acks == [Ack(revision=1, detector=expected.detector, controller=expected.controller)]
+    hello = worker.hello()
+    assert hello.active is not None
+    assert (hello.active.revision, hello.active.detector) == (1, expected.detector)
+
+
+def test_an_active_detector_is_not_activated_again(snapshot):
+    worker = make(snapshot)
+    first = snapshot.decide("hold", "carry").detector
+    other = snapshot.decide("move_base", "carry").detector
+    assert first != other
+    # Same detector for hold/carry and grasp/carry (the paper's ranks): kept, not re-activated.
+    same = snapshot.decide("grasp", "carry").detector
+    assert same == first
+    for revision, motion in enumerate(["hold", "grasp", "move_base", "hold"], start=1):
+        worker.push(decision(snapshot, revision, motion, "carry"))
+        worker.step()
+    assert worker.activations == {first: 2, other: 1}
+    assert worker.revision == 4
+
+
+def test_an_older_revision_is_ignored_and_not_acknowledged(snapshot):
+    worker = make(snapshot)
+    worker.push(decision(snapshot, 5, "move_base", "carry"))
+    worker.push(decision(snapshot, 3, "hold", "hand_over"))
+    worker.step()
+    assert worker.revision == 5
+    assert worker.detector_name == snapshot.decide("move_base", "carry").detector
+    assert [m.revision for m in worker.drain() if isinstance(m, Ack)] == [5]
+
+
+def test_a_decision_the_worker_cannot_run_keeps_what_runs_and_says_so(snapshot):
+    worker = make(snapshot)
+    worker.push(decision(snapshot, 1, "hold", "carry"))
+    worker.step()
+    running = worker.detector_name
+    bad = decision(snapshot, 2, "move_base", "carry")
+    assert bad.detector is not None and bad.detector.name != running
+    broken = bad.model_copy(
+        update={"detector": bad.detector.model_copy(update={"parameters": {"threshold": "high"}})}
+    )
+    worker.drain()
+    worker.push(broken)
+    worker.step()
+    assert worker.detector_name == running
+    acks = [m for m in worker.drain() if isinstance(m, Ack)]
+    assert [(a.revision, a.detector) for a in acks] == [(2, running)]
+    assert any("cannot apply decision r2" in e.text for e in worker.timeline)
+
+
+# --- the closed loop ----------------------------------------------------------------------------
+
+
+def test_the_selected_controller_keeps_the_object_that_a_fixed_grip_drops(snapshot):
+    alone = make(snapshot)  # no service: the grasp's initial grip only
+    while not alone.done:
+        alone.step()
+    assert alone.source.world.state.outcome == "dropped"
+
+    worker = make(snapshot)
+    sent = closed_loop(worker, snapshot, "carry", 3000)
+    world = worker.source.world
+    assert world.state.outcome == "held"
+    assert world.state.slips, "the bumps made it slip"
+    slips = [m for m in sent if isinstance(m, SlipEvent)]
+    actions = [m for m in sent if isinstance(m, ControllerAction)]
+    assert slips and slips[0].detector == "tactile_slip_detector"
+    assert any(a.action == "tighten" for a in actions)
+    assert worker.grip > 0.3
+
+
+def test_hand_over_releases_when_the_person_pulls(snapshot):
+    worker = make(snapshot, "sim:handover")
+    world = worker.source.world
+    task = "pick"
+    revision, motion = 0, None
+    for _ in range(2000):
+        if worker.done:
+            break
+        worker.step()
+        for message in worker.drain():
+            if isinstance(message, MotionChange):
+                motion = message.motion
+                revision += 1
+                worker.push(decision(snapshot, revision, motion, task))
+        if world.waiting_for and motion == "hold":  # a planner: next task when still
+            task = world.waiting_for
+            revision += 1
+            worker.push(decision(snapshot, revision, motion, task))
+    assert world.state.outcome == "handed_over"
+    assert worker.controller_name == "hand_over_controller"
+    assert any(e.kind == "action" and e.data["action"] == "release" for e in worker.timeline)
+
+
+# --- sensors ------------------------------------------------------------------------------------
+
+
+def test_a_stopped_stream_is_reported_unavailable_and_available_again(snapshot):
+    worker = make(snapshot, "sim:hold?stop=wrench_sensor@2.0-3.0", stale_after=0.3)
+    changes = []
+    while worker.t < 4.0:
+        worker.step()
+        changes += [(m.t, m.sensors) for m in worker.drain() if isinstance(m, SensorsChange)]
+    assert len(changes) == 2
+    (t_lost, lost), (t_back, back) = changes
+    # the last frame before the stop is at 1.98 s; stale 0.3 s later
+    assert lost == ["tactile_sensor"] and 2.27 <= t_lost <= 2.31
+    assert back == ["tactile_sensor", "wrench_sensor"] and 3.0 <= t_back <= 3.05
+    assert worker.hello().sensors == back
+
+
+# --- replay -------------------------------------------------------------------------------------
+
+
+def test_a_recording_is_replayed_open_loop_in_time_order(snapshot):
+    from slipkb.detectors.simulator import simulate_trial, trial_specs
+
+    spec = next(s for s in trial_specs(trials=1) if s.action == "move_base")
+    recording = simulate_trial(spec)
+    source = BagSource(recording, spec="bag:simulated")
+    assert source.sensors == ("tactile_sensor", "wrench_sensor")
+    worker = Worker("r1", source, snapshot.kb)
+    worker.setup()
+    worker.push(decision(snapshot, 1, "hold", "carry"))
+    sent = []
+    while not worker.done:
+        worker.step()
+        sent += worker.drain()
+    motions = [m.motion for m in sent if isinstance(m, MotionChange)]
+    assert "move_base" in motions
+    assert worker.t >= source.end
+
+
+@pytest.mark.real_data
+def test_the_real_sdh2_recording_replays_through_the_tactile_detector(snapshot, sdh2_bag):
+    source = open_source(f"bag:{sdh2_bag}", kb=snapshot.kb)
+    assert source.sensors == ("tactile_sensor",)
+    worker = Worker("r1", source, snapshot.kb)
+    worker.setup()
+    worker.push(decision(snapshot, 1, "hold", "carry", ["tactile_sensor"]))
+    sent = []
+    while not worker.done:
+        worker.step()
+        sent += worker.drain()
+    assert worker.activations == {"tactile_slip_detector": 1}
+    assert len(worker.samples) > 250  # 286 frames, the first has no previous frame
+    assert not [m for m in sent if isinstance(m, SlipEvent)]  # nothing slips in it
+
+
+@pytest.mark.real_data
+def test_a_recording_of_another_robot_is_refused_with_a_clear_message(snapshot, baxter_bag):
+    worker = Worker("r1", open_source(f"bag:{baxter_bag}", kb=snapshot.kb), snapshot.kb)
+    worker.setup()
+    with pytest.raises(WorkerError, match=r"bag:.*joint state at t=.*needs a knowledge base"):
+        for _ in range(500):
+            worker.step()
