@@ -1,0 +1,132 @@
+"""consistency.lp: each integrity check finds its problem in a hand-built knowledge base."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+from kb_fixtures import paper_kb
+from slipkb.service.asp import RuleSet, read_rules
+from slipkb.service.compile import compile_table
+from slipkb.service.errors import Problem
+from slipkb.service.model import Connection, KnowledgeBase, Ranking
+from slipkb.service.paths import kb_paths
+from slipkb.service.strategies import STRATEGIES, StrategySpec
+
+
+@pytest.fixture(scope="module")
+def rules() -> RuleSet:
+    return read_rules(kb_paths(None).rules_dir)
+
+
+def problems(kb: KnowledgeBase, rules: RuleSet, strategy: str = "ranked") -> list[Problem]:
+    spec = StrategySpec(STRATEGIES[strategy])
+    return list(compile_table(kb, rules, spec, revision="test").problems)
+
+
+def checks(found: list[Problem]) -> set[str]:
+    return {p.check for p in found}
+
+
+@pytest.mark.parametrize("strategy", list(STRATEGIES))
+def test_paper_kb_has_no_problem(rules: RuleSet, strategy: str) -> None:
+    assert problems(paper_kb(), rules, strategy) == []
+
+
+def _with_combined_connections(kb: KnowledgeBase, *extra: Connection) -> KnowledgeBase:
+    combined = kb.detector("combined_slip_detector")
+    changed = replace(combined, connections=(*combined.connections, *extra))
+    return replace(kb, detectors=tuple(changed if d.name == combined.name else d
+                                       for d in kb.detectors))
+
+
+def test_wrench_port_feeding_pressure_matrix_port_is_a_port_type_problem(rules: RuleSet) -> None:
+    kb = _with_combined_connections(
+        paper_kb(), Connection("wrench_sensor", "wrench_out", "tactile_slip", "pressure_in")
+    )
+    found = [p for p in problems(kb, rules) if p.check == "port_type"]
+    assert len(found) == 1
+    assert "wrench_sensor.wrench_out (wrench) -> tactile_slip.pressure_in (pressure_matrix)" in (
+        found[0].message
+    )
+    assert found[0].subject == "combined_slip_detector"
+
+
+def test_specialised_type_may_feed_its_super_type(rules: RuleSet) -> None:
+    # signed_slip_signal specialises continuous_slip_signal: tighten_on_slip may consume it.
+    kb = paper_kb()
+    assert "port_type" not in checks(problems(kb, rules))
+    table = compile_table(kb, rules, StrategySpec(STRATEGIES["ranked"]), revision="t").table
+    decision = table.lookup("grasp", "pick", table.sensors)
+    assert decision is not None and decision.detector == "force_slip_detector"
+
+
+def test_cycle_is_found(rules: RuleSet) -> None:
+    kb = _with_combined_connections(
+        paper_kb(), Connection("combined_slip", "event_out", "force_slip", "wrench_in")
+    )
+    found = problems(kb, rules)
+    cycles = [p for p in found if p.check == "cycle"]
+    assert {p.subject for p in cycles} == {"combined_slip_detector"}
+    assert any("force_slip" in p.message for p in cycles)
+
+
+def test_sensor_with_an_input_is_not_a_root(rules: RuleSet) -> None:
+    kb = _with_combined_connections(
+        paper_kb(), Connection("force_slip", "slip_out", "wrench_sensor", "wrench_out")
+    )
+    assert "sensor_not_root" in checks(problems(kb, rules))
+
+
+def test_ranking_for_unknown_context_lists_the_valid_ones(rules: RuleSet) -> None:
+    kb = paper_kb()
+    kb = replace(kb, detector_rankings=(*kb.detector_rankings,
+                                        Ranking("force_slip_detector", "juggle", 4)))
+    found = [p for p in problems(kb, rules) if p.check == "unknown_context"]
+    assert len(found) == 1
+    assert "juggle" in found[0].message
+    assert "valid: grasp, hold, move_arm, move_base, release" in found[0].message
+
+
+def test_ranking_for_unknown_detector(rules: RuleSet) -> None:
+    kb = paper_kb()
+    kb = replace(kb, detector_rankings=(*kb.detector_rankings,
+                                        Ranking("vision_slip_detector", "grasp", 4)))
+    assert "unknown_detector" in checks(problems(kb, rules))
+
+
+def test_duplicate_ranks_for_one_context(rules: RuleSet) -> None:
+    kb = paper_kb()
+    rankings = tuple(
+        replace(r, rank=1) if (r.subject, r.context) == ("force_slip_detector", "grasp") else r
+        for r in kb.detector_rankings
+    )
+    found = [p for p in problems(replace(kb, detector_rankings=rankings), rules)
+             if p.check == "duplicate_rank"]
+    assert len(found) == 1
+    assert "combined_slip_detector and force_slip_detector both have rank 1 for grasp" in (
+        found[0].message
+    )
+
+
+def test_pair_without_admissible_detector_is_a_coverage_problem(rules: RuleSet) -> None:
+    kb = paper_kb()
+    kb = replace(kb, detector_rankings=tuple(r for r in kb.detector_rankings
+                                             if r.context != "move_arm"))
+    for strategy in ("ranked", "expected_cost"):
+        found = [p for p in problems(kb, rules, strategy) if p.check == "coverage"]
+        assert {p.message.split(" with")[0].split("motion ")[1] for p in found} == {
+            f"move_arm and task {t}" for t in ("pick", "place", "carry", "hand_over")
+        }
+    # fixed is a baseline that promises no coverage
+    assert "coverage" not in checks(problems(kb, rules, "fixed"))
+
+
+def test_controller_nothing_can_feed(rules: RuleSet) -> None:
+    kb = paper_kb()
+    controllers = tuple(replace(c, input_type="pressure_matrix")
+                        if c.name == "place_controller" else c for c in kb.controllers)
+    found = problems(replace(kb, controllers=controllers), rules)
+    assert any(p.check == "unfed" and p.subject == "place_controller" for p in found)
+    # and place loses its only controller: every place pair is uncovered
+    assert any(p.check == "coverage" and "task place" in p.message for p in found)

@@ -1,0 +1,151 @@
+"""``validate`` on broken copies of the shipped knowledge base: each mistake found and located."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from kb_fixtures import append, copy_kb, edit
+from slipkb.service.errors import KnowledgeBaseError, Problem
+from slipkb.service.snapshot import load_snapshot
+from slipkb.service.validate import validate
+
+ABOX = "care_o_bot3.ttl"
+
+
+def line_of(path: Path, text: str) -> int:
+    """1-based line where ``text`` starts in ``path``."""
+    content = path.read_text(encoding="utf-8")
+    index = content.index(text)
+    return content.count("\n", 0, index) + 1
+
+
+def problems_of(kb: Path, check: str) -> list[Problem]:
+    found = validate(kb, reasoner=False)
+    assert found, "the broken knowledge base passed validation"
+    return [p for p in found if p.check == check]
+
+
+@pytest.fixture
+def kb(tmp_path: Path) -> Path:
+    return copy_kb(tmp_path)
+
+
+def test_shipped_knowledge_base_is_valid(kb: Path) -> None:
+    assert validate(kb, reasoner=False) == []
+
+
+def test_turtle_syntax_error_has_file_and_line(kb: Path) -> None:
+    abox = kb / "ontology" / ABOX
+    edit(abox, "cob:hold a slip:MotionContext ;", "cob:hold a slip:MotionContext ;; ] ;")
+    found = problems_of(kb, "turtle")
+    assert len(found) == 1
+    assert found[0].file == str(abox)
+    assert found[0].line == line_of(abox, "cob:hold a slip:MotionContext")
+    with pytest.raises(KnowledgeBaseError):
+        load_snapshot(kb)
+
+
+def test_wrench_port_feeding_pressure_matrix_port(kb: Path) -> None:
+    abox = kb / "ontology" / ABOX
+    # the combined detector's tactile connection now starts at the wrench sensor
+    edit(abox,
+         "          slip:fromComponent cob:tactile_sensor ; slip:fromPort cob:tactile_sensor_out ;",
+         "          slip:fromComponent cob:wrench_sensor ; slip:fromPort cob:wrench_sensor_out ;")
+    found = problems_of(kb, "port_type")
+    assert found, validate(kb, reasoner=False)
+    assert any("(wrench)" in p.message and "(pressure_matrix)" in p.message for p in found)
+    assert all(p.file == str(abox) for p in found)
+    assert found[0].line == line_of(abox, "cob:combined_slip_detector a slip:SlipDetector")
+
+
+def test_ranking_for_unknown_context(kb: Path) -> None:
+    abox = kb / "ontology" / ABOX
+    edit(abox, "slip:forContext cob:move_arm ;", "slip:forContext cob:juggle ;")
+    found = problems_of(kb, "unknown_context")
+    assert len(found) == 1
+    assert "juggle" in found[0].message
+    assert "valid: grasp, hold, move_arm, move_base, release" in found[0].message
+    assert (found[0].file, found[0].line) == (
+        str(abox), line_of(abox, "cob:ranking_combined_slip_detector_move_arm a"))
+
+
+def test_motion_task_pair_without_admissible_detector(kb: Path) -> None:
+    abox = kb / "ontology" / ABOX
+    text = abox.read_text(encoding="utf-8")
+    start = text.index("cob:ranking_combined_slip_detector_move_arm a")
+    end = text.index("# --- controller rankings")
+    abox.write_text(text[:start] + text[end:], encoding="utf-8")
+    found = problems_of(kb, "coverage")
+    tasks = {re.search(r"task (\w+)", p.message).group(1) for p in found}  # type: ignore[union-attr]
+    assert tasks == {"pick", "place", "carry", "hand_over"}
+    assert all("motion move_arm" in p.message for p in found)
+    assert {p.message.split(" ")[1] for p in found} == {"ranked", "expected_cost"}
+    assert all(p.line == line_of(abox, "cob:move_arm a slip:MotionContext") for p in found)
+
+
+def test_duplicate_ranks(kb: Path) -> None:
+    abox = kb / "ontology" / ABOX
+    edit(abox, "slip:forContext cob:grasp ;\n    slip:rank 2 ;",
+         "slip:forContext cob:grasp ;\n    slip:rank 1 ;")
+    found = problems_of(kb, "duplicate_rank")
+    assert len(found) == 1
+    assert "combined_slip_detector and force_slip_detector both have rank 1 for grasp" in (
+        found[0].message)
+    assert found[0].line == line_of(abox, "cob:ranking_force_slip_detector_grasp a")
+
+
+def test_cycle_in_a_graph(kb: Path) -> None:
+    abox = kb / "ontology" / ABOX
+    edit(abox,
+         "          slip:toComponent cob:slip_fusion ; slip:toPort cob:slip_fusion_tactile_in ] ;",
+         "          slip:toComponent cob:slip_fusion ; slip:toPort cob:slip_fusion_tactile_in ] ,\n"
+         "        [ a slip:Connection ;\n"
+         "          slip:fromComponent cob:slip_fusion ; slip:fromPort cob:slip_fusion_out ;\n"
+         "          slip:toComponent cob:tactile_flow ; slip:toPort cob:tactile_flow_in ] ;")
+    found = problems_of(kb, "cycle")
+    assert found
+    assert all(p.subject == "combined_slip_detector" for p in found)
+    assert found[0].line == line_of(abox, "cob:combined_slip_detector a slip:SlipDetector")
+
+
+def test_asp_syntax_error_in_a_strategy_has_file_and_line(kb: Path) -> None:
+    ranked = kb / "rules" / "ranked.lp"
+    append(ranked, "broken(X :- tie(X).\n")
+    found = problems_of(kb, "asp_syntax")
+    assert len(found) == 1
+    assert (found[0].file, found[0].line) == (str(ranked), line_of(ranked, "broken(X"))
+    assert "syntax error" in found[0].message
+    run = subprocess.run([sys.executable, "-m", "slipkb.clients", "validate", "--no-reasoner",
+                          "--kb", str(kb)], capture_output=True, text=True, timeout=120,
+                         check=False)
+    assert run.returncode == 1
+    assert f"{ranked}:{found[0].line}: [asp_syntax]" in run.stdout
+    assert "Traceback" not in run.stderr
+
+
+def test_script_block_is_refused(kb: Path) -> None:
+    fixed = kb / "rules" / "fixed.lp"
+    append(fixed, "#script (python)\nimport os\nos.system('touch /tmp/slipkb_pwned')\n#end.\n")
+    found = problems_of(kb, "asp_script")
+    assert [(p.file, p.line) for p in found] == [(str(fixed), line_of(fixed, "#script"))]
+    with pytest.raises(KnowledgeBaseError):
+        load_snapshot(kb)
+
+
+def test_include_of_etc_is_refused(kb: Path) -> None:
+    ranked = kb / "rules" / "ranked.lp"
+    append(ranked, '#include "/etc/passwd".\n')
+    found = problems_of(kb, "asp_include")
+    assert len(found) == 1
+    assert (found[0].file, found[0].line) == (str(ranked), line_of(ranked, '#include "/etc'))
+
+
+def test_missing_strategy_file_is_reported(kb: Path) -> None:
+    (kb / "rules" / "fixed.lp").unlink()
+    found = problems_of(kb, "asp_missing")
+    assert len(found) == 1
+    assert "strategy fixed needs fixed.lp" in found[0].message
