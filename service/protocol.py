@@ -28,6 +28,21 @@ Service -> worker::
 the worker has acknowledged as active (§3.3 of the paper: a detector is activated only if it
 is not already active). A worker that acknowledges a revision the service never sent, or sends a
 message that does not parse, is closed with code 1008 (policy violation) and a reason.
+
+How the service (``service/hub.py``) fills this in:
+
+* The first message must be ``hello``. The service sends a decision only once it knows both
+  contexts: before the planner set a task (or while ``motion`` is null) there is none; it
+  comes as soon as both are known. Every decision message has a new ``revision``; after a
+  service restart the counter continues above the ``active.revision`` of the worker's hello.
+* A decision is pushed when what the worker acts on changes: motion, task, sensors, detector,
+  controller or their parameters. A strategy swap that keeps all of these pushes nothing.
+* ``activate``/``deactivate`` name detectors and controllers, computed against what the worker
+  runs once it applied every decision sent: its acknowledged state while nothing newer is
+  unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
+  valid ones; so do an ack older than the last acknowledged one, and a second hello.
+* Other close codes: 4000 = replaced by a newer worker connection for the same robot (do not
+  reconnect automatically), 1001 = the service is shutting down, 1013 = not ready yet.
 """
 
 from __future__ import annotations

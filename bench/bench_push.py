@@ -1,0 +1,307 @@
+"""Push latency: from a worker sending a motion-context change to it receiving the decision.
+
+The server is a real ``slipkb serve`` subprocess (uvicorn, one worker, httptools/uvloop when
+installed, ``SLIPKB_BENCH_ROUTES=1`` for the baseline). The load generator is this script, a
+separate process: asyncio ``websockets`` clients (on uvloop when installed) acting as workers.
+
+1. baseline: a bare WebSocket echo round trip on the same server (``/bench/echo``);
+2. one robot: change context, wait for the decision, ack; ``--single`` times (target p99 2 ms);
+3. ``--robots`` robots connected at once, each changing context ``--rate`` times a second for
+   ``--seconds`` (target p99 15 ms), with every decision checked: one per change, revisions
+   consecutive, in order, for the motion sent.
+
+    python bench/bench_push.py [--single 2000] [--robots 100] [--rate 10] [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import gc
+import json
+import random
+import statistics
+import sys
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, Server, free_port, has_module, machine
+from websockets.asyncio.client import connect
+
+MOTIONS = ["hold", "move_base", "grasp", "move_arm", "release"]
+SENSORS = ["tactile_sensor", "wrench_sensor"]
+
+
+def percentiles(values_ms: list[float]) -> dict[str, float]:
+    ordered = sorted(values_ms)
+    if not ordered:
+        return {"n": 0}
+
+    def pick(q: float) -> float:
+        return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+    return {
+        "n": len(ordered),
+        "p50_ms": pick(0.50),
+        "p90_ms": pick(0.90),
+        "p99_ms": pick(0.99),
+        "max_ms": ordered[-1],
+        "mean_ms": statistics.fmean(ordered),
+    }
+
+
+def put_task(url: str, robot: str, task: str) -> None:
+    request = urllib.request.Request(
+        f"{url}/v1/robots/{robot}/task",
+        data=json.dumps({"task": task}).encode(),
+        method="PUT",
+        headers={"content-type": "application/json"},
+    )
+    with urllib.request.urlopen(request, timeout=5) as response:
+        response.read()
+
+
+def ack(message: dict[str, Any]) -> str:
+    return json.dumps(
+        {
+            "type": "ack",
+            "revision": message["revision"],
+            "detector": (message["detector"] or {}).get("name"),
+            "controller": (message["controller"] or {}).get("name"),
+        }
+    )
+
+
+def hello(motion: str) -> str:
+    return json.dumps({"type": "hello", "motion": motion, "confidence": 1.0, "sensors": SENSORS})
+
+
+def motion(name: str) -> str:
+    return json.dumps({"type": "motion", "motion": name, "confidence": 0.9})
+
+
+async def baseline(ws_url: str, n: int) -> dict[str, float]:
+    latencies = []
+    async with connect(f"{ws_url}/bench/echo") as ws:
+        for i in range(n + 50):
+            t = time.perf_counter()
+            await ws.send(motion(MOTIONS[i % len(MOTIONS)]))
+            await ws.recv()
+            if i >= 50:  # warm-up
+                latencies.append((time.perf_counter() - t) * 1000)
+    return percentiles(latencies)
+
+
+async def single(url: str, ws_url: str, n: int) -> dict[str, float]:
+    put_task(url, "solo", "carry")
+    latencies = []
+    async with connect(f"{ws_url}/v1/robots/solo/worker") as ws:
+        await ws.send(hello(MOTIONS[0]))
+        last = json.loads(await ws.recv())
+        await ws.send(ack(last))
+        for i in range(1, n + 51):
+            t = time.perf_counter()
+            await ws.send(motion(MOTIONS[i % len(MOTIONS)]))
+            message = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            elapsed = (time.perf_counter() - t) * 1000
+            if message["revision"] != last["revision"] + 1:
+                raise SystemExit(f"solo: revision {message['revision']} after {last['revision']}")
+            await ws.send(ack(message))
+            last = message
+            if i > 50:
+                latencies.append(elapsed)
+    return percentiles(latencies)
+
+
+async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[str, Any]:
+    latencies: list[float] = []
+    by_second: dict[int, list[float]] = {}
+    problems: list[str] = []
+    counts = {"sent": 0, "received": 0}
+
+    ready = asyncio.Event()
+    connected = 0
+    clock: dict[str, float] = {}
+
+    async def robot(index: int) -> None:
+        nonlocal connected
+        name = f"robot{index:03d}"
+        sends: list[tuple[str, float]] = []  # FIFO of (motion, time sent)
+        async with connect(f"{ws_url}/v1/robots/{name}/worker") as ws:
+            await ws.send(hello(MOTIONS[0]))
+            first = json.loads(await ws.recv())
+            await ws.send(ack(first))
+            expected_revision = first["revision"] + 1
+            connected += 1
+            if connected == robots:  # the clock starts once everyone is connected
+                clock["start"] = time.perf_counter() + 0.5
+                ready.set()
+            await ready.wait()
+            start = clock["start"]
+            changes = int(rate * seconds)
+            done = asyncio.Event()
+
+            async def receiver() -> None:
+                nonlocal expected_revision
+                received = 0
+                while received < changes:
+                    message = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                    now = time.perf_counter()
+                    if not sends:
+                        problems.append(f"{name}: decision {message['revision']} with no change")
+                        continue
+                    sent_motion, sent_at = sends.pop(0)
+                    if message["revision"] != expected_revision:
+                        problems.append(
+                            f"{name}: revision {message['revision']}, expected {expected_revision}"
+                        )
+                    if message["motion"] != sent_motion:
+                        problems.append(
+                            f"{name}: decision for {message['motion']}, not {sent_motion}"
+                        )
+                    expected_revision = message["revision"] + 1
+                    latencies.append((now - sent_at) * 1000)
+                    second = int(sent_at - clock["start"])
+                    by_second.setdefault(second, []).append(latencies[-1])
+                    received += 1
+                    counts["received"] += 1
+                    await ws.send(ack(message))
+                done.set()
+
+            task = asyncio.create_task(receiver())
+            phase = random.Random(index).random() / rate  # robots spread over the period
+            for k in range(changes):
+                due = start + phase + k / rate
+                delay = due - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+                name_k = MOTIONS[(k + 1) % len(MOTIONS)]
+                sends.append((name_k, time.perf_counter()))
+                await ws.send(motion(name_k))
+                counts["sent"] += 1
+            try:
+                await asyncio.wait_for(done.wait(), 15)
+            except TimeoutError:
+                problems.append(f"{name}: {len(sends)} decisions never arrived")
+            task.cancel()
+
+    # The load generator's own garbage collection would show up as latency: off meanwhile.
+    gc.collect()
+    gc.disable()
+    try:
+        await asyncio.gather(*(robot(i) for i in range(robots)))
+    finally:
+        gc.enable()
+    wall = time.perf_counter() - clock["start"]
+    per_second = [round(percentiles(by_second[k])["p99_ms"], 3) for k in sorted(by_second)]
+    return {
+        **percentiles(latencies),
+        "robots": robots,
+        "rate_hz": rate,
+        "seconds": seconds,
+        "wall_s": wall,
+        "changes_sent": counts["sent"],
+        "decisions_received": counts["received"],
+        "lost_or_out_of_order": len(problems),
+        # Tails that come in bursts (another process took the CPUs) show here.
+        "p99_ms_by_second": per_second,
+        "p99_ms_median_second": statistics.median(per_second) if per_second else None,
+        "problems": problems[:20],
+    }
+
+
+def server_histogram(url: str) -> dict[str, float]:
+    with urllib.request.urlopen(url + "/metrics", timeout=5) as response:
+        text = response.read().decode()
+    buckets: dict[str, float] = {}
+    count = 0.0
+    for line in text.splitlines():
+        if line.startswith("slipkb_push_latency_seconds_bucket"):
+            le = line.split('le="')[1].split('"')[0]
+            buckets[le] = float(line.rsplit(" ", 1)[1])
+        elif line.startswith("slipkb_push_latency_seconds_count"):
+            count = float(line.rsplit(" ", 1)[1])
+    return {
+        "count": count,
+        "share_within_2ms": buckets.get("0.002", 0) / count if count else 0.0,
+        "share_within_15ms": buckets.get("0.015", 0) / count if count else 0.0,
+    }
+
+
+async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
+    ws_url = server.url.replace("http://", "ws://")
+    base = await baseline(ws_url, args.single)
+    print(f"baseline echo:  p50 {base['p50_ms']:.3f} ms  p99 {base['p99_ms']:.3f} ms", flush=True)
+    solo = await single(server.url, ws_url, args.single)
+    print(
+        f"one robot:      p50 {solo['p50_ms']:.3f} ms  p99 {solo['p99_ms']:.3f} ms "
+        f"(target p99 <= 2 ms; {solo['n']} changes)",
+        flush=True,
+    )
+    for i in range(args.robots):
+        put_task(server.url, f"robot{i:03d}", ["pick", "carry", "place", "hand_over"][i % 4])
+    server_cpu, client_cpu = server.cpu_seconds(), time.process_time()
+    many = await fleet(ws_url, args.robots, args.rate, args.seconds)
+    many["server_cpu_share"] = (server.cpu_seconds() - server_cpu) / many["wall_s"]
+    many["load_generator_cpu_share"] = (time.process_time() - client_cpu) / many["wall_s"]
+    print(
+        f"{args.robots} robots x {args.rate:g} Hz x {args.seconds:g} s: "
+        f"p50 {many['p50_ms']:.3f} ms p99 {many['p99_ms']:.3f} ms max {many['max_ms']:.1f} ms "
+        "(target p99 <= 15 ms); "
+        f"{many['changes_sent']} changes, {many['decisions_received']} decisions, "
+        f"{many['lost_or_out_of_order']} lost or out of order; p99 of each second "
+        f"{many['p99_ms_by_second']}; CPU: server "
+        f"{many['server_cpu_share']:.0%}, load generator {many['load_generator_cpu_share']:.0%} "
+        "of a core",
+        flush=True,
+    )
+    return {"baseline_echo": base, "one_robot": solo, "fleet": many}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--single", type=int, default=2000, help="changes for one robot")
+    parser.add_argument("--robots", type=int, default=100)
+    parser.add_argument("--rate", type=float, default=10.0, help="changes per robot per second")
+    parser.add_argument("--seconds", type=float, default=10.0, help="duration of the fleet run")
+    parser.add_argument(
+        "--ws", default="auto", help="the server's WebSocket implementation (slipkb serve --ws)"
+    )
+    args = parser.parse_args()
+    if has_module("uvloop"):
+        import uvloop
+
+        uvloop.install()
+    extra = ["--ws", args.ws] if args.ws != "auto" else []
+    with Server(free_port(), env={"SLIPKB_BENCH_ROUTES": "1"}, extra=extra) as server:
+        figures = asyncio.run(run(args, server))
+        figures["server_histogram"] = server_histogram(server.url)
+        command = server.command
+    report = {
+        "benchmark": "bench_push",
+        "machine": machine(),
+        "server": command + "  (env SLIPKB_BENCH_ROUTES=1; one uvicorn worker)",
+        "load_generator": "this script in its own process: asyncio websockets "
+        + ("on uvloop" if has_module("uvloop") else "on asyncio"),
+        "command": "python bench/bench_push.py " + " ".join(sys.argv[1:]),
+        "targets": {"one_robot_p99_ms": 2.0, "fleet_p99_ms": 15.0},
+        **figures,
+        "ratio_one_robot_p50_vs_echo": figures["one_robot"]["p50_ms"]
+        / figures["baseline_echo"]["p50_ms"],
+    }
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / "bench_push.json"
+    path.write_text(json.dumps(report, indent=2) + "\n")
+    m = report["machine"]
+    print(f"machine: {m['nproc']} x {m['cpu']}, Python {m['python']}")
+    print(f"server: {report['server']}")
+    print(f"load generator: {report['load_generator']}")
+    print(f"server-side histogram: {figures['server_histogram']}; wrote {path}")
+    return 0 if figures["fleet"]["lost_or_out_of_order"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""The HTTP service: ``create_app(settings)`` builds the FastAPI app.
+
+The knowledge base is loaded, checked and compiled in ``lifespan`` (never at import), and the
+hub that holds the robots lives as long as the app. Routes live in one module per resource.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import logging
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
+from fastapi.responses import Response
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from slipkb.service.hub import Hub, Snapshot
+from slipkb.service.robot_store import load_tasks, save_tasks
+from slipkb.service.settings import Settings
+
+from . import problems, routes_health, routes_kb, routes_robots, routes_worker
+from .deps import Runtime
+
+log = logging.getLogger(__name__)
+
+SnapshotLoader = Callable[[Path | None], Snapshot]
+
+DESCRIPTION = """\
+Selects the in-hand slip detector and grasp controller that fit a robot's motion and task
+context (Context-Based Adaptation of In-Hand Slip Detection for Service Robots, §3), and
+pushes the decisions to detector workers over `/v1/robots/{robot}/worker` (WebSocket).
+Errors are RFC 9457 problem details that name the bad field and list the valid values.
+"""
+
+
+def _default_loader(kb_dir: Path | None) -> Snapshot:
+    from slipkb.service.snapshot import load_snapshot
+
+    snapshot: Snapshot = load_snapshot(kb_dir)
+    return snapshot
+
+
+def create_app(
+    settings: Settings | None = None, *, loader: SnapshotLoader | None = None
+) -> FastAPI:
+    """Build the service.
+
+    Args:
+        settings: how to run (``Settings()`` reads ``SLIPKB_*`` environment variables).
+        loader: loads the knowledge base at start-up; default
+            ``slipkb.service.snapshot.load_snapshot``.
+    """
+    settings = settings or Settings()
+    load = loader or _default_loader
+    runtime = Runtime(settings=settings, loader=load)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        snapshot = load(settings.kb_dir)
+        runtime.hub = Hub(
+            snapshot, strategy=settings.strategy, event_queue_size=settings.event_queue_size
+        )
+        state_file = settings.state_file
+        if state_file is not None:
+            skipped = runtime.hub.restore_tasks(load_tasks(state_file))
+            if skipped:
+                log.warning("robots whose task no longer exists: %s", ", ".join(skipped))
+            runtime.hub.on_tasks = lambda tasks: save_tasks(state_file, tasks)
+        # What start-up built lives as long as the service: keep the collector from walking it
+        # again and again (a full collection would stall every push for milliseconds).
+        gc.collect()
+        gc.freeze()
+        log.info("knowledge base %s loaded, strategy %s", snapshot.revision, runtime.hub.strategy)
+        try:
+            yield
+        finally:
+            runtime.hub.close()
+
+    app = FastAPI(
+        title="slipkb",
+        version="0.1.0",
+        summary="Context-based selection of slip detectors and grasp controllers",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.runtime = runtime
+    runtime.metrics.watch(lambda: runtime.hub)
+    problems.install(app)
+    app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_body_bytes)
+    for module in (routes_health, routes_kb, routes_robots, routes_worker):
+        app.include_router(module.router)
+
+    @app.get("/metrics", include_in_schema=False)
+    async def metrics() -> Response:
+        return Response(generate_latest(runtime.metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+    if settings.bench_routes:
+
+        @app.post("/bench/trivial", include_in_schema=False)
+        async def trivial() -> dict[str, bool]:
+            # The baseline of bench/bench_service.py: the framework's floor on this server.
+            return {"ok": True}
+
+        @app.websocket("/bench/echo")
+        async def echo(websocket: WebSocket) -> None:
+            # The baseline of bench/bench_push.py: a bare WebSocket round trip on this server.
+            await websocket.accept()
+            with contextlib.suppress(WebSocketDisconnect):
+                while True:
+                    await websocket.send_text(await websocket.receive_text())
+
+    return app

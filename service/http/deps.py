@@ -1,0 +1,52 @@
+"""Dependencies of the routes, as ``Annotated`` aliases (``hub: HubDep``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import Depends
+from slipkb.service.hub import Hub, Snapshot
+from slipkb.service.settings import Settings
+from starlette.requests import HTTPConnection
+
+from .metrics import Metrics
+from .problems import ProblemError
+
+#: Prebuilt ``POST /v1/decide`` answers; bounded because sensor lists come from clients.
+DECIDE_CACHE_SIZE = 4096
+
+
+@dataclass
+class Runtime:
+    """Everything one app holds: settings, metrics, and (after start-up) the hub."""
+
+    settings: Settings
+    metrics: Metrics = field(default_factory=Metrics)
+    hub: Hub | None = None
+    #: Loads a knowledge base (start-up and ``POST /v1/kb/reload``).
+    loader: Callable[[Path | None], Snapshot] | None = None
+    #: (motion, task, sensors, strategy, kb revision) -> the JSON bytes of the decision.
+    decide_cache: dict[tuple[object, ...], bytes] = field(default_factory=dict)
+
+
+async def get_runtime(conn: HTTPConnection) -> Runtime:
+    # async: FastAPI would run a plain def in the thread pool, costly on every request.
+    runtime: Runtime = conn.app.state.runtime
+    return runtime
+
+
+async def get_hub(conn: HTTPConnection) -> Hub:
+    runtime: Runtime = conn.app.state.runtime
+    hub = runtime.hub
+    if hub is None or hub.closed:
+        raise ProblemError(
+            503, "not-ready", "Not ready", "the knowledge base is not loaded (starting or stopping)"
+        )
+    return hub
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+HubDep = Annotated[Hub, Depends(get_hub)]

@@ -1,0 +1,31 @@
+"""Liveness and readiness."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from .deps import HubDep, RuntimeDep
+
+router = APIRouter(prefix="/v1", tags=["health"])
+
+
+@router.get("/health", summary="Liveness: the process answers")
+async def health() -> dict[str, str]:
+    return {"status": "ok"}
+
+
+@router.get(
+    "/ready",
+    summary="Readiness: the knowledge base is loaded and compiled",
+    responses={503: {"description": "starting or shutting down"}},
+)
+async def ready(hub: HubDep, runtime: RuntimeDep) -> dict[str, object]:
+    return {
+        "status": "ready",
+        "kb_revision": hub.snapshot.revision,
+        "strategy": hub.strategy,
+        "strategies": sorted(hub.snapshot.strategies),
+        "robots": len(hub.robot_names()),
+        "kb_dir": str(runtime.settings.kb_dir) if runtime.settings.kb_dir else None,
+        "state_file": str(runtime.settings.state_file) if runtime.settings.state_file else None,
+    }

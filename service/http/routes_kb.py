@@ -1,0 +1,324 @@
+"""The knowledge base: contexts, detectors, controllers, strategies, what-if decisions."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from slipkb.service.errors import UnknownNameError
+from slipkb.service.hub import Hub
+from slipkb.service.model import KnowledgeBase, Ranking
+
+from .deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
+from .problems import ProblemError, field_error, unknown_name
+
+router = APIRouter(prefix="/v1", tags=["knowledge base"])
+
+_DECIDE_EXAMPLE: dict[str, Any] = {"motion": "move_base", "task": "carry"}
+
+
+class DecideRequest(BaseModel):
+    """A what-if question: what would the robot run in this context?"""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                _DECIDE_EXAMPLE,
+                {"motion": "grasp", "task": "pick", "sensors": ["tactile_sensor"]},
+                {"motion": "hold", "task": "hand_over", "strategy": "expected_cost"},
+            ]
+        },
+    )
+
+    motion: str = Field(min_length=1, max_length=128, description="motion context")
+    task: str = Field(min_length=1, max_length=128, description="task context")
+    sensors: list[str] | None = Field(
+        default=None, max_length=64, description="available sensors; null = all of the robot's"
+    )
+    strategy: str | None = Field(
+        default=None, max_length=128, description="strategy; null = the service's current one"
+    )
+
+
+class StrategyRequest(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"examples": [{"strategy": "expected_cost"}]}
+    )
+
+    strategy: str = Field(min_length=1, max_length=128, description="ranked, expected_cost, ...")
+
+
+_DECISION_EXAMPLE = {
+    "motion": "move_base",
+    "task": "carry",
+    "sensors": ["tactile_sensor", "wrench_sensor"],
+    "detector": "combined_slip_detector",
+    "controller": "tighten_on_slip_controller",
+    "strategy": "ranked",
+    "revision": "3f2a9c...",
+    "explanation": {
+        "summary": "combined_slip_detector has rank 1 for move_base",
+        "candidates": [
+            {
+                "kind": "detector",
+                "name": "combined_slip_detector",
+                "score": 1,
+                "selected": True,
+                "reason": "",
+            },
+            {
+                "kind": "detector",
+                "name": "force_slip_detector",
+                "score": 3,
+                "selected": False,
+                "reason": "rank 3, worse than rank 1 of combined_slip_detector",
+            },
+        ],
+    },
+}
+
+
+def _rankings(rankings: tuple[Ranking, ...], subject: str) -> list[dict[str, Any]]:
+    return [
+        {
+            "context": r.context,
+            "rank": r.rank,
+            "false_positives": r.false_positives,
+            "negative_trials": r.negative_trials,
+            "true_positives": r.true_positives,
+            "positive_trials": r.positive_trials,
+            "source": r.source,
+        }
+        for r in sorted(rankings, key=lambda r: (r.context, r.rank))
+        if r.subject == subject
+    ]
+
+
+def _detectors(kb: KnowledgeBase) -> list[dict[str, Any]]:
+    components = {c.name: c for c in kb.components}
+    out = []
+    for d in kb.detectors:
+        out.append(
+            {
+                "name": d.name,
+                "label": d.label,
+                "sensors": sorted(d.sensors),
+                "output_type": d.output_type,
+                "output": {"component": d.output_component, "port": d.output_port},
+                "parameters": dict(d.parameters),
+                "components": [
+                    {
+                        "name": name,
+                        "kind": components[name].kind if name in components else None,
+                        "ports": [
+                            {"name": p.name, "direction": p.direction, "data_type": p.data_type}
+                            for p in (components[name].ports if name in components else ())
+                        ],
+                    }
+                    for name in d.components
+                ],
+                "connections": [
+                    {
+                        "source": c.source,
+                        "source_port": c.source_port,
+                        "target": c.target,
+                        "target_port": c.target_port,
+                    }
+                    for c in d.connections
+                ],
+                "rankings": _rankings(kb.detector_rankings, d.name),
+            }
+        )
+    return out
+
+
+@router.get("/motion-contexts", summary="Motion contexts (grounded from joint velocities)")
+async def motion_contexts(hub: HubDep) -> dict[str, Any]:
+    kb = hub.snapshot.kb
+    return {"motion_contexts": [{"name": m.name, "label": m.label} for m in kb.motion_contexts]}
+
+
+@router.get("/task-contexts", summary="Task contexts (set by the planner), with their costs")
+async def task_contexts(hub: HubDep) -> dict[str, Any]:
+    kb = hub.snapshot.kb
+    return {
+        "task_contexts": [
+            {
+                "name": t.name,
+                "label": t.label,
+                "miss_cost": t.miss_cost,
+                "false_alarm_cost": t.false_alarm_cost,
+            }
+            for t in kb.task_contexts
+        ]
+    }
+
+
+@router.get("/detectors", summary="Slip detectors: graphs, ports, parameters, rankings")
+async def detectors(hub: HubDep) -> dict[str, Any]:
+    return {"detectors": _detectors(hub.snapshot.kb)}
+
+
+@router.get("/controllers", summary="Grasp controllers: input port type, parameters, rankings")
+async def controllers(hub: HubDep) -> dict[str, Any]:
+    kb = hub.snapshot.kb
+    return {
+        "controllers": [
+            {
+                "name": c.name,
+                "label": c.label,
+                "input": {"port": c.input_port, "data_type": c.input_type},
+                "parameters": dict(c.parameters),
+                "rankings": _rankings(kb.controller_rankings, c.name),
+            }
+            for c in kb.controllers
+        ]
+    }
+
+
+@router.get("/strategies", summary="Selection strategies, the current and the default one")
+async def strategies(hub: HubDep) -> dict[str, Any]:
+    snap = hub.snapshot
+    return {
+        "strategies": sorted(snap.strategies),
+        "current": hub.strategy,
+        "default": snap.default_strategy,
+        "kb_revision": snap.revision,
+    }
+
+
+_DECIDE_BODY = {
+    "required": True,
+    "content": {
+        "application/json": {
+            "schema": DecideRequest.model_json_schema(),
+            "examples": {
+                "carry while the base moves": {"value": _DECIDE_EXAMPLE},
+                "tactile only": {
+                    "value": {"motion": "grasp", "task": "pick", "sensors": ["tactile_sensor"]}
+                },
+                "another strategy": {
+                    "value": {"motion": "hold", "task": "hand_over", "strategy": "expected_cost"}
+                },
+            },
+        }
+    },
+}
+
+
+@router.post(
+    "/decide",
+    summary="What would the robot run in this context? (a table lookup)",
+    response_class=Response,
+    openapi_extra={"requestBody": _DECIDE_BODY},
+    responses={
+        200: {
+            "description": "the decision with its explanation",
+            "content": {"application/json": {"example": _DECISION_EXAMPLE}},
+        },
+        400: {"description": "malformed JSON"},
+        422: {"description": "unknown name (lists the valid ones) or wrong type"},
+    },
+)
+async def decide(request: Request) -> Response:
+    # The hot path of a planner's what-if queries, kept lean on purpose: no dependency
+    # injection, and the answer for a body seen before is one dict lookup on its bytes.
+    runtime: Runtime = request.app.state.runtime
+    hub = runtime.hub
+    if hub is None or hub.closed:
+        raise ProblemError(503, "not-ready", "Not ready", "the knowledge base is not loaded")
+    body = await request.body()
+    cache = runtime.decide_cache
+    key = (body, hub.strategy, hub.snapshot.revision)
+    answer = cache.get(key)
+    if answer is None:
+        answer = _answer(hub, cache, body)
+        if len(cache) >= DECIDE_CACHE_SIZE:
+            cache.clear()
+        cache[key] = answer
+    runtime.metrics.queries.value += 1
+    return Response(answer, media_type="application/json")
+
+
+def _answer(hub: Hub, cache: dict[tuple[object, ...], bytes], body: bytes) -> bytes:
+    """Parse and answer a body not seen before (via the cache of parsed questions)."""
+    try:
+        question = DecideRequest.model_validate_json(body)
+    except ValidationError as exc:
+        raise RequestValidationError(
+            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
+        ) from exc
+    strategy = question.strategy or hub.strategy
+    sensors = tuple(question.sensors) if question.sensors is not None else None
+    key = (question.motion, question.task, sensors, strategy, hub.snapshot.revision)
+    answer = cache.get(key)
+    if answer is None:
+        answer = _compute(hub, question.motion, question.task, sensors, strategy)
+        cache[key] = answer
+    return answer
+
+
+def _compute(
+    hub: Hub, motion: str, task: str, sensors: tuple[str, ...] | None, strategy: str
+) -> bytes:
+    kb = hub.snapshot.kb
+    errors = []
+    for field, name, valid in (
+        ("motion", motion, [m.name for m in kb.motion_contexts]),
+        ("task", task, [t.name for t in kb.task_contexts]),
+    ):
+        if name not in valid:
+            errors.append(field_error(field, f"unknown {field} context {name!r}", sorted(valid)))
+    known_sensors = sorted(s.name for s in kb.sensors)
+    for i, name in enumerate(sensors or ()):
+        if name not in known_sensors:
+            errors.append(field_error(f"sensors.{i}", f"unknown sensor {name!r}", known_sensors))
+    if errors:
+        raise ProblemError(
+            422, "unknown-name", "Unknown name", "; ".join(e["message"] for e in errors), errors
+        )
+    try:
+        decision = hub.snapshot.decide(motion, task, sensors, strategy)
+    except UnknownNameError as exc:
+        raise unknown_name(exc, field="strategy" if exc.kind != "sensor" else "sensors") from exc
+    return json.dumps(decision.to_json(), separators=(",", ":")).encode()
+
+
+@router.post(
+    "/kb/reload",
+    summary="Load the knowledge base again (after edits) and swap it in as a whole",
+    responses={
+        422: {"description": "the edited knowledge base has problems; the old one stays live"}
+    },
+)
+async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
+    assert runtime.loader is not None  # set by create_app
+    previous = hub.snapshot.revision
+    # Loading checks and compiles everything (clingo): off the event loop, so pushes go on.
+    snapshot = await asyncio.to_thread(runtime.loader, runtime.settings.kb_dir)
+    try:
+        changed = hub.swap_snapshot(snapshot)
+    except UnknownNameError as exc:
+        raise unknown_name(exc) from exc
+    runtime.decide_cache.clear()
+    return {"kb_revision": snapshot.revision, "previous": previous, "changed": changed}
+
+
+@router.put(
+    "/strategy",
+    summary="Swap the selection strategy at run time (robots whose decision changes get a push)",
+    responses={422: {"description": "unknown strategy (lists the valid ones)"}},
+)
+async def set_strategy(body: StrategyRequest, hub: HubDep) -> dict[str, Any]:
+    previous = hub.strategy
+    try:
+        changed = hub.set_strategy(body.strategy)
+    except UnknownNameError as exc:
+        raise unknown_name(exc, field="strategy") from exc
+    return {"strategy": hub.strategy, "previous": previous, "changed": changed}

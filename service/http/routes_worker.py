@@ -1,0 +1,131 @@
+"""The push channel to a robot's detector worker (WebSocket; the contract is ``protocol.py``)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import re
+import time
+
+from fastapi import APIRouter, WebSocket
+from pydantic import ValidationError
+from slipkb.service.errors import UnknownNameError
+from slipkb.service.hub import Hub, Outgoing, ProtocolViolation, WorkerSession
+from slipkb.service.protocol import (
+    Ack,
+    ControllerAction,
+    Hello,
+    MotionChange,
+    SensorsChange,
+    SlipEvent,
+    parse_worker_message,
+)
+from starlette.websockets import WebSocketDisconnect
+
+from .deps import RuntimeDep
+from .metrics import Metrics
+from .routes_robots import ROBOT_PATTERN
+
+router = APIRouter(tags=["workers"])
+
+POLICY_VIOLATION = 1008
+_ROBOT_RE = re.compile(ROBOT_PATTERN)
+
+
+def _reason(text: str) -> str:
+    """A close reason fits in 123 bytes of UTF-8 (RFC 6455 control frame limit)."""
+    data = text.encode()
+    if len(data) <= 123:
+        return text
+    return data[:120].decode(errors="ignore") + "..."
+
+
+def _describe(exc: Exception) -> str:
+    if isinstance(exc, ValidationError):
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err.get("loc", ())) or "message"
+        return f"bad message: {loc}: {err.get('msg')}"
+    return str(exc)
+
+
+@router.websocket("/v1/robots/{robot}/worker")
+async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
+    """One worker connection: hello first, then context changes, acks, slip and action events."""
+    await websocket.accept()
+    hub = runtime.hub
+    if hub is None or hub.closed:
+        await websocket.close(1013, "the service is not ready; try again")
+        return
+    if not _ROBOT_RE.match(robot):
+        await websocket.close(POLICY_VIOLATION, _reason(f"bad robot id {robot!r}"))
+        return
+    try:
+        text = await websocket.receive_text()
+    except (WebSocketDisconnect, KeyError, RuntimeError):
+        return
+    try:
+        hello = parse_worker_message(text)
+        if not isinstance(hello, Hello):
+            raise ProtocolViolation(f"the first message must be hello, not {hello.type}")
+        session = hub.attach_worker(robot, hello, origin=time.perf_counter())
+    except (ValidationError, UnknownNameError, ProtocolViolation) as exc:
+        await websocket.close(POLICY_VIOLATION, _reason(_describe(exc)))
+        return
+    sender = asyncio.create_task(_send_loop(websocket, session, runtime.metrics))
+    try:
+        await _receive_loop(websocket, session, hub)
+    finally:
+        closing = session.closed  # a close was queued: let the sender deliver it
+        hub.detach_worker(session)
+        if not closing:
+            sender.cancel()  # the worker went away: nothing more to send
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await asyncio.wait_for(sender, timeout=5.0)
+
+
+async def _receive_loop(websocket: WebSocket, session: WorkerSession, hub: Hub) -> None:
+    while True:
+        try:
+            message = await websocket.receive()
+        except RuntimeError:
+            return  # the sender closed the socket
+        if message["type"] == "websocket.disconnect":
+            return
+        origin = time.perf_counter()
+        data = message.get("text")
+        if data is None:
+            data = message.get("bytes") or b""
+        try:
+            parsed = parse_worker_message(data)
+            if isinstance(parsed, MotionChange):
+                hub.on_motion(session, parsed, origin=origin)
+            elif isinstance(parsed, SensorsChange):
+                hub.on_sensors(session, parsed, origin=origin)
+            elif isinstance(parsed, Ack):
+                hub.on_ack(session, parsed)
+            elif isinstance(parsed, SlipEvent):
+                hub.on_slip(session, parsed)
+            elif isinstance(parsed, ControllerAction):
+                hub.on_action(session, parsed)
+            else:  # a second hello on the same connection
+                raise ProtocolViolation("hello was already received on this connection")
+        except (ValidationError, UnknownNameError, ProtocolViolation) as exc:
+            # Closed after what is queued was sent; the robot's state stays as it was.
+            session.put(Outgoing("close", close_code=POLICY_VIOLATION, close_reason=_describe(exc)))
+            return
+        if session.closed:
+            return  # replaced by a newer connection or shutting down: the sender closes
+
+
+async def _send_loop(websocket: WebSocket, session: WorkerSession, metrics: Metrics) -> None:
+    while True:
+        item = await session.outbox.get()
+        try:
+            if item.kind == "close":
+                await websocket.close(item.close_code, _reason(item.close_reason))
+                return
+            await websocket.send_text(item.text)
+        except (RuntimeError, WebSocketDisconnect, OSError):
+            return
+        if item.origin is not None:
+            metrics.push_latency.observe(time.perf_counter() - item.origin)

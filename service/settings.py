@@ -1,0 +1,41 @@
+"""Settings of the HTTP service, from keyword arguments or ``SLIPKB_*`` environment variables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """How ``slipkb serve`` runs (``SLIPKB_PORT=9000``, ``SLIPKB_KB_DIR=./my_kb``, ...)."""
+
+    model_config = SettingsConfigDict(env_prefix="SLIPKB_", extra="ignore")
+
+    host: str = Field(default="127.0.0.1", description="address to listen on")
+    port: int = Field(default=8000, ge=0, le=65535, description="TCP port (0 = any free one)")
+    kb_dir: Path | None = Field(
+        default=None, description="knowledge-base directory (ontology/ and rules/); None = packaged"
+    )
+    strategy: str | None = Field(
+        default=None,
+        description="selection strategy at start-up; None = the knowledge base's default",
+    )
+    state_file: Path | None = Field(
+        default=None,
+        description="keep the robots' tasks in this JSON file, so a restart remembers them",
+    )
+    max_body_bytes: int = Field(
+        default=64 * 1024, ge=1, description="larger request bodies get 413"
+    )
+    event_queue_size: int = Field(
+        default=256, ge=1, description="events buffered per subscriber before the oldest go"
+    )
+    heartbeat_seconds: float = Field(
+        default=15.0, gt=0, description="server-sent-event heartbeat interval"
+    )
+    bench_routes: bool = Field(
+        default=False,
+        description="mount POST /bench/trivial and WS /bench/echo, the benchmarks' baselines",
+    )

@@ -1,0 +1,172 @@
+"""The push hub as domain code: knowledge-base swaps, slow subscribers, atomic changes."""
+
+from __future__ import annotations
+
+import asyncio
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import pytest
+from slipkb.service.errors import KnowledgeBaseError, UnknownNameError
+from slipkb.service.hub import Hub, WorkerSession
+from slipkb.service.protocol import DecisionMessage, Hello, MotionChange
+from slipkb.service.robot_store import load_tasks, save_tasks
+from slipkb.service.snapshot import load_snapshot
+
+SENSORS = ["tactile_sensor", "wrench_sensor"]
+FORCE_THRESHOLD = '[ a slip:Parameter ; slip:parameterName "threshold" ; slip:value 1.5 ]'
+
+
+@pytest.fixture(scope="module")
+def snapshot() -> Any:
+    return load_snapshot()
+
+
+@pytest.fixture(scope="module")
+def edited_snapshot(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """The packaged knowledge base with the force detector's threshold raised to 2.5."""
+    root = tmp_path_factory.mktemp("kb")
+    for package, folder in (("slipkb.ontology", "ontology"), ("slipkb.rules", "rules")):
+        (root / folder).mkdir()
+        for item in resources.files(package).iterdir():
+            if item.name.endswith((".ttl", ".lp", ".toml", ".rq")):
+                (root / folder / item.name).write_bytes(item.read_bytes())
+    robot_ttl = root / "ontology" / "care_o_bot3.ttl"
+    text = robot_ttl.read_text()
+    assert text.count(FORCE_THRESHOLD) == 1, "the force threshold is stated differently now"
+    robot_ttl.write_text(text.replace(FORCE_THRESHOLD, FORCE_THRESHOLD.replace("1.5", "2.5")))
+    return load_snapshot(root)
+
+
+def drain(session: WorkerSession) -> list[DecisionMessage]:
+    out = []
+    while not session.outbox.empty():
+        item = session.outbox.get_nowait()
+        assert item.message is not None
+        out.append(item.message)
+    return out
+
+
+def context_for(snapshot: Any, strategy: str, want_force: bool) -> tuple[str, str]:
+    for m in snapshot.kb.motion_contexts:
+        for t in snapshot.kb.task_contexts:
+            d = snapshot.decide(m.name, t.name, SENSORS, strategy)
+            if (d.detector == "force_slip_detector") == want_force and d.detector is not None:
+                return m.name, t.name
+    pytest.skip(f"no context where force_slip_detector is {'' if want_force else 'not '}selected")
+
+
+def test_swap_snapshot_pushes_only_to_robots_whose_detector_changed(
+    snapshot: Any, edited_snapshot: Any
+) -> None:
+    hub = Hub(snapshot)
+    force_motion, force_task = context_for(snapshot, "ranked", True)
+    other_motion, other_task = context_for(snapshot, "ranked", False)
+    hub.set_task("a", force_task)
+    hub.set_task("b", other_task)
+    a = hub.attach_worker("a", Hello(motion=force_motion, sensors=SENSORS))
+    b = hub.attach_worker("b", Hello(motion=other_motion, sensors=SENSORS))
+    (first,) = drain(a)
+    assert first.detector is not None and first.detector.parameters["threshold"] == 1.5
+    drain(b)
+
+    changed = hub.swap_snapshot(edited_snapshot)
+
+    assert changed == ["a"]
+    (pushed,) = drain(a)
+    assert pushed.detector is not None and pushed.detector.parameters["threshold"] == 2.5
+    assert pushed.revision == first.revision + 1
+    assert pushed.kb_revision == edited_snapshot.revision != snapshot.revision
+    assert hub.snapshot is edited_snapshot
+    assert drain(b) == []  # same detector, same parameters: nothing to push
+    decision = hub.robot("b").decision
+    assert decision is not None and decision.revision == edited_snapshot.revision
+
+
+class _FailsFor:
+    """The edited snapshot, except that one context cannot be decided (a broken edit)."""
+
+    def __init__(self, inner: Any, task: str) -> None:
+        self._inner, self._task = inner, task
+        self.kb, self.revision = inner.kb, inner.revision
+        self.strategies, self.default_strategy = inner.strategies, inner.default_strategy
+
+    def decide(self, motion: str, task: str, sensors: Any = None, strategy: Any = None) -> Any:
+        if task == self._task:
+            raise UnknownNameError("task context", task, [])
+        return self._inner.decide(motion, task, sensors, strategy)
+
+
+def test_a_failed_swap_changes_nothing(snapshot: Any, edited_snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    hub.set_task("a", "pick")
+    hub.set_task("b", "carry")
+    sa = hub.attach_worker("a", Hello(motion="hold", sensors=SENSORS))
+    sb = hub.attach_worker("b", Hello(motion="hold", sensors=SENSORS))
+    drain(sa), drain(sb)
+    before = (hub.robot("a"), hub.robot("b"))
+    with pytest.raises(UnknownNameError):
+        hub.swap_snapshot(_FailsFor(edited_snapshot, "carry"))
+    assert hub.snapshot is snapshot
+    assert (hub.robot("a"), hub.robot("b")) == before
+    assert drain(sa) == [] and drain(sb) == []
+
+
+def test_a_slow_subscriber_loses_the_oldest_events_and_never_blocks(snapshot: Any) -> None:
+    hub = Hub(snapshot, event_queue_size=3)
+    motions = [m.name for m in snapshot.kb.motion_contexts]
+    hub.set_task("r", "pick")
+    session = hub.attach_worker("r", Hello(motion=motions[0], sensors=SENSORS))
+    sub = hub.subscribe("r")
+    for i in range(10):  # nobody reads meanwhile
+        hub.on_motion(session, MotionChange(motion=motions[(i + 1) % len(motions)], confidence=1))
+    assert sub.queue.qsize() == 3
+    assert sub.dropped == hub.stats.events_dropped == 7
+
+    async def read() -> list[Any]:
+        return [await sub.get(timeout=1) for _ in range(3)]
+
+    kept = asyncio.run(read())
+    assert [e.data["motion"] for e in kept] == [motions[(i + 1) % len(motions)] for i in (7, 8, 9)]
+    sub.close()
+    assert hub.subscribers("r") == 0
+
+
+def test_unknown_robot_and_names_raise_listing_valid_values(snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    with pytest.raises(UnknownNameError) as caught:
+        hub.robot("ghost")
+    assert caught.value.kind == "robot"
+    with pytest.raises(UnknownNameError) as caught:
+        hub.attach_worker("r", Hello(motion="hold", sensors=["sonar"]))
+    assert "wrench_sensor" in caught.value.valid
+    assert hub.robot_names() == []  # nothing was created by the failed hello
+
+
+def test_tasks_survive_a_restart_through_the_state_file(snapshot: Any, tmp_path: Path) -> None:
+    path = tmp_path / "state" / "robots.json"
+    hub = Hub(snapshot, on_tasks=lambda tasks: save_tasks(path, tasks))
+    hub.set_task("cob3", "carry")
+    hub.set_task("r2", "pick")
+    assert load_tasks(path) == {"cob3": "carry", "r2": "pick"}
+
+    restarted = Hub(snapshot)
+    assert restarted.restore_tasks({**load_tasks(path), "old": "juggle"}) == ["old"]
+    assert restarted.tasks() == {"cob3": "carry", "r2": "pick"}
+    session = restarted.attach_worker("cob3", Hello(motion="move_base", sensors=SENSORS))
+    (message,) = drain(session)  # the worker converges without the planner saying it again
+    assert message.task == "carry"
+
+
+def test_a_broken_state_file_is_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "robots.json"
+    assert load_tasks(path) == {}  # not there yet: no robots
+    path.write_text('{"format": "slipkb-robot-tasks/1", "tasks": {"cob3": 3}}')
+    with pytest.raises(KnowledgeBaseError) as caught:
+        load_tasks(path)
+    assert str(path) in str(caught.value)
+    path.write_text("{not json")
+    with pytest.raises(KnowledgeBaseError) as caught:
+        load_tasks(path)
+    assert "not JSON" in str(caught.value)

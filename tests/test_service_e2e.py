@@ -1,0 +1,235 @@
+"""End to end over real loopback sockets: ``slipkb serve`` as a subprocess, the planner client,
+a real WebSocket worker (``websockets``), a service restart that the worker converges across."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from slipkb.clients import AsyncPlannerClient, PlannerClient, ServiceUnavailable
+from websockets.asyncio.client import connect
+from websockets.exceptions import ConnectionClosed
+
+pytestmark = pytest.mark.e2e
+
+SENSORS = ["tactile_sensor", "wrench_sensor"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Service:
+    """A ``slipkb serve`` process on a loopback port."""
+
+    def __init__(self, port: int, state: Path) -> None:
+        self.port = port
+        self.state = state
+        self.url = f"http://127.0.0.1:{port}"
+        self.ws_url = f"ws://127.0.0.1:{port}"
+        self.proc: subprocess.Popen[str] | None = None
+
+    def start(self) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "slipkb.clients",
+                "serve",
+                "--port",
+                str(self.port),
+                "--state",
+                str(self.state),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        client = PlannerClient(self.url, timeout=1.0)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # bounded wait for readiness
+            if self.proc.poll() is not None:
+                raise AssertionError(f"slipkb serve exited: {self.proc.stdout.read()}")  # type: ignore[union-attr]
+            try:
+                client.ready()
+                return
+            except ServiceUnavailable:
+                time.sleep(0.1)
+        raise AssertionError("slipkb serve did not become ready within 60 s")
+
+    def stop(self) -> tuple[int, str]:
+        assert self.proc is not None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        return self.proc.returncode, out
+
+
+@pytest.fixture
+def service(tmp_path: Path) -> Iterator[Service]:
+    svc = Service(free_port(), tmp_path / "robots.json")
+    svc.start()
+    try:
+        yield svc
+    finally:
+        if svc.proc is not None and svc.proc.poll() is None:
+            svc.proc.kill()
+            svc.proc.wait(timeout=10)
+
+
+def hello(motion: str, active: Any = None) -> str:
+    return json.dumps(
+        {"type": "hello", "motion": motion, "confidence": 0.9, "sensors": SENSORS, "active": active}
+    )
+
+
+async def receive(ws: Any) -> dict[str, Any]:
+    return dict(json.loads(await asyncio.wait_for(ws.recv(), timeout=10)))
+
+
+async def subscribers_become(service: Service, n: int) -> bool:
+    async with httpx.AsyncClient(timeout=5) as http:
+        for _ in range(100):  # bounded: 5 s
+            if f"slipkb_event_subscribers {n}.0" in (await http.get(f"{service.url}/metrics")).text:
+                return True
+            await asyncio.sleep(0.05)
+    return False
+
+
+def ack(message: dict[str, Any]) -> str:
+    return json.dumps(
+        {
+            "type": "ack",
+            "revision": message["revision"],
+            "detector": (message["detector"] or {}).get("name"),
+            "controller": (message["controller"] or {}).get("name"),
+        }
+    )
+
+
+def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) -> None:
+    planner = PlannerClient(service.url)
+    assert planner.health() == {"status": "ok"}
+    planner.set_task("cob3", "carry")
+    expected = planner.decide("move_base", "carry", sensors=SENSORS)
+
+    async def first_life() -> dict[str, Any]:
+        async with (
+            AsyncPlannerClient(service.url) as events_client,
+            connect(f"{service.ws_url}/v1/robots/cob3/worker") as ws,
+        ):
+            await ws.send(hello("move_base"))
+            m1 = await receive(ws)
+            assert m1["detector"]["name"] == expected.detector
+            assert m1["controller"]["name"] == expected.controller
+            await ws.send(ack(m1))
+
+            async def follow() -> list[Any]:
+                return [e async for e in events_client.events("cob3", limit=2)]
+
+            follower = asyncio.create_task(follow())
+            assert await subscribers_become(service, 1)  # the stream is open
+            slip = {
+                "type": "slip",
+                "detector": m1["detector"]["name"],
+                "kind": "slip_down",
+                "value": -2.5,
+                "t": 4.2,
+            }
+            await ws.send(json.dumps(slip))
+            await ws.send(json.dumps({"type": "motion", "motion": "hold", "confidence": 0.8}))
+            m2 = await receive(ws)
+            assert m2["revision"] == m1["revision"] + 1
+            assert m2["motion"] == "hold"
+            events = await asyncio.wait_for(follower, timeout=10)
+            assert [e.type for e in events] == ["state", "slip", "decision"]
+            assert events[1].data["kind"] == "slip_down"
+            assert events[2].data["revision"] == m2["revision"]
+            await ws.send(ack(m2))
+            # The event stream ended with its limit: the service dropped the subscription.
+            assert "slipkb_event_subscribers 0.0" in httpx.get(f"{service.url}/metrics").text
+
+            # A worker sending garbage is closed; this one keeps working.
+            async with connect(f"{service.ws_url}/v1/robots/other/worker") as bad:
+                await bad.send("not json at all")
+                with pytest.raises(ConnectionClosed) as closed:
+                    await receive(bad)
+                assert closed.value.rcvd is not None
+                assert closed.value.rcvd.code == 1008
+            await ws.send(json.dumps({"type": "motion", "motion": "move_base", "confidence": 1}))
+            m3 = await receive(ws)
+            assert m3["revision"] == m2["revision"] + 1
+            await ws.send(ack(m3))
+            for _ in range(100):  # bounded: the ack is applied once the service read it
+                state = planner.robot("cob3")
+                if state.acknowledged and state.acknowledged.revision == m3["revision"]:
+                    break
+                await asyncio.sleep(0.05)
+            assert state.acknowledged is not None
+            assert state.acknowledged.revision == m3["revision"]
+            # A stream a dashboard walks away from is dropped by the service.
+            async with (
+                httpx.AsyncClient(timeout=10) as http,
+                http.stream("GET", f"{service.url}/v1/robots/cob3/events") as stream,
+            ):
+                async for line in stream.aiter_lines():
+                    if line.startswith("event: state"):
+                        break
+            assert await subscribers_become(service, 0)
+
+            # The service stops: an open event stream ends cleanly and does not hold up the
+            # shutdown; the worker's connection ends (going away).
+            async def follow_forever() -> list[Any]:
+                return [e async for e in events_client.events("cob3")]
+
+            follower = asyncio.create_task(follow_forever())
+            assert await subscribers_become(service, 1)
+            code, out = await asyncio.to_thread(service.stop)
+            streamed = await asyncio.wait_for(follower, timeout=10)
+            assert [e.type for e in streamed] == ["state"]
+            assert code == 0, out
+            assert "stopped" in out
+            with pytest.raises(ConnectionClosed):
+                await receive(ws)
+            return m3
+
+    last = asyncio.run(first_life())
+
+    service.start()  # a restart on the same port, with the robots' tasks kept in --state
+    assert planner.robot("cob3").task == "carry"
+
+    async def second_life() -> dict[str, Any]:
+        active = {
+            "revision": last["revision"],
+            "detector": last["detector"]["name"],
+            "controller": last["controller"]["name"],
+        }
+        async with connect(f"{service.ws_url}/v1/robots/cob3/worker") as ws:
+            await ws.send(hello("move_base", active=active))
+            return await receive(ws)
+
+    resync = asyncio.run(second_life())
+    assert resync["revision"] > last["revision"]  # revisions only grow for the worker
+    assert resync["detector"]["name"] == expected.detector
+    assert resync["activate"] == []  # already running: not activated again (§3.3)
+    code, out = service.stop()
+    assert code == 0, out
