@@ -191,25 +191,16 @@ class HandOverController(_Base):
         return GripCommand(self.grip, "hold")
 
 
-class PlaceController(_Base):
+class PlaceController(HandOverController):
     """Place: release when the object slips up against the support surface (§4.1).
 
-    Until then the grip is held where it is (no relaxing while the arm lowers the object).
-    A downward slip tightens the grip (the object is sliding out before it touches down).
+    The same reaction as the hand-over, for another cause: here the upward slip is the support
+    pushing the object into the hand as the arm lowers it. Until then the grip is held where it
+    is (no relaxing while the arm lowers the object); a downward slip tightens the grip (the
+    object is sliding out before it touches down).
     """
 
     name = "place_controller"
-
-    def step(self, t: float, slip: SlipInput) -> GripCommand:
-        dt = self._dt(t)
-        if self.released:
-            return GripCommand(self.grip, "hold")
-        direction = self._direction(slip)
-        if direction == "slip_up":
-            return self._release()
-        if direction == "slip_down":
-            return self._tighten(max(self._magnitude(slip), 1.0), dt)
-        return GripCommand(self.grip, "hold")
 
 
 class ForceMinimisingController(_Base):
