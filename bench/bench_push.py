@@ -6,9 +6,19 @@ separate process: asyncio ``websockets`` clients (on uvloop when installed) acti
 
 1. baseline: a bare WebSocket echo round trip on the same server (``/bench/echo``);
 2. one robot: change context, wait for the decision, ack; ``--single`` times (target p99 2 ms);
-3. ``--robots`` robots connected at once, each changing context ``--rate`` times a second for
+3. echo fleet: the same load pattern as 4 (robots, rate, seconds, phases) against the bare
+   echo route, the floor that server, load generator and machine give together;
+4. ``--robots`` robots connected at once, each changing context ``--rate`` times a second for
    ``--seconds`` (target p99 15 ms), with every decision checked: one per change, revisions
    consecutive, in order, for the motion sent.
+
+Meanwhile a third process (the stall probe) sleeps 1 ms at a time and records every wake-up
+that came more than 2 ms late: a pause of the whole machine (a virtual machine whose virtual
+CPUs the host did not run) shows there, since that process does nothing else. Each late
+decision (over 15 ms) is checked against those pauses, so a tail can be told apart from the
+service's own (``late_less_machine_stalls``, ``p99_ms_less_machine_stalls``). The probe sees
+the pauses of the virtual CPU it runs on, not those of the other one alone: what it explains
+is a lower bound.
 
     python bench/bench_push.py [--single 2000] [--robots 100] [--rate 10] [--seconds 10]
 """
@@ -17,10 +27,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import bisect
 import gc
 import json
 import random
+import signal
 import statistics
+import subprocess
 import sys
 import time
 import urllib.request
@@ -116,8 +129,152 @@ async def single(url: str, ws_url: str, n: int) -> dict[str, float]:
     return percentiles(latencies)
 
 
+#: A decision later than this is checked against the machine's stalls (the fleet target).
+LATE_MS = 15.0
+#: A wake-up of the stall probe later than this counts as a pause of the machine.
+STALL_MS = 2.0
+
+
+def stall_probe(seconds: float) -> None:
+    """Sleep 1 ms at a time until SIGINT (at most ``seconds``); print the late wake-ups as JSON.
+
+    This runs in the probe process. Times are ``time.perf_counter()``, CLOCK_MONOTONIC on
+    Linux: one clock for every process of the machine, so the load generator can compare its
+    own times with these.
+    """
+    stalls: list[tuple[float, float]] = []
+    end = time.perf_counter() + seconds
+    print("ready", flush=True)
+    try:
+        while (before := time.perf_counter()) < end:
+            time.sleep(0.001)
+            late = time.perf_counter() - before - 0.001
+            if late > STALL_MS / 1000:
+                stalls.append((before + 0.001, late))
+    except KeyboardInterrupt:
+        pass  # the load generator is done: report
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print(json.dumps(stalls), flush=True)
+
+
+class StallProbe:
+    """The stall probe in its own process, for the duration of one measurement.
+
+    Args:
+        limit: seconds after which the probe ends by itself (should this process die first).
+    """
+
+    def __init__(self, limit: float) -> None:
+        self.limit = limit
+
+    def __enter__(self) -> StallProbe:
+        self.stalls: list[tuple[float, float]] = []
+        self._proc = subprocess.Popen(
+            [sys.executable, __file__, "--stall-probe", str(self.limit)], stdout=subprocess.PIPE
+        )
+        assert self._proc.stdout is not None
+        self._proc.stdout.readline()  # "ready": it is sleeping and watching from now on
+        self.started = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.ended = time.perf_counter()
+        self._proc.send_signal(signal.SIGINT)
+        out, _ = self._proc.communicate(timeout=10)
+        self.stalls = [
+            (start, late)
+            for start, late in json.loads(out or b"[]")
+            if self.started <= start <= self.ended
+        ]
+
+    def summary(self) -> dict[str, Any]:
+        wall = self.ended - self.started
+        lost = sum(late for _, late in self.stalls)
+        return {
+            "stalls_over_2ms": len(self.stalls),
+            "stalls_over_10ms": sum(1 for _, late in self.stalls if late > 0.010),
+            "max_stall_ms": max((late for _, late in self.stalls), default=0.0) * 1000,
+            "share_of_time_stalled": lost / wall if wall else 0.0,
+        }
+
+    def paused(self, sent: float, received: float) -> float:
+        """Seconds of ``[sent, received]`` the machine was stalled, as the probe saw it."""
+        starts = [start for start, _ in self.stalls]
+        total = 0.0
+        i = bisect.bisect_left(starts, received) - 1
+        while i >= 0 and starts[i] + self.stalls[i][1] > sent:
+            start, late = self.stalls[i]
+            total += min(received, start + late) - max(sent, start)
+            i -= 1
+        return total
+
+
+def attribute(flights: list[tuple[float, float]], probe: StallProbe) -> dict[str, Any]:
+    """Late decisions against the machine's stalls during their flight.
+
+    Without a stall of ``P`` ms during its flight a decision would have come at least ``P`` ms
+    sooner, so ``latency - P`` bounds what the service and the load generator took themselves
+    (from above: the backlog a stall leaves is still counted as theirs).
+    """
+    late = 0
+    late_without = 0
+    less_stalls = []
+    for sent, received in flights:
+        latency = (received - sent) * 1000
+        own = latency - probe.paused(sent, received) * 1000
+        less_stalls.append(own)
+        if latency > LATE_MS:
+            late += 1
+            late_without += own > LATE_MS
+    return {
+        "late": late,
+        "late_less_machine_stalls": late_without,
+        "p99_ms_less_machine_stalls": percentiles(less_stalls).get("p99_ms"),
+    }
+
+
+async def echo_fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[str, Any]:
+    """The fleet's load pattern on the bare echo route: the floor under the fleet figure."""
+    latencies: list[float] = []
+    flights: list[tuple[float, float]] = []
+    ready = asyncio.Event()
+    connected = 0
+    clock: dict[str, float] = {}
+
+    async def robot(index: int) -> None:
+        nonlocal connected
+        async with connect(f"{ws_url}/bench/echo") as ws:
+            connected += 1
+            if connected == robots:
+                clock["start"] = time.perf_counter() + 0.5
+                ready.set()
+            await ready.wait()
+            start = clock["start"]
+            phase = random.Random(index).random() / rate  # the same phases as the fleet
+            for k in range(int(rate * seconds)):
+                delay = start + phase + k / rate - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+                sent = time.perf_counter()
+                await ws.send(motion(MOTIONS[(k + 1) % len(MOTIONS)]))
+                await asyncio.wait_for(ws.recv(), 10)
+                received = time.perf_counter()
+                latencies.append((received - sent) * 1000)
+                flights.append((sent, received))
+
+    gc.collect()
+    gc.disable()
+    try:
+        with StallProbe(seconds + 120) as probe:
+            await asyncio.gather(*(robot(i) for i in range(robots)))
+    finally:
+        gc.enable()
+    return {**percentiles(latencies), **attribute(flights, probe), "machine": probe.summary()}
+
+
 async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[str, Any]:
     latencies: list[float] = []
+    flights: list[tuple[float, float]] = []
     by_second: dict[int, list[float]] = {}
     problems: list[str] = []
     counts = {"sent": 0, "received": 0}
@@ -164,6 +321,7 @@ async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[s
                         )
                     expected_revision = message["revision"] + 1
                     latencies.append((now - sent_at) * 1000)
+                    flights.append((sent_at, now))
                     second = int(sent_at - clock["start"])
                     by_second.setdefault(second, []).append(latencies[-1])
                     received += 1
@@ -192,7 +350,8 @@ async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[s
     gc.collect()
     gc.disable()
     try:
-        await asyncio.gather(*(robot(i) for i in range(robots)))
+        with StallProbe(seconds + 120) as probe:
+            await asyncio.gather(*(robot(i) for i in range(robots)))
     finally:
         gc.enable()
     wall = time.perf_counter() - clock["start"]
@@ -209,6 +368,8 @@ async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[s
         # Tails that come in bursts (another process took the CPUs) show here.
         "p99_ms_by_second": per_second,
         "p99_ms_median_second": statistics.median(per_second) if per_second else None,
+        **attribute(flights, probe),
+        "machine": probe.summary(),
         "problems": problems[:20],
     }
 
@@ -241,6 +402,15 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
         f"(target p99 <= 2 ms; {solo['n']} changes)",
         flush=True,
     )
+    server_cpu, began = server.cpu_seconds(), time.perf_counter()
+    floor = await echo_fleet(ws_url, args.robots, args.rate, args.seconds)
+    floor["server_cpu_share"] = (server.cpu_seconds() - server_cpu) / (time.perf_counter() - began)
+    print(
+        f"echo fleet:     p50 {floor['p50_ms']:.3f} ms  p99 {floor['p99_ms']:.3f} ms "
+        f"max {floor['max_ms']:.1f} ms (the fleet's load on the bare echo route; server CPU "
+        f"{floor['server_cpu_share']:.0%} of a core); machine {_stalls(floor)}",
+        flush=True,
+    )
     for i in range(args.robots):
         put_task(server.url, f"robot{i:03d}", ["pick", "carry", "place", "hand_over"][i % 4])
     server_cpu, client_cpu = server.cpu_seconds(), time.process_time()
@@ -258,7 +428,22 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
         "of a core",
         flush=True,
     )
-    return {"baseline_echo": base, "one_robot": solo, "fleet": many}
+    print(
+        f"  machine {_stalls(many)}; {many['late']} decisions over {LATE_MS:g} ms, "
+        f"{many['late_less_machine_stalls']} of them still over it less the machine's stalls "
+        f"in their flight; p99 less the machine's stalls {many['p99_ms_less_machine_stalls']:.3f}"
+        " ms",
+        flush=True,
+    )
+    return {"baseline_echo": base, "one_robot": solo, "echo_fleet": floor, "fleet": many}
+
+
+def _stalls(figures: dict[str, Any]) -> str:
+    m = figures["machine"]
+    return (
+        f"stalled {m['share_of_time_stalled']:.1%} of the time ({m['stalls_over_2ms']} stalls "
+        f"over 2 ms, {m['stalls_over_10ms']} over 10 ms, longest {m['max_stall_ms']:.1f} ms)"
+    )
 
 
 def main() -> int:
@@ -270,7 +455,11 @@ def main() -> int:
     parser.add_argument(
         "--ws", default="auto", help="the server's WebSocket implementation (slipkb serve --ws)"
     )
+    parser.add_argument("--stall-probe", type=float, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.stall_probe is not None:  # the probe process (see StallProbe)
+        stall_probe(args.stall_probe)
+        return 0
     if has_module("uvloop"):
         import uvloop
 
@@ -291,6 +480,8 @@ def main() -> int:
         **figures,
         "ratio_one_robot_p50_vs_echo": figures["one_robot"]["p50_ms"]
         / figures["baseline_echo"]["p50_ms"],
+        "ratio_fleet_p99_vs_echo_fleet": figures["fleet"]["p99_ms"]
+        / figures["echo_fleet"]["p99_ms"],
     }
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / "bench_push.json"
