@@ -125,13 +125,19 @@ def parse_sensors(text: str | None) -> list[str] | None:
 def cmd_decide(args: argparse.Namespace) -> int:
     if args.url:
         from slipkb.clients import commands_service  # written with the service; lazy
+        from slipkb.service.errors import SlipkbError
+
+        if args.kb is not None:
+            # The service answers from the knowledge base it loaded; --kb would be ignored.
+            raise SlipkbError(
+                "--kb and --url exclude each other: a service answers from its own knowledge "
+                "base (start it with `slipkb serve --kb DIR`)"
+            )
 
         return int(commands_service.remote_decide(args))
     from slipkb.service.snapshot import load_snapshot
-    from slipkb.service.strategies import parse_spec
 
-    if args.strategy:
-        parse_spec(args.strategy)  # an unknown name fails before the knowledge base is loaded
+    _check_strategy_name(args.strategy)
     snapshot = load_snapshot(args.kb)
     decision = snapshot.decide(args.motion, args.task, parse_sensors(args.sensors), args.strategy)
     if args.json:
@@ -139,6 +145,18 @@ def cmd_decide(args: argparse.Namespace) -> int:
     else:
         print(render_decision(decision))
     return 0
+
+
+def _check_strategy_name(spec: str | None) -> None:
+    """Fail on an unknown strategy name before the (slow) knowledge-base load.
+
+    Only the name: a ``fixed:DETECTOR`` argument is checked against the loaded knowledge
+    base's detectors, so the message can list them.
+    """
+    from slipkb.service.strategies import get_strategy
+
+    if spec:
+        get_strategy(spec.strip().partition(":")[0])
 
 
 def render_decision(decision: Decision) -> str:
@@ -174,10 +192,8 @@ def _format_rows(rows: Sequence[Sequence[str]]) -> list[str]:
 
 def cmd_table(args: argparse.Namespace) -> int:
     from slipkb.service.snapshot import load_snapshot
-    from slipkb.service.strategies import parse_spec
 
-    if args.strategy:
-        parse_spec(args.strategy)
+    _check_strategy_name(args.strategy)
     snapshot = load_snapshot(args.kb)
     table = snapshot.table(args.strategy)
     print(f"strategy {table.strategy}, knowledge base {table.revision}, {len(table)} decisions")

@@ -116,7 +116,7 @@ def _serve(args: argparse.Namespace) -> int:
         "state_file": args.state,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
-    settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
     # Load once before binding the port, so a broken knowledge base or an unknown strategy is
     # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
     # takes this snapshot.
@@ -125,8 +125,14 @@ def _serve(args: argparse.Namespace) -> int:
     if settings.state_file is not None:
         load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
 
-    def loader(_: Path | None) -> Snapshot:
-        return snapshot
+    preloaded = [snapshot]
+
+    def loader(kb_dir: Path | None) -> Snapshot:
+        # Only start-up takes the snapshot checked above; POST /v1/kb/reload must read the
+        # edited files from disk again.
+        if preloaded:
+            return preloaded.pop()
+        return load_snapshot(kb_dir)
 
     app = create_app(settings, loader=loader)
     config = uvicorn.Config(
@@ -147,6 +153,23 @@ def _serve(args: argparse.Namespace) -> int:
     why = f" ({signal.Signals(server.received[0]).name})" if server.received else ""
     print(f"slipkb serve: stopped{why}", flush=True)
     return 0 if server.started else 1
+
+
+def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
+    """``Settings(**given)``; a bad option or ``SLIPKB_*`` value is a clear message."""
+    from pydantic import ValidationError
+    from slipkb.service.errors import SlipkbError
+
+    try:
+        return settings_class(**given)
+    except ValidationError as exc:
+        bad = []
+        for err in exc.errors():
+            name = ".".join(str(part) for part in err["loc"])
+            option = {"kb_dir": "kb", "state_file": "state"}.get(name, name)
+            source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
+            bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
+        raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
 
 
 class _Server:

@@ -77,6 +77,10 @@ def load_cases(path: Path) -> list[DecisionCase]:
     if extra:
         problems.append(Problem("cases", f"unknown top-level keys {extra}; use [[case]] tables",
                                 file=str(path)))
+    if not isinstance(raw, list):
+        # `[case]` (one table) or `case = ...` would otherwise run no case and pass.
+        problems.append(Problem("cases", "'case' must be an array of tables: write each case "
+                                "as a [[case]] table", file=str(path), line=_line_of_key(text)))
     cases: list[DecisionCase] = []
     seen: set[str] = set()
     for index, item in enumerate(raw if isinstance(raw, list) else []):
@@ -126,6 +130,11 @@ def load_cases(path: Path) -> list[DecisionCase]:
     if problems:
         raise KnowledgeBaseError(problems)
     return cases
+
+
+def _line_of_key(text: str) -> int | None:
+    match = re.search(r"^\s*(\[\s*case\s*\]|case\s*=)", text, re.MULTILINE)
+    return None if match is None else text.count("\n", 0, match.start()) + 1
 
 
 def _line_of(text: str, name: str) -> int | None:

@@ -26,7 +26,7 @@ from rdflib.namespace import DCTERMS, RDF, RDFS
 from rdflib.term import BNode, Literal, Node, URIRef
 
 from .errors import KnowledgeBaseError, Problem
-from .loader import LoadedGraph, local_name
+from .loader import LoadedGraph, local_name, show_node
 from .model import (
     Component,
     ComponentKind,
@@ -113,7 +113,7 @@ class _Reader:
             return values[0]
         name = self.describe(subject)
         if len(values) > 1:
-            shown = ", ".join(sorted(_show(v) for v in values))
+            shown = ", ".join(sorted(show_node(v) for v in values))
             self.fail(
                 subject,
                 f"{name} has {len(values)} values of slip:{local_name(prop)} "
@@ -131,7 +131,7 @@ class _Reader:
             self.fail(
                 subject,
                 f"{self.describe(subject)}: slip:{local_name(prop)} must name an "
-                f"individual (IRI), found {_show(value)}",
+                f"individual (IRI), found {show_node(value)}",
             )
             return None
         return value
@@ -147,7 +147,7 @@ class _Reader:
             self.fail(
                 subject,
                 f"{self.describe(subject)}: slip:{local_name(prop)} must be an "
-                f"integer, found {_show(value)}",
+                f"integer, found {show_node(value)}",
             )
             return None
         if minimum is not None and number < minimum:
@@ -168,7 +168,7 @@ class _Reader:
             self.fail(
                 subject,
                 f"{self.describe(subject)}: slip:{local_name(prop)} must be a "
-                f"number, found {_show(value)}",
+                f"number, found {show_node(value)}",
             )
         return number
 
@@ -249,7 +249,7 @@ class _Reader:
                     self.fail(
                         node,
                         f"data type {local_name(node)} specialises "
-                        f"{_show(parent)}, which is not a slip:DataType",
+                        f"{show_node(parent)}, which is not a slip:DataType",
                     )
                 elif isinstance(parent, URIRef):
                     direct.append(parent)
@@ -264,7 +264,7 @@ class _Reader:
                 self.fail(
                     node,
                     f"data type {local_name(node)}: slip:directional must be true or "
-                    f"false, found {_show(flag)}",
+                    f"false, found {show_node(flag)}",
                 )
         result = []
         for node in nodes:
@@ -450,7 +450,7 @@ class _Reader:
         self.fail(
             owner,
             f"{local_name(owner)}: parameter {key!r} must be a literal, a list of "
-            f"numbers or a list of lists of numbers, found {_show(value)}",
+            f"numbers or a list of lists of numbers, found {show_node(value)}",
         )
         return None
 
@@ -841,10 +841,3 @@ def _connection_key(c: Connection) -> tuple[str, str, str, str]:
 def _ranking_key(r: Ranking) -> tuple[str, str, int]:
     return (r.context, r.subject, r.rank)
 
-
-def _show(node: Node) -> str:
-    if isinstance(node, URIRef):
-        return local_name(node)
-    if isinstance(node, Literal):
-        return repr(str(node))
-    return "a blank node"

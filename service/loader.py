@@ -31,7 +31,7 @@ from urllib.parse import urljoin
 
 from rdflib import Graph
 from rdflib.namespace import OWL, RDF
-from rdflib.term import BNode, Node, URIRef
+from rdflib.term import BNode, Literal, Node, URIRef
 
 from .errors import KnowledgeBaseError, Problem
 from .model import SourceFile
@@ -126,6 +126,15 @@ def local_name(node: Node | str) -> str:
     return text
 
 
+def show_node(node: Node) -> str:
+    """A node as a problem message shows it: local name, quoted literal, or "a blank node"."""
+    if isinstance(node, URIRef):
+        return local_name(node)
+    if isinstance(node, Literal):
+        return repr(str(node))
+    return "a blank node"
+
+
 def ontology_files(ontology_dir: Path) -> tuple[list[Path], list[Problem]]:
     """The Turtle files of a folder (sorted by name) and Problems for files that are refused."""
     problems: list[Problem] = []
@@ -188,7 +197,11 @@ def load_graph(ontology_dir: Path) -> LoadedGraph:
     subject_lines: dict[str, Location] = {}
     local_lines: dict[str, Location] = {}
     for path in files:
-        raw = path.read_bytes()
+        try:
+            raw = path.read_bytes()
+        except OSError as exc:
+            problems.append(Problem("files", f"cannot read: {exc}", file=str(path)))
+            continue
         sources.append(SourceFile(path=str(path), sha256=hashlib.sha256(raw).hexdigest()))
         # Parsed straight into the merged graph: a file with an error leaves partial triples
         # there, but then load_graph raises and the graph is never used.

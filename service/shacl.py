@@ -10,10 +10,10 @@ from __future__ import annotations
 from pyshacl import validate
 from rdflib import Graph
 from rdflib.namespace import SH
-from rdflib.term import BNode, Literal, Node, URIRef
+from rdflib.term import BNode, Node, URIRef
 
 from .errors import Problem
-from .loader import LoadedGraph, local_name
+from .loader import LoadedGraph, local_name, show_node
 
 
 def validate_shapes(loaded: LoadedGraph) -> list[Problem]:
@@ -62,7 +62,7 @@ def _problem(loaded: LoadedGraph, report: Graph, result: Node) -> Problem:
         parts.append(f"slip:{local_name(path)}" if "slipkb.org" in str(path) else str(path))
     text = f"{': '.join(parts)}: {message}"
     if value is not None and value != focus:
-        text += f" (found {_show(value)})"
+        text += f" (found {show_node(value)})"
     located = loaded.problem("shacl", text, focus) if focus is not None else None
     return Problem(
         check="shacl",
@@ -84,14 +84,6 @@ def _name(loaded: LoadedGraph, node: Node | None) -> str:
         what = kinds[0] if kinds else (via[0] if via else "node")
         return f"{what} of {local_name(owner)}" if owner is not None else f"a blank {what}"
     return str(node)
-
-
-def _show(node: Node) -> str:
-    if isinstance(node, Literal):
-        return repr(str(node))
-    if isinstance(node, URIRef):
-        return local_name(node)
-    return "a blank node"
 
 
 _RDF_TYPE = URIRef("http://www.w3.org/1999/02/22-rdf-syntax-ns#type")

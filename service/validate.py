@@ -58,8 +58,13 @@ def revision_of(paths: KbPaths) -> str:
         ("rules", paths.rules_dir, "**/*.lp"),
     ):
         for path in sorted(Path(root).glob(pattern)):
+            if not path.is_file():
+                continue  # a folder named x.ttl is not part of the knowledge base
             digest.update(f"{label}/{path.relative_to(root).as_posix()}\0".encode())
-            digest.update(path.read_bytes())
+            try:
+                digest.update(path.read_bytes())
+            except OSError:
+                digest.update(b"\0unreadable")  # the loaders report it as a located problem
             digest.update(b"\0")
     return digest.hexdigest()[:12]
 
