@@ -255,7 +255,7 @@ def _window_json(start: float, end: float) -> dict[str, float | None]:
 
 def _detect(args: argparse.Namespace) -> int:
     kb = load_kb(args.kb)
-    name = batch.detector_name(args.detector)
+    name = batch.resolve_detector_name(args.detector)
     params = _parameters(args, kb)
     recording = _read(args, batch.needed_streams(name), only=True)
     recording, start, end = _windowed(args, recording)
@@ -301,7 +301,7 @@ def _print_events(events: list[SlipEvent] | tuple[SlipEvent, ...]) -> None:
 
 def _calibrate(args: argparse.Namespace) -> int:
     kb = load_kb(args.kb)
-    name = batch.detector_name(args.detector)
+    name = batch.resolve_detector_name(args.detector)
     params = _parameters(args, kb)
     recording = _read(args, batch.needed_streams(name), only=True)
     recording, start, end = _windowed(args, recording)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import signal
 import sys
 import threading
@@ -55,7 +56,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_false",
         help="run the source as fast as possible (message order kept)",
     )
-    worker.add_argument("--duration", type=float, default=None, metavar="S", help="seconds")
+    worker.add_argument(
+        "--duration", type=_positive_seconds, default=None, metavar="S", help="seconds"
+    )
     worker.add_argument(
         "--stale-after",
         type=float,
@@ -81,9 +84,24 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     demo.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
     demo.add_argument("--seed", type=int, default=0, help="noise seed of the simulated world")
     demo.add_argument(
-        "--timeout", type=float, default=50.0, metavar="S", help="give up after S wall seconds"
+        "--timeout",
+        type=_positive_seconds,
+        default=50.0,
+        metavar="S",
+        help="give up after S wall seconds",
     )
     demo.set_defaults(func=_demo)
+
+
+def _positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0 (NaN would never end a run)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
+    return value
 
 
 # --- worker ------------------------------------------------------------------------------------

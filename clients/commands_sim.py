@@ -35,7 +35,7 @@ def register_simulation(sub: Any) -> None:
         help="write labelled bags of the paper's 7-action experiment (simulated)",
         description="Simulate the experiment of §2.2 (7 actions x 3 objects x 2 grasps x N "
         "trials) and write one labelled ROS bag per trial plus manifest.json. The physics is "
-        "described in detectors/README_simulation.md; it is not tuned to the paper's counts.",
+        "described in docs/simulation.md; it is not tuned to the paper's counts.",
     )
     sim.add_argument("--out", required=True, type=Path, help="folder for the bags (created)")
     _common(sim)

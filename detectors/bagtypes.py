@@ -15,6 +15,8 @@ from typing import Any, Literal
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from .params import SDH2_PADS
+
 TACTILE_TOPIC = "/dsa_controller/tactile_data"
 WRENCH_TOPIC = "/wrench"
 JOINT_TOPIC = "/joint_states"
@@ -31,14 +33,7 @@ MULTIMODAL_TYPE = "birl_baxter_tasks/msg/Tag_MultiModal"
 STREAMS = ("tactile", "wrench", "joints", "labels")
 
 #: SDH-2 pad names by ``matrix_id`` (the order of the driver and of the real bag).
-SDH2_PAD_NAMES = (
-    "thumb_proximal",
-    "thumb_distal",
-    "finger1_proximal",
-    "finger1_distal",
-    "finger2_proximal",
-    "finger2_distal",
-)
+SDH2_PAD_NAMES: tuple[str, ...] = tuple(name for name, _, _ in SDH2_PADS)
 
 #: ``Tag_MultiModal.tag`` -> phase of the Baxter pick-and-place state machine.
 BAXTER_PHASES = {

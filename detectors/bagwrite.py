@@ -62,8 +62,18 @@ def _header(store: Typestore, bag_format: BagFormat, t_ns: int, seq: int, frame_
     return header_type(stamp=time, frame_id=frame_id)
 
 
-def _absolute_ns(recording: Recording, t: FloatArray) -> np.ndarray:
-    return recording.start_ns + np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+def _absolute_ns(recording: Recording, t: FloatArray, file: str, topic: str) -> np.ndarray:
+    seconds = np.asarray(t, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(seconds))
+    if bad.size:  # NaN/inf would cast to a garbage stamp (and a misleading "before 1970")
+        k = int(bad[0])
+        raise RecordingError(
+            f"sample time t = {seconds[k]} is not a finite number of seconds",
+            file=file,
+            topic=topic,
+            index=k,
+        )
+    return recording.start_ns + np.round(seconds * 1e9).astype(np.int64)
 
 
 def _messages(
@@ -82,7 +92,7 @@ def _messages(
 
     if recording.tactile is not None:
         stream, topic = recording.tactile, topics["tactile"]
-        t_ns = _absolute_ns(recording, stream.t)
+        t_ns = _absolute_ns(recording, stream.t, file, topic)
         raw_pads = []
         for pad_index, pad in enumerate(stream.pads):
             if pad.ndim != 3 or pad.shape[0] != len(stream):
@@ -126,7 +136,7 @@ def _messages(
 
     if recording.wrench is not None:
         wstream, topic = recording.wrench, topics["wrench"]
-        t_ns = _absolute_ns(recording, wstream.t)
+        t_ns = _absolute_ns(recording, wstream.t, file, topic)
         data = np.hstack([wstream.force, wstream.torque])
         rows_bad = ~np.isfinite(data).all(axis=1)
         if rows_bad.any():
@@ -150,7 +160,7 @@ def _messages(
 
     if recording.joints is not None:
         jstream, topic = recording.joints, topics["joints"]
-        t_ns = _absolute_ns(recording, jstream.t)
+        t_ns = _absolute_ns(recording, jstream.t, file, topic)
         # Positions read as NaN mean the messages carried none: write them empty again.
         no_position = bool(np.isnan(jstream.position).all())
         checked = [("velocity", jstream.velocity)]
@@ -183,7 +193,7 @@ def _messages(
 
     if recording.labels is not None:
         lstream, topic = recording.labels, topics["labels"]
-        t_ns = _absolute_ns(recording, lstream.t)
+        t_ns = _absolute_ns(recording, lstream.t, file, topic)
 
         def label_msg(name: str) -> Callable[[], Any]:
             return lambda: types[LABEL_TYPE](data=name)

@@ -1,8 +1,8 @@
 """Run one named detector over a whole recording (``slipkb detect``, ``calibrate``, evaluation).
 
-A thin layer over :mod:`.registry` (names, parameters, batch traces) that adds what the
-recording commands need: both thresholds of the combined detector, the streams a detector
-reads, and time windows.
+A thin layer over :mod:`.registry` (names, parameters, thresholds and batch traces, re-exported
+here) that adds what the recording commands need: the streams a detector reads, errors located
+by file and topic, and time windows.
 
 **Time window and activation.** :func:`clip` cuts a recording to ``[start, end)``; a detector
 run on the cut recording is activated at its first sample, so the force detector tares the
@@ -16,19 +16,24 @@ from dataclasses import replace
 import numpy as np
 from slipkb.service.model import KnowledgeBase
 
-from .errors import RecordingError
+from .errors import RecordingError, SignalError
 from .frames import SlipTrace
-from .params import CombinedParameters, ParameterError
-from .registry import Parameters, detector_spec, resolve_detector_name
+from .registry import Parameters, detector_spec, resolve_detector_name, with_thresholds
 from .streams import JointStream, Labels, Recording, TactileStream, WrenchStream
+
+__all__ = [
+    "Parameters",
+    "clip",
+    "label_window",
+    "needed_streams",
+    "parameters",
+    "resolve_detector_name",
+    "run",
+    "with_thresholds",
+]
 
 #: Recording stream that carries each input data type of a detector.
 _STREAM_OF_TYPE = {"wrench": "wrench", "pressure_matrix": "tactile"}
-
-
-def detector_name(name: str) -> str:
-    """The registry's full name for a full or short name (UnknownNameError lists the valid)."""
-    return resolve_detector_name(name)
 
 
 def parameters(name: str, kb: KnowledgeBase | None) -> Parameters:
@@ -39,42 +44,27 @@ def parameters(name: str, kb: KnowledgeBase | None) -> Parameters:
     return spec.parameters(kb.detector(spec.name), kb)
 
 
-def with_thresholds(
-    params: Parameters, *, threshold: float | None = None, force: float | None = None,
-    tactile: float | None = None,
-) -> Parameters:
-    """``params`` with thresholds replaced (``threshold`` for force/tactile, ``force`` and
-    ``tactile`` for the combined detector)."""
-    if isinstance(params, CombinedParameters):
-        if threshold is not None:
-            raise ParameterError(
-                "the combined detector has two thresholds: give force_threshold and/or "
-                "tactile_threshold (--force-threshold, --tactile-threshold)"
-            )
-        return CombinedParameters(
-            force=replace(params.force, threshold=force) if force is not None else params.force,
-            tactile=(
-                replace(params.tactile, threshold=tactile)
-                if tactile is not None
-                else params.tactile
-            ),
-        )
-    if force is not None or tactile is not None:
-        raise ParameterError(
-            "force_threshold / tactile_threshold belong to the combined detector; use "
-            "threshold (--threshold) for the force and tactile detectors"
-        )
-    return replace(params, threshold=threshold) if threshold is not None else params
-
-
 def needed_streams(name: str) -> tuple[str, ...]:
     """The recording streams the detector reads (``tactile``, ``wrench``)."""
     return tuple(sorted(_STREAM_OF_TYPE[t] for t in detector_spec(name).inputs))
 
 
 def run(name: str, recording: Recording, params: Parameters) -> SlipTrace:
-    """The detector's batch trace over the recording (the registry's trace function)."""
-    return detector_spec(name).trace(recording, params)
+    """The detector's batch trace over the recording (the registry's trace function).
+
+    Raises:
+        RecordingError: the recording's data do not fit the detector (e.g. a pad layout other
+            than the knowledge base's): the detector's SignalError, located by file (and topic
+            when the detector reads one stream).
+    """
+    try:
+        return detector_spec(name).trace(recording, params)
+    except SignalError as exc:
+        if not recording.source:
+            raise
+        streams = needed_streams(name)
+        topic = recording.meta.get(f"{streams[0]}_topic") if len(streams) == 1 else None
+        raise RecordingError(str(exc), file=recording.source, topic=topic) from exc
 
 
 # --- time windows -------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .batch import Parameters, detector_name, run, with_thresholds
+from .batch import Parameters, resolve_detector_name, run, with_thresholds
 from .errors import RecordingError
 from .events import SlipEvent
 from .frames import SlipTrace
@@ -117,13 +117,20 @@ def round_up(value: float, digits: int = 2) -> float:
 
 
 def _floor(
-    signal: str, parameter: str, t: np.ndarray, values: np.ndarray, margin: float, shipped: float
+    signal: str,
+    parameter: str,
+    t: np.ndarray,
+    values: np.ndarray,
+    margin: float,
+    shipped: float,
+    source: str = "",
 ) -> NoiseFloor:
     mag = np.abs(np.asarray(values, dtype=np.float64))
     if mag.size == 0:
         raise RecordingError(
             f"no {signal} values to calibrate on (the detector was never available: is the "
-            "recording shorter than the tare?)"
+            "recording shorter than the tare?)",
+            file=source or None,
         )
     k = int(np.argmax(mag))
     floor = float(mag[k])
@@ -157,23 +164,24 @@ def calibrate(
     """
     if not math.isfinite(margin) or margin < 0:
         raise ParameterError(f"margin must be a finite number >= 0, got {margin}")
-    full = detector_name(name)
+    full = resolve_detector_name(name)
     trace = run(full, recording, params)
     ok = np.asarray(trace.available, dtype=bool)
     floors: list[NoiseFloor] = []
     if isinstance(params, ForceParameters):
         floors.append(_floor("slip_force", "threshold", trace.t[ok], trace.value[ok], margin,
-                             params.threshold))
+                             params.threshold, recording.source))
     elif isinstance(params, TactileParameters):
         floors.append(_floor("slip_tactile", "threshold", trace.t[ok], trace.value[ok], margin,
-                             params.threshold))
+                             params.threshold, recording.source))
     else:
         tactile_all = trace.signals.get("tactile", trace.value)
         # Tactile noise counts wherever the tactile signal exists, force only where available.
         floors.append(_floor("slip_tactile", "tactile_threshold", trace.t, tactile_all, margin,
-                             params.tactile.threshold))
+                             params.tactile.threshold, recording.source))
         floors.append(_floor("slip_force", "force_threshold", trace.t[ok],
-                             trace.signals["force"][ok], margin, params.force.threshold))
+                             trace.signals["force"][ok], margin, params.force.threshold,
+                             recording.source))
     recommended = _recommended(params, floors)
     again: SlipTrace = run(full, recording, recommended)
     stats = dict(trace.stats)

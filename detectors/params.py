@@ -34,7 +34,7 @@ from .streams import FloatArray
 
 #: The default tactile threshold on ``slip_tactile`` of readings normalised by ``full_scale``.
 #: Calibrated on the real SDH-2 no-slip recording: its largest value there is 9.83e-5 (frame
-#: 285 of ``no_slippage.bag``); 1e-3 leaves a margin of 10.2x (see README_detectors.md).
+#: 285 of ``no_slippage.bag``); 1e-3 leaves a margin of 10.2x (see docs/recordings.md).
 DEFAULT_TACTILE_THRESHOLD = 1.0e-3
 #: The paper's tactile threshold (§2.2). Its scale (how the readings were normalised) is not
 #: given, so it is kept for reference only.

@@ -163,17 +163,40 @@ def detector_spec(name: str) -> DetectorSpec:
     return DETECTORS[resolve_detector_name(name)]
 
 
-def with_threshold(params: Parameters, threshold: float) -> Parameters:
-    """The same parameters with the detector's main threshold replaced.
-
-    Force and tactile: their threshold; combined: the tactile threshold (the one calibrated
-    per hand; the force threshold keeps the knowledge base's value).
-    """
+def with_thresholds(
+    params: Parameters,
+    *,
+    threshold: float | None = None,
+    force: float | None = None,
+    tactile: float | None = None,
+) -> Parameters:
+    """``params`` with thresholds replaced (``threshold`` for force/tactile, ``force`` and
+    ``tactile`` for the combined detector); a threshold the detector does not have is an error."""
     if isinstance(params, CombinedParameters):
+        if threshold is not None:
+            raise ParameterError(
+                "the combined detector has two thresholds: give force_threshold and/or "
+                "tactile_threshold (--force-threshold, --tactile-threshold)"
+            )
         return dataclasses.replace(
-            params, tactile=dataclasses.replace(params.tactile, threshold=threshold)
+            params,
+            force=(
+                dataclasses.replace(params.force, threshold=force)
+                if force is not None
+                else params.force
+            ),
+            tactile=(
+                dataclasses.replace(params.tactile, threshold=tactile)
+                if tactile is not None
+                else params.tactile
+            ),
         )
-    return dataclasses.replace(params, threshold=threshold)
+    if force is not None or tactile is not None:
+        raise ParameterError(
+            "force_threshold / tactile_threshold belong to the combined detector; use "
+            "threshold (--threshold) for the force and tactile detectors"
+        )
+    return dataclasses.replace(params, threshold=threshold) if threshold is not None else params
 
 
 def build_detector(
@@ -192,10 +215,17 @@ def run_detector(
     kb: KnowledgeBase | None = None,
     threshold: float | None = None,
 ) -> SlipTrace:
-    """Run a detector over a whole recording (batch); ``threshold`` overrides as in
-    :func:`with_threshold`."""
+    """Run a detector over a whole recording (batch).
+
+    ``threshold`` replaces the detector's main threshold: for the combined detector the tactile
+    one (calibrated per hand; the force threshold keeps the knowledge base's value).
+    """
     spec = detector_spec(name)
     params = spec.parameters(detector, kb)
     if threshold is not None:
-        params = with_threshold(params, threshold)
+        params = (
+            with_thresholds(params, tactile=threshold)
+            if isinstance(params, CombinedParameters)
+            else with_thresholds(params, threshold=threshold)
+        )
     return spec.trace(recording, params)

@@ -77,6 +77,7 @@ from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from .errors import SignalError
+from .params import SDH2_PADS
 from .streams import (
     FloatArray,
     JointStream,
@@ -115,15 +116,9 @@ HAND_JOINTS = (
 )
 JOINT_NAMES: tuple[str, ...] = ARM_JOINTS + BASE_JOINTS + HAND_JOINTS
 
-PAD_NAMES: tuple[str, ...] = (
-    "thumb_proximal",
-    "thumb_distal",
-    "finger1_proximal",
-    "finger1_distal",
-    "finger2_proximal",
-    "finger2_distal",
-)
-PAD_SHAPES: tuple[tuple[int, int], ...] = ((14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6))
+#: The SDH-2 pads (names and rows x cols in stream order), as the detectors' default layout.
+PAD_NAMES: tuple[str, ...] = tuple(name for name, _, _ in SDH2_PADS)
+PAD_SHAPES: tuple[tuple[int, int], ...] = tuple((rows, cols) for _, rows, cols in SDH2_PADS)
 PAD_DISTAL: tuple[bool, ...] = (False, True, False, True, False, True)
 #: DSA cell pitch of the SDH-2 pads.
 CELL_PITCH_MM = 3.4

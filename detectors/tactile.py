@@ -25,7 +25,7 @@ with one matrix product and never forms ``C``. A consequence worth knowing: ``fl
 flow[k-1] = centroid(P[k]) - centroid(P[k-2])``, so ``flow_tactile`` is the squared distance
 the pressure centroid moved over two frames (a blob moving one cell per frame gives 4).
 
-**Steps the paper leaves open, and the rules used here** (also in README_detectors.md):
+**Steps the paper leaves open, and the rules used here** (also in docs/detectors.md):
 
 * *Normalisation*: raw readings are clipped at 0 (a reading below the zero offset carries no
   pressure; it also keeps ``mean(P) >= 0`` so the signal stays unsigned) and divided by
