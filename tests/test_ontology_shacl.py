@@ -146,3 +146,23 @@ def test_no_shapes_means_no_shacl_problems(tmp_path: Path) -> None:
     ontology = copy_kb(tmp_path) / "ontology"
     (ontology / "shapes.ttl").unlink()
     assert validate_shapes(load_graph(ontology)) == []
+
+
+def test_a_threshold_that_is_not_a_positive_number_is_reported(tmp_path: Path) -> None:
+    # Regression: validate passed a threshold "abc" that every worker then refused.
+    for bad in ('"abc"', "-1.0", "0"):
+        ontology, problems = _violations(
+            tmp_path / bad.strip('"-.'),
+            (
+                "care_o_bot3.ttl",
+                'slip:parameterName "threshold" ; slip:value 0.001 ]',
+                f'slip:parameterName "threshold" ; slip:value {bad} ]',
+            ),
+        )
+        cob = ontology / "care_o_bot3.ttl"
+        assert len(problems) == 1, (bad, problems)
+        assert "must be a positive number" in problems[0].message
+        assert (problems[0].file, problems[0].line) == (
+            str(cob),
+            _line_of(cob, "cob:tactile_slip_detector a"),
+        )
