@@ -393,9 +393,10 @@ def _vector3(
     value = params[key]
     if not isinstance(value, tuple) or len(value) != 3:
         raise ParameterError(f"{where}: parameter {key!r} must be 3 numbers, got {value!r}")
-    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value):
+    numbers = [v for v in value if isinstance(v, int | float) and not isinstance(v, bool)]
+    if len(numbers) != 3:
         raise ParameterError(f"{where}: parameter {key!r} must be 3 numbers, got {value!r}")
-    x, y, z = (float(v) for v in value)
+    x, y, z = (float(v) for v in numbers)
     return (x, y, z)
 
 
@@ -405,18 +406,15 @@ def _matrix3(
     if key not in params:
         raise _missing(where, key, params)
     value = params[key]
-    ok = (
-        isinstance(value, tuple)
-        and len(value) == 3
-        and all(isinstance(row, tuple) and len(row) == 3 for row in value)
-    )
-    if not ok:
+    rows_in = value if isinstance(value, tuple) else ()
+    matrix = [row for row in rows_in if isinstance(row, tuple) and len(row) == 3]
+    if len(rows_in) != 3 or len(matrix) != 3:
         raise ParameterError(
             f"{where}: parameter {key!r} must be a 3x3 row-major matrix (3 tuples of 3), "
             f"got {value!r}"
         )
     rows = []
-    for row in value:
+    for row in matrix:
         vals = []
         for x in row:
             if isinstance(x, bool) or not isinstance(x, int | float):

@@ -56,7 +56,7 @@ from .controllers import GraspController, GripCommand, make_controller
 from .errors import DetectorsError, SignalError
 from .frames import SlipOutput, TactileFrame, WrenchSample
 from .motion import MotionMonitor
-from .params import motion_space
+from .params import ForceParameters, motion_space
 from .registry import DETECTORS, SlipDetector
 from .streams import Recording
 from .world import Frame, JointFrame, World, WorldConfig, with_geometry
@@ -211,12 +211,13 @@ def open_source(
         if kb is not None:
             force = next((d for d in kb.detectors if d.name == "force_slip_detector"), None)
             if force is not None:
-                axis = force.parameters.get("direction")
-                rot = force.parameters.get("grasp_rotation")
+                # Through ForceParameters, so the world uses the geometry exactly as the
+                # detector reads (and validates) it.
+                geometry = ForceParameters.from_detector(force, kb)
                 config = with_geometry(
                     config,
-                    slip_axis=axis if isinstance(axis, tuple) else None,
-                    grasp_rotation=rot if isinstance(rot, tuple) else None,
+                    slip_axis=geometry.direction,
+                    grasp_rotation=geometry.grasp_rotation,
                 )
         return SimSource(rest, config=config, seed=seed)
     from .recordings import read_recording
