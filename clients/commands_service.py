@@ -303,7 +303,8 @@ def _robots(args: argparse.Namespace) -> int:
         running = f"{d.detector} + {d.controller}" if d else "no decision"
         worker = "worker connected" if s.worker_connected else "no worker"
         print(
-            f"{s.robot}: task {s.task}, motion {s.motion}, {running} (rev {s.revision}, {worker})"
+            f"{s.robot}: task {s.task or '(not set)'}, motion {s.motion or '(not reported)'}, "
+            f"{running} (rev {s.revision}, {worker})"
         )
     return 0
 

@@ -156,3 +156,42 @@ def test_one_node_display_serves_extraction_and_shacl_messages() -> None:
     assert show_node(Literal("abc")) == "'abc'"
     assert show_node(BNode()) == "a blank node"
     assert extract.show_node is show_node and shacl.show_node is show_node
+
+
+@pytest.mark.e2e
+def test_robots_listing_says_what_is_not_reported_yet(tmp_path: Path) -> None:
+    # Regression: `slipkb robots` printed "motion None" for a robot whose worker never spoke.
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "slipkb.clients", "serve", "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # bounded wait for readiness
+            assert proc.poll() is None, "slipkb serve exited"
+            try:
+                if httpx.get(f"{url}/v1/ready", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        assert httpx.put(f"{url}/v1/robots/cob3/task", json={"task": "carry"}).status_code == 200
+        listed = subprocess.run(
+            [sys.executable, "-m", "slipkb.clients", "robots", "--url", url],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert listed.returncode == 0, listed.stderr
+        assert "cob3: task carry, motion (not reported), no decision" in listed.stdout
+        assert "None" not in listed.stdout
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
