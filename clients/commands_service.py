@@ -270,24 +270,22 @@ def _describe_robot(state: Any) -> list[str]:
     return lines
 
 
-def _task_set(args: argparse.Namespace) -> int:
-    with _client(args) as client:
-        state = client.set_task(args.robot, args.task)
+def _print_robot(args: argparse.Namespace, state: Any) -> int:
     if args.json:
         _dump(dict(state.raw))
     else:
         print("\n".join(_describe_robot(state)))
     return 0
+
+
+def _task_set(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        return _print_robot(args, client.set_task(args.robot, args.task))
 
 
 def _robot_show(args: argparse.Namespace) -> int:
     with _client(args) as client:
-        state = client.robot(args.robot)
-    if args.json:
-        _dump(dict(state.raw))
-    else:
-        print("\n".join(_describe_robot(state)))
-    return 0
+        return _print_robot(args, client.robot(args.robot))
 
 
 def _robots(args: argparse.Namespace) -> int:

@@ -188,6 +188,16 @@ def test_robots_listing_says_what_is_not_reported_yet(tmp_path: Path) -> None:
         assert listed.returncode == 0, listed.stderr
         assert "cob3: task carry, motion (not reported), no decision" in listed.stdout
         assert "None" not in listed.stdout
+        verbs = (["task", "set", "--robot", "cob3", "--task", "pick"], ["robot", "show", "cob3"])
+        for verb in verbs:
+            shown = subprocess.run(
+                [sys.executable, "-m", "slipkb.clients", *verb, "--url", url],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert shown.returncode == 0, shown.stderr
+            assert "robot cob3: task pick, motion (not reported)" in shown.stdout
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
