@@ -24,10 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from slipkb.detectors.force import ForceSlipDetector, tared_force_signal
-from slipkb.detectors.motion import MotionMonitor
-from slipkb.detectors.params import ForceParameters, MotionSpace, TactileParameters
-from slipkb.detectors.tactile import TactileSlipDetector, literal_flow, slip_tactile
+from slipkb.detectors.algorithms.force import ForceSlipDetector, tared_force_signal
+from slipkb.detectors.algorithms.motion import MotionMonitor
+from slipkb.detectors.algorithms.params import ForceParameters, MotionSpace, TactileParameters
+from slipkb.detectors.algorithms.tactile import TactileSlipDetector, literal_flow, slip_tactile
 
 SHAPES = [(14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6)]
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_detectors.json"
@@ -186,8 +186,8 @@ def bench_force(rng: np.random.Generator, quick: bool) -> dict[str, Any]:
 
 def shipped_space() -> tuple[MotionSpace, str]:
     try:
-        from slipkb.detectors.params import motion_space
-        from slipkb.service.snapshot import load_snapshot
+        from slipkb.detectors.algorithms.params import motion_space
+        from slipkb.service.engine.snapshot import load_snapshot
 
         space = load_snapshot().kb.conceptual_space
         if space is not None:

@@ -36,9 +36,9 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=10, help="trials per cell (default 10)")
     args = parser.parse_args()
 
-    from slipkb.detectors.evaluate import Harness, TrialInfo
-    from slipkb.detectors.simulator import simulate_trial, trial_specs
-    from slipkb.service.snapshot import load_snapshot
+    from slipkb.detectors.evaluation.evaluate import Harness, TrialInfo
+    from slipkb.detectors.sim.simulator import simulate_trial, trial_specs
+    from slipkb.service.engine.snapshot import load_snapshot
 
     with tempfile.TemporaryDirectory() as out:
         started = time.perf_counter()

@@ -21,13 +21,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from genkb import generate
-from slipkb.service.asp import read_rules, solve
-from slipkb.service.compile import compile_table
-from slipkb.service.facts import Scenario, kb_facts, scenario_facts
-from slipkb.service.paths import kb_paths
-from slipkb.service.snapshot import load_snapshot
-from slipkb.service.strategies import STRATEGIES, StrategySpec
-from slipkb.service.validate import check_kb
+from slipkb.service.engine.asp import read_rules, solve
+from slipkb.service.engine.compile import compile_table
+from slipkb.service.engine.facts import Scenario, kb_facts, scenario_facts
+from slipkb.service.engine.snapshot import load_snapshot
+from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.engine.validate import check_kb
+from slipkb.service.kb.paths import kb_paths
 
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_kb.json"
 
@@ -57,8 +57,8 @@ def bench_compile(repeats: int) -> dict[str, object]:
 
 def bench_reasoner() -> dict[str, object]:
     try:
-        from slipkb.service.loader import load_graph
-        from slipkb.service.reasoner import classify
+        from slipkb.service.kb.loader import load_graph
+        from slipkb.service.kb.reasoner import classify
     except ImportError as exc:
         return {"available": False, "why": str(exc)}
     loaded = load_graph(kb_paths(None).ontology_dir)

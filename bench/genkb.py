@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import random
 
-from slipkb.service.model import (
+from slipkb.ontology.model import (
     Component,
     Connection,
     Controller,

@@ -1,7 +1,7 @@
 """Clients of the slipkb service: the task planner's client and the ``slipkb`` command."""
 
-from .errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
-from .planner import (
+from slipkb.clients.errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
+from slipkb.clients.planner import (
     ActiveState,
     AsyncPlannerClient,
     CandidateResult,

@@ -2,7 +2,7 @@
 
 ::
 
-    SlipkbError                 (slipkb.service.errors; the CLI prints these as one message)
+    SlipkbError                 (slipkb.ontology.errors; the CLI prints these as one message)
     └── ClientError             anything the client could not do
         ├── ProblemError        the service answered with an RFC 9457 problem detail (4xx/5xx)
         ├── ServiceUnavailable  no answer: connection refused, timeout, or 503 (not ready)
@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from slipkb.service.errors import SlipkbError
+from slipkb.ontology.errors import SlipkbError
 
 
 class ClientError(SlipkbError):

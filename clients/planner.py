@@ -20,8 +20,7 @@ from typing import Any
 from urllib.parse import quote
 
 import httpx
-
-from .errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
+from slipkb.clients.errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
 
 # --- results -----------------------------------------------------------------------------------
 

@@ -1,10 +1,10 @@
 """The worker's WebSocket connection to the service, and the loop that steps the worker.
 
-The contract is :mod:`slipkb.service.protocol` (level-triggered): on every (re)connect the
+The contract is :mod:`slipkb.ontology.protocol` (level-triggered): on every (re)connect the
 link sends ``hello`` with the worker's full state and the service answers with the robot's
 current decision in full. The link then sends what the worker produced (motion and sensor
 changes, slip events, controller actions, acks) and hands every decision it receives to
-:meth:`~slipkb.detectors.worker.Worker.push`; the worker applies it between two steps and
+:meth:`~slipkb.detectors.runtime.worker.Worker.push`; the worker applies it between two steps and
 acknowledges.
 
 Faults:
@@ -37,12 +37,11 @@ from collections.abc import Callable
 from urllib.parse import quote, urlsplit, urlunsplit
 
 from pydantic import ValidationError
-from slipkb.detectors.worker import OutMessage, Worker
-from slipkb.service.protocol import Ack, ControllerAction, DecisionMessage, SlipEvent
+from slipkb.clients.errors import ClientError
+from slipkb.detectors.runtime.worker import OutMessage, Worker
+from slipkb.ontology.protocol import Ack, ControllerAction, DecisionMessage, SlipEvent
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
-
-from .errors import ClientError
 
 #: Close code of a connection replaced by a newer worker for the same robot.
 CLOSE_REPLACED = 4000

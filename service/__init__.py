@@ -1,0 +1,1 @@
+"""The decision service: the knowledge base, the rule engine, the fleet and the HTTP layer."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from slipkb.service.model import (
+from slipkb.ontology.model import (
     Component,
     Connection,
     Controller,
@@ -25,7 +25,7 @@ from slipkb.service.model import (
     Sensor,
     TaskContext,
 )
-from slipkb.service.paths import kb_paths
+from slipkb.service.kb.paths import kb_paths
 
 PAPER_FP = {  # Table 1: false positives out of 60 non-slip trials
     "grasp": {"tactile_slip_detector": 60, "force_slip_detector": 10, "combined_slip_detector": 0},

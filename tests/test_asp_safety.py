@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from slipkb.service.asp import check_rules, rules_from_texts, solve
-from slipkb.service.errors import RuleError
+from slipkb.ontology.errors import RuleError
+from slipkb.service.engine.asp import check_rules, rules_from_texts, solve
 
 GOOD = "p(1).\n#show p/1.\n"
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from slipkb.clients.cli import main
-from slipkb.detectors.calibration import round_up
-from slipkb.detectors.recordings import SDH2_PAD_NAMES, read_recording, write_bag
-from slipkb.detectors.streams import Labels, Recording, TactileStream, WrenchStream
+from slipkb.detectors.algorithms.streams import Labels, Recording, TactileStream, WrenchStream
+from slipkb.detectors.calibration.thresholds import round_up
+from slipkb.detectors.io.recordings import SDH2_PAD_NAMES, read_recording, write_bag
 
 SHAPES = ((14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6))
 RATE = 50.0

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import pytest
-from slipkb.detectors.controllers import (
+from slipkb.detectors.algorithms.controllers import (
     CONTROLLERS,
     ControllerError,
     GripCommand,
     make_controller,
 )
-from slipkb.service.errors import UnknownNameError
-from slipkb.service.snapshot import load_snapshot
+from slipkb.ontology.errors import UnknownNameError
+from slipkb.service.engine.snapshot import load_snapshot
 
 ACTIONS = {"hold", "tighten", "relax", "release"}
 THRESHOLD = 1.5  # the force detector's, in N

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from slipkb.detectors.events import (
+from slipkb.detectors.algorithms.events import (
     EventGate,
     events_from_states,
     signed_states,

@@ -6,15 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
-from slipkb.detectors.params import (
+from slipkb.detectors.algorithms.params import (
     IDENTITY,
     CombinedParameters,
     ForceParameters,
     TactileParameters,
     defaults,
 )
-from slipkb.service.model import KnowledgeBase
-from slipkb.service.snapshot import load_snapshot
+from slipkb.ontology.model import KnowledgeBase
+from slipkb.service.engine.snapshot import load_snapshot
 
 
 @pytest.fixture(scope="module")

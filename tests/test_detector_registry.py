@@ -4,20 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from slipkb.detectors.errors import RecordingError
-from slipkb.detectors.frames import SlipOutput, TactileFrame, WrenchSample
-from slipkb.detectors.params import ParameterError
-from slipkb.detectors.registry import (
+from slipkb.detectors.algorithms.frames import SlipOutput, TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.params import ParameterError
+from slipkb.detectors.algorithms.registry import (
     DETECTORS,
     SlipDetector,
     build_detector,
     resolve_detector_name,
     run_detector,
 )
-from slipkb.detectors.streams import Recording, TactileStream, WrenchStream
-from slipkb.service.errors import UnknownNameError
-from slipkb.service.model import KnowledgeBase
-from slipkb.service.snapshot import load_snapshot
+from slipkb.detectors.algorithms.streams import Recording, TactileStream, WrenchStream
+from slipkb.ontology.errors import RecordingError, UnknownNameError
+from slipkb.ontology.model import KnowledgeBase
+from slipkb.service.engine.snapshot import load_snapshot
 
 SHAPES = [(14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6)]
 

@@ -6,19 +6,19 @@ from types import MappingProxyType
 
 import numpy as np
 import pytest
-from slipkb.detectors.errors import DetectorsError, SignalError
-from slipkb.detectors.force import ForceSlipDetector, force_signal, tared_force_signal
-from slipkb.detectors.motion import MotionMonitor
-from slipkb.detectors.params import (
+from slipkb.detectors.algorithms.force import ForceSlipDetector, force_signal, tared_force_signal
+from slipkb.detectors.algorithms.motion import MotionMonitor
+from slipkb.detectors.algorithms.params import (
     CombinedParameters,
     ForceParameters,
     ParameterError,
     TactileParameters,
     motion_space,
 )
-from slipkb.detectors.streams import JointStream, TactileStream
-from slipkb.detectors.tactile import TactileSlipDetector, slip_tactile, tactile_trace
-from slipkb.service.model import ConceptualSpace, Detector, Domain, Prototype
+from slipkb.detectors.algorithms.streams import JointStream, TactileStream
+from slipkb.detectors.algorithms.tactile import TactileSlipDetector, slip_tactile, tactile_trace
+from slipkb.ontology.errors import SignalError, SlipkbError
+from slipkb.ontology.model import ConceptualSpace, Detector, Domain, Prototype
 
 SHAPES = [(14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6)]
 
@@ -171,7 +171,7 @@ def test_bad_parameters_name_the_detector_and_the_parameter(
     with pytest.raises(ParameterError, match=message) as info:
         ForceParameters.from_detector(detector("force_slip_detector", **params))
     assert str(info.value).startswith("detector force_slip_detector: ")
-    assert isinstance(info.value, DetectorsError)
+    assert isinstance(info.value, SlipkbError)
 
 
 def test_bad_tactile_parameters() -> None:
@@ -197,9 +197,9 @@ def test_every_kind_of_non_finite_tactile_reading_is_refused(bad: float) -> None
 
 
 def test_empty_streams_give_empty_results_not_errors() -> None:
-    from slipkb.detectors.combined import combined_trace
-    from slipkb.detectors.force import force_trace
-    from slipkb.detectors.streams import WrenchStream
+    from slipkb.detectors.algorithms.combined import combined_trace
+    from slipkb.detectors.algorithms.force import force_trace
+    from slipkb.detectors.algorithms.streams import WrenchStream
 
     no_frames = TactileStream(
         np.zeros(0),

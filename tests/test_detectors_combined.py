@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from slipkb.detectors.combined import (
+from slipkb.detectors.algorithms.combined import (
     CombinedSlipDetector,
     align_latest,
     combined_states,
     combined_trace,
 )
-from slipkb.detectors.events import NONE, SLIP_DOWN, SLIP_UP, STATE_NAMES
-from slipkb.detectors.frames import TactileFrame, WrenchSample
-from slipkb.detectors.params import CombinedParameters, ForceParameters, TactileParameters
-from slipkb.detectors.streams import TactileStream, WrenchStream
+from slipkb.detectors.algorithms.events import NONE, SLIP_DOWN, SLIP_UP, STATE_NAMES
+from slipkb.detectors.algorithms.frames import TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.params import (
+    CombinedParameters,
+    ForceParameters,
+    TactileParameters,
+)
+from slipkb.detectors.algorithms.streams import TactileStream, WrenchStream
 
 PARAMS = CombinedParameters(
     force=ForceParameters(tare_samples=5),

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from slipkb.detectors.force import (
+from slipkb.detectors.algorithms.force import (
     ForceSlipDetector,
     force_signal,
     force_trace,
     tared_force_signal,
 )
-from slipkb.detectors.frames import WrenchSample
-from slipkb.detectors.params import ForceParameters
-from slipkb.detectors.streams import WrenchStream
+from slipkb.detectors.algorithms.frames import WrenchSample
+from slipkb.detectors.algorithms.params import ForceParameters
+from slipkb.detectors.algorithms.streams import WrenchStream
 
 # 90 degrees about z: grasp x = sensor y, grasp y = -sensor x (R maps sensor -> grasp).
 RZ90 = ((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0))

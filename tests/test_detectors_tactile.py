@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from slipkb.detectors.params import PadLayout, TactileParameters
-from slipkb.detectors.streams import TactileStream
-from slipkb.detectors.tactile import (
+from slipkb.detectors.algorithms.params import PadLayout, TactileParameters
+from slipkb.detectors.algorithms.streams import TactileStream
+from slipkb.detectors.algorithms.tactile import (
     TactileSlipDetector,
     literal_flow,
     literal_slip_tactile,
@@ -143,7 +143,7 @@ def test_fast_path_equals_literal_formula_on_random_frames() -> None:
 
 def read_real_tactile(path: Path) -> TactileStream:
     try:
-        from slipkb.detectors.recordings import read_recording
+        from slipkb.detectors.io.recordings import read_recording
     except ImportError:  # the recordings module is not there yet: read the bag directly
         from rosbags.highlevel import AnyReader
 

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 from kb_fixtures import append, copy_kb, paper_kb
-from slipkb.service.asp import read_rules
-from slipkb.service.compile import compile_table, scenarios
-from slipkb.service.errors import UnknownNameError
-from slipkb.service.model import KnowledgeBase
-from slipkb.service.paths import kb_paths
-from slipkb.service.snapshot import Snapshot, load_snapshot
-from slipkb.service.strategies import STRATEGIES, StrategySpec, parse_spec
+from slipkb.ontology.errors import UnknownNameError
+from slipkb.ontology.model import KnowledgeBase
+from slipkb.service.engine.asp import read_rules
+from slipkb.service.engine.compile import compile_table, scenarios
+from slipkb.service.engine.snapshot import Snapshot, load_snapshot
+from slipkb.service.engine.strategies import STRATEGIES, StrategySpec, parse_spec
+from slipkb.service.kb.paths import kb_paths
 
 FULL = frozenset({"wrench_sensor", "tactile_sensor"})
 
@@ -159,8 +159,8 @@ def test_scenarios_without_robot_use_every_detector_sensor() -> None:
 
 
 def test_names_that_are_not_asp_constants_are_problems() -> None:
-    from slipkb.service.errors import KnowledgeBaseError
-    from slipkb.service.facts import kb_facts
+    from slipkb.ontology.errors import KnowledgeBaseError
+    from slipkb.service.engine.facts import kb_facts
 
     kb = paper_kb()
     bad = replace(kb.detector("force_slip_detector"), name="Force-Detector")
@@ -173,7 +173,7 @@ def test_names_that_are_not_asp_constants_are_problems() -> None:
 
 
 def test_kb_paths_default_and_bad_folder(tmp_path: Path) -> None:
-    from slipkb.service.errors import KnowledgeBaseError
+    from slipkb.ontology.errors import KnowledgeBaseError
 
     default = kb_paths(None)
     assert (default.rules_dir / "interface.lp").is_file()

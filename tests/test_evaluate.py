@@ -10,7 +10,7 @@ from pathlib import Path
 
 import matplotlib.image
 import pytest
-from slipkb.detectors.evaluate import (
+from slipkb.detectors.evaluation.evaluate import (
     COLUMNS,
     TABLE1_ACTIONS,
     TABLE2_ACTIONS,
@@ -19,8 +19,8 @@ from slipkb.detectors.evaluate import (
     TrialInfo,
     format_tables,
 )
-from slipkb.detectors.simulator import simulate_trial, trial_specs
-from slipkb.service.snapshot import Snapshot, load_snapshot
+from slipkb.detectors.sim.simulator import simulate_trial, trial_specs
+from slipkb.service.engine.snapshot import Snapshot, load_snapshot
 
 
 @pytest.fixture(scope="module")
@@ -148,8 +148,8 @@ def test_evaluate_reports_an_unknown_task_with_the_valid_ones(tmp_path: Path) ->
 
 def test_bags_without_a_manifest_take_the_action_from_their_labels(tmp_path: Path,
                                                                    snapshot: Snapshot) -> None:
-    from slipkb.clients.commands_sim import _read_trials, _recorded_trials
-    from slipkb.detectors.recordings import write_bag
+    from slipkb.clients.cli.sim import _read_trials, _recorded_trials
+    from slipkb.detectors.io.recordings import write_bag
 
     specs = trial_specs(1, 9, actions=("slip_up", "move_base"), objects=("paper_cup",),
                         grasps=("two_finger",))
@@ -166,9 +166,9 @@ def test_bags_without_a_manifest_take_the_action_from_their_labels(tmp_path: Pat
 
 
 def test_a_manifest_that_contradicts_the_labels_is_refused(tmp_path: Path) -> None:
-    from slipkb.clients.commands_sim import _read_trials, _recorded_trials
-    from slipkb.detectors.errors import RecordingError
-    from slipkb.detectors.recordings import write_bag
+    from slipkb.clients.cli.sim import _read_trials, _recorded_trials
+    from slipkb.detectors.io.recordings import write_bag
+    from slipkb.ontology.errors import RecordingError
 
     spec = trial_specs(1, 2, actions=("grasp",), objects=("paper_cup",), grasps=("two_finger",))[0]
     write_bag(tmp_path / "a.bag", simulate_trial(spec))

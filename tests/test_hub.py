@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from slipkb.service.errors import KnowledgeBaseError, UnknownNameError
-from slipkb.service.hub import Hub, WorkerSession
-from slipkb.service.protocol import DecisionMessage, Hello, MotionChange
-from slipkb.service.robot_store import load_tasks, save_tasks
-from slipkb.service.snapshot import load_snapshot
+from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError
+from slipkb.ontology.protocol import DecisionMessage, Hello, MotionChange
+from slipkb.service.engine.snapshot import load_snapshot
+from slipkb.service.fleet.hub import Hub, WorkerSession
+from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 
 SENSORS = ["tactile_sensor", "wrench_sensor"]
 FORCE_THRESHOLD = '[ a slip:Parameter ; slip:parameterName "threshold" ; slip:value 1.5 ]'

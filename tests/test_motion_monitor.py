@@ -6,11 +6,11 @@ from types import MappingProxyType
 
 import numpy as np
 import pytest
-from slipkb.detectors.errors import SignalError
-from slipkb.detectors.motion import MotionMonitor, dwell_filter
-from slipkb.detectors.params import MotionSpace, motion_space
-from slipkb.detectors.streams import JointStream
-from slipkb.service.model import ConceptualSpace, Domain, Prototype
+from slipkb.detectors.algorithms.motion import MotionMonitor, dwell_filter
+from slipkb.detectors.algorithms.params import MotionSpace, motion_space
+from slipkb.detectors.algorithms.streams import JointStream
+from slipkb.ontology.errors import SignalError
+from slipkb.ontology.model import ConceptualSpace, Domain, Prototype
 
 
 def space(arm_weight: float = 1.0) -> ConceptualSpace:
@@ -113,7 +113,7 @@ def test_missing_joints_are_named_extra_joints_ignored() -> None:
 
 
 def test_the_shipped_conceptual_space_classifies_its_own_prototypes() -> None:
-    from slipkb.service.snapshot import load_snapshot
+    from slipkb.service.engine.snapshot import load_snapshot
 
     kb = load_snapshot().kb
     assert kb.conceptual_space is not None

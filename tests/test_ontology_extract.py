@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 from kb_fixtures import append, copy_kb, edit
-from slipkb.service.errors import KnowledgeBaseError, Problem
-from slipkb.service.extract import extract
-from slipkb.service.loader import load_graph
-from slipkb.service.model import KnowledgeBase
-from slipkb.service.paths import kb_paths
+from slipkb.ontology.errors import KnowledgeBaseError, Problem
+from slipkb.ontology.model import KnowledgeBase
+from slipkb.service.kb.extract import extract
+from slipkb.service.kb.loader import load_graph
+from slipkb.service.kb.paths import kb_paths
 
 TABLE1_SOURCE = "Sanchez et al., Context-Based Adaptation of In-Hand Slip Detection"
 

@@ -9,10 +9,10 @@ import pytest
 from kb_fixtures import append, copy_kb, edit
 from rdflib import URIRef
 from rdflib.namespace import RDF, SH
-from slipkb.service.errors import KnowledgeBaseError, Problem
-from slipkb.service.loader import load_graph, subject_positions
-from slipkb.service.paths import kb_paths
-from slipkb.service.vocab import SLIP
+from slipkb.ontology.errors import KnowledgeBaseError, Problem
+from slipkb.service.kb.loader import load_graph, subject_positions
+from slipkb.service.kb.paths import kb_paths
+from slipkb.service.kb.vocab import SLIP
 
 COB = "https://slipkb.org/cob3#"
 

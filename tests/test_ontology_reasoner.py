@@ -7,9 +7,9 @@ from pathlib import Path
 import owlready2
 import pytest
 from kb_fixtures import copy_kb, edit
-from slipkb.service.loader import load_graph
-from slipkb.service.paths import kb_paths
-from slipkb.service.reasoner import ReasonerResult, classify
+from slipkb.service.kb.loader import load_graph
+from slipkb.service.kb.paths import kb_paths
+from slipkb.service.kb.reasoner import ReasonerResult, classify
 
 pytestmark = pytest.mark.reasoner
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from kb_fixtures import copy_kb, edit
-from slipkb.service.errors import Problem
-from slipkb.service.loader import load_graph
-from slipkb.service.paths import kb_paths
-from slipkb.service.shacl import validate_shapes
+from slipkb.ontology.errors import Problem
+from slipkb.service.kb.loader import load_graph
+from slipkb.service.kb.paths import kb_paths
+from slipkb.service.kb.shacl import validate_shapes
 
 COB = "https://slipkb.org/cob3#"
 

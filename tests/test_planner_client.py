@@ -20,10 +20,10 @@ from slipkb.clients import (
     ProblemError,
     ServiceUnavailable,
 )
+from slipkb.ontology.protocol import ControllerAction, Hello, SlipEvent
+from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.app import create_app
-from slipkb.service.protocol import ControllerAction, Hello, SlipEvent
-from slipkb.service.settings import Settings
-from slipkb.service.snapshot import load_snapshot
+from slipkb.service.http.settings import Settings
 
 BASE = "http://slipkb.test"
 

@@ -10,11 +10,11 @@ import pytest
 from rdflib import Graph, Namespace
 from rdflib.namespace import RDF
 from slipkb.clients.cli import main
-from slipkb.detectors.recordings import write_bag
-from slipkb.detectors.streams import JointStream, Labels, Recording
-from slipkb.service.extract import extract
-from slipkb.service.loader import load_graph
-from slipkb.service.paths import kb_paths
+from slipkb.detectors.algorithms.streams import JointStream, Labels, Recording
+from slipkb.detectors.io.recordings import write_bag
+from slipkb.service.kb.extract import extract
+from slipkb.service.kb.loader import load_graph
+from slipkb.service.kb.paths import kb_paths
 
 SLIP = Namespace("https://slipkb.org/ns#")
 MS = Namespace("https://slipkb.org/motion#")

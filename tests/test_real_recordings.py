@@ -18,16 +18,16 @@ from rdflib import Graph, Namespace
 from rdflib.namespace import RDF
 from rosbags.rosbag1 import Reader, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from slipkb.clients.commands_detect import load_kb
-from slipkb.detectors import batch
-from slipkb.detectors.calibration import calibrate
-from slipkb.detectors.errors import LabelError
-from slipkb.detectors.recordings import (
+from slipkb.clients.cli.detect import load_kb
+from slipkb.detectors.algorithms import batch
+from slipkb.detectors.calibration.thresholds import calibrate
+from slipkb.detectors.io.recordings import (
     MULTIMODAL_TYPE,
     SDH2_PAD_NAMES,
     read_recording,
     write_bag,
 )
+from slipkb.ontology.errors import LabelError
 
 pytestmark = pytest.mark.real_data
 

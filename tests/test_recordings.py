@@ -9,8 +9,14 @@ from typing import Any
 import numpy as np
 import pytest
 from rosbags.rosbag1 import Writer as Writer1
-from slipkb.detectors.errors import LabelError, RecordingError
-from slipkb.detectors.recordings import (
+from slipkb.detectors.algorithms.streams import (
+    JointStream,
+    Labels,
+    Recording,
+    TactileStream,
+    WrenchStream,
+)
+from slipkb.detectors.io.recordings import (
     JOINT_TYPE,
     LABEL_TYPE,
     SDH2_PAD_NAMES,
@@ -21,7 +27,7 @@ from slipkb.detectors.recordings import (
     typestore,
     write_bag,
 )
-from slipkb.detectors.streams import JointStream, Labels, Recording, TactileStream, WrenchStream
+from slipkb.ontology.errors import LabelError, RecordingError
 
 SHAPES = ((14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6))
 JOINTS = (*tuple(f"arm_{i}_joint" for i in range(1, 8)), "base_x", "base_y", "base_theta")

@@ -9,13 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from slipkb.clients.cli import main
-from slipkb.clients.commands_detect import load_kb
-from slipkb.detectors import bagtypes, batch, registry, simulator
-from slipkb.detectors.errors import RecordingError
-from slipkb.detectors.params import CombinedParameters, TactileParameters
-from slipkb.detectors.recordings import TACTILE_TOPIC, WRENCH_TOPIC, read_recording, write_bag
-from slipkb.detectors.simulator import simulate_trial, trial_specs
-from slipkb.detectors.streams import Recording
+from slipkb.clients.cli.detect import load_kb
+from slipkb.detectors.algorithms import batch, registry
+from slipkb.detectors.algorithms.params import CombinedParameters, TactileParameters
+from slipkb.detectors.algorithms.streams import Recording
+from slipkb.detectors.io import bagtypes
+from slipkb.detectors.io.recordings import TACTILE_TOPIC, WRENCH_TOPIC, read_recording, write_bag
+from slipkb.detectors.sim import simulator
+from slipkb.detectors.sim.simulator import simulate_trial, trial_specs
+from slipkb.ontology.errors import RecordingError
 
 
 @pytest.fixture(scope="module")
@@ -101,8 +103,8 @@ def test_the_sdh2_pad_layout_has_one_source() -> None:
 def test_calibrate_names_the_bag_when_the_tare_outlasts_the_recording(
     tmp_path: Path, trial: Recording
 ) -> None:
-    from slipkb.detectors.calibration import calibrate
-    from slipkb.detectors.params import ForceParameters
+    from slipkb.detectors.algorithms.params import ForceParameters
+    from slipkb.detectors.calibration.thresholds import calibrate
 
     path = write_bag(tmp_path / "short_wrench.bag", trial)
     recording = read_recording(path, require=("wrench",), streams=("wrench",))

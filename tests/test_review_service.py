@@ -14,9 +14,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from slipkb.service.cases import load_cases
-from slipkb.service.errors import KnowledgeBaseError
-from slipkb.service.paths import kb_paths
+from slipkb.ontology.errors import KnowledgeBaseError
+from slipkb.service.engine.cases import load_cases
+from slipkb.service.kb.paths import kb_paths
 
 
 def _copy_kb(dest: Path) -> Path:
@@ -135,7 +135,7 @@ def test_decide_refuses_kb_together_with_url(
 
 
 def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(tmp_path: Path) -> None:
-    from slipkb.service.validate import check_kb, revision_of
+    from slipkb.service.engine.validate import check_kb, revision_of
 
     kb = _copy_kb(tmp_path / "kb")
     before = revision_of(kb_paths(kb))
@@ -149,8 +149,8 @@ def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(tmp_path: Pat
 
 def test_one_node_display_serves_extraction_and_shacl_messages() -> None:
     from rdflib import BNode, Literal, URIRef
-    from slipkb.service import extract, shacl
-    from slipkb.service.loader import show_node
+    from slipkb.service.kb import extract, shacl
+    from slipkb.service.kb.loader import show_node
 
     assert show_node(URIRef("https://slipkb.org/cob3#wrench_sensor")) == "wrench_sensor"
     assert show_node(Literal("abc")) == "'abc'"

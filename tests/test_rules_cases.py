@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from slipkb.service.cases import CASES_FILE, DecisionCase, load_cases, run_case
-from slipkb.service.errors import KnowledgeBaseError
-from slipkb.service.paths import kb_paths
-from slipkb.service.snapshot import Snapshot, load_snapshot
+from slipkb.ontology.errors import KnowledgeBaseError
+from slipkb.service.engine.cases import CASES_FILE, DecisionCase, load_cases, run_case
+from slipkb.service.engine.snapshot import Snapshot, load_snapshot
+from slipkb.service.kb.paths import kb_paths
 
 CASES = load_cases(kb_paths(None).rules_dir / CASES_FILE)
 

@@ -6,12 +6,12 @@ from dataclasses import replace
 
 import pytest
 from kb_fixtures import paper_kb
-from slipkb.service.asp import RuleSet, read_rules
-from slipkb.service.compile import compile_table
-from slipkb.service.errors import Problem
-from slipkb.service.model import Connection, KnowledgeBase, Ranking
-from slipkb.service.paths import kb_paths
-from slipkb.service.strategies import STRATEGIES, StrategySpec
+from slipkb.ontology.errors import Problem
+from slipkb.ontology.model import Connection, KnowledgeBase, Ranking
+from slipkb.service.engine.asp import RuleSet, read_rules
+from slipkb.service.engine.compile import compile_table
+from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.kb.paths import kb_paths
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.app import create_app
-from slipkb.service.settings import Settings
-from slipkb.service.snapshot import load_snapshot
+from slipkb.service.http.settings import Settings
 
 PROBLEM = "application/problem+json"
 

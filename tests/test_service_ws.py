@@ -8,9 +8,9 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.app import create_app
-from slipkb.service.settings import Settings
-from slipkb.service.snapshot import load_snapshot
+from slipkb.service.http.settings import Settings
 from starlette.websockets import WebSocketDisconnect
 
 ALL_SENSORS = ["tactile_sensor", "wrench_sensor"]

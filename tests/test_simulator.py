@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from slipkb.detectors.errors import SignalError
-from slipkb.detectors.simulator import (
+from slipkb.detectors.algorithms.streams import Recording
+from slipkb.detectors.sim.simulator import (
     ACTIONS,
     GRASPS,
     HOLD,
@@ -20,7 +20,7 @@ from slipkb.detectors.simulator import (
     surface_profile,
     trial_specs,
 )
-from slipkb.detectors.streams import Recording
+from slipkb.ontology.errors import SignalError
 
 
 def _spec(action: str, obj: str = "pringles_can", grasp: str = "three_finger", k: int = 0

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 from kb_fixtures import append, copy_kb, edit
-from slipkb.service.errors import KnowledgeBaseError, Problem
-from slipkb.service.snapshot import load_snapshot
-from slipkb.service.validate import validate
+from slipkb.ontology.errors import KnowledgeBaseError, Problem
+from slipkb.service.engine.snapshot import load_snapshot
+from slipkb.service.engine.validate import validate
 
 ABOX = "care_o_bot3.ttl"
 

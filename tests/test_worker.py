@@ -5,8 +5,8 @@ from __future__ import annotations
 import itertools
 
 import pytest
-from slipkb.detectors.worker import BagSource, Worker, WorkerError, open_source
-from slipkb.service.protocol import (
+from slipkb.detectors.runtime.worker import BagSource, Worker, WorkerError, open_source
+from slipkb.ontology.protocol import (
     Ack,
     ControllerAction,
     DecisionMessage,
@@ -15,7 +15,7 @@ from slipkb.service.protocol import (
     SensorsChange,
     SlipEvent,
 )
-from slipkb.service.snapshot import load_snapshot
+from slipkb.service.engine.snapshot import load_snapshot
 
 
 @pytest.fixture(scope="module")
@@ -255,7 +255,7 @@ def test_a_stopped_stream_is_reported_unavailable_and_available_again(snapshot):
 
 
 def test_a_recording_is_replayed_open_loop_in_time_order(snapshot):
-    from slipkb.detectors.simulator import simulate_trial, trial_specs
+    from slipkb.detectors.sim.simulator import simulate_trial, trial_specs
 
     spec = next(s for s in trial_specs(trials=1) if s.action == "move_base")
     recording = simulate_trial(spec)

@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 from slipkb.clients.errors import ClientError
 from slipkb.clients.planner import PlannerClient
-from slipkb.service.snapshot import load_snapshot
+from slipkb.service.engine.snapshot import load_snapshot
 
 pytestmark = pytest.mark.e2e
 

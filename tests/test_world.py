@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from slipkb.detectors.frames import TactileFrame, WrenchSample
-from slipkb.detectors.world import (
+from slipkb.detectors.algorithms.frames import TactileFrame, WrenchSample
+from slipkb.detectors.sim.world import (
     JOINT_NAMES,
     JointFrame,
     World,

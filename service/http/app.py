@@ -16,12 +16,11 @@ from pathlib import Path
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
-from slipkb.service.hub import Hub, Snapshot
-from slipkb.service.robot_store import load_tasks, save_tasks
-from slipkb.service.settings import Settings
-
-from . import problems, routes_health, routes_kb, routes_robots, routes_worker
-from .deps import Runtime
+from slipkb.service.fleet.hub import Hub, Snapshot
+from slipkb.service.fleet.robot_store import load_tasks, save_tasks
+from slipkb.service.http import problems, routes_health, routes_kb, routes_robots, routes_worker
+from slipkb.service.http.deps import Runtime
+from slipkb.service.http.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +35,7 @@ Errors are RFC 9457 problem details that name the bad field and list the valid v
 
 
 def _default_loader(kb_dir: Path | None) -> Snapshot:
-    from slipkb.service.snapshot import load_snapshot
+    from slipkb.service.engine.snapshot import load_snapshot
 
     snapshot: Snapshot = load_snapshot(kb_dir)
     return snapshot
@@ -50,7 +49,7 @@ def create_app(
     Args:
         settings: how to run (``Settings()`` reads ``SLIPKB_*`` environment variables).
         loader: loads the knowledge base at start-up; default
-            ``slipkb.service.snapshot.load_snapshot``.
+            ``slipkb.service.engine.snapshot.load_snapshot``.
     """
     settings = settings or Settings()
     load = loader or _default_loader

@@ -8,12 +8,11 @@ from pathlib import Path
 from typing import Annotated
 
 from fastapi import Depends
-from slipkb.service.hub import Hub, Snapshot
-from slipkb.service.settings import Settings
+from slipkb.service.fleet.hub import Hub, Snapshot
+from slipkb.service.http.metrics import Metrics
+from slipkb.service.http.problems import ProblemError
+from slipkb.service.http.settings import Settings
 from starlette.requests import HTTPConnection
-
-from .metrics import Metrics
-from .problems import ProblemError
 
 #: Prebuilt ``POST /v1/decide`` answers; bounded because sensor lists come from clients.
 DECIDE_CACHE_SIZE = 4096

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from prometheus_client import CollectorRegistry, Histogram
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
-from slipkb.service.hub import Hub
+from slipkb.service.fleet.hub import Hub
 
 #: Push latency buckets in seconds: the target is 2 ms for one robot, 15 ms under load.
 LATENCY_BUCKETS = (

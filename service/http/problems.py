@@ -14,7 +14,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from slipkb.service.errors import KnowledgeBaseError, UnknownNameError
+from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send

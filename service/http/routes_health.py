@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
-
-from .deps import HubDep, RuntimeDep
+from slipkb.service.http.deps import HubDep, RuntimeDep
 
 router = APIRouter(prefix="/v1", tags=["health"])
 

@@ -10,12 +10,11 @@ from fastapi import APIRouter, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
-from slipkb.service.errors import UnknownNameError
-from slipkb.service.hub import Hub
-from slipkb.service.model import KnowledgeBase, Ranking
-
-from .deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
-from .problems import ProblemError, field_error, unknown_name
+from slipkb.ontology.errors import UnknownNameError
+from slipkb.ontology.model import KnowledgeBase, Ranking
+from slipkb.service.fleet.hub import Hub
+from slipkb.service.http.deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
+from slipkb.service.http.problems import ProblemError, field_error, unknown_name
 
 router = APIRouter(prefix="/v1", tags=["knowledge base"])
 

@@ -9,11 +9,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
-from slipkb.service.errors import UnknownNameError
-from slipkb.service.hub import Event, Subscription
-
-from .deps import HubDep, RuntimeDep
-from .problems import unknown_name
+from slipkb.ontology.errors import UnknownNameError
+from slipkb.service.fleet.hub import Event, Subscription
+from slipkb.service.http.deps import HubDep, RuntimeDep
+from slipkb.service.http.problems import unknown_name
 
 router = APIRouter(prefix="/v1/robots", tags=["robots"])
 

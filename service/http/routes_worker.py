@@ -9,9 +9,8 @@ import time
 
 from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
-from slipkb.service.errors import UnknownNameError
-from slipkb.service.hub import Hub, Outgoing, ProtocolViolation, WorkerSession
-from slipkb.service.protocol import (
+from slipkb.ontology.errors import UnknownNameError
+from slipkb.ontology.protocol import (
     Ack,
     ControllerAction,
     Hello,
@@ -20,11 +19,11 @@ from slipkb.service.protocol import (
     SlipEvent,
     parse_worker_message,
 )
+from slipkb.service.fleet.hub import Hub, Outgoing, ProtocolViolation, WorkerSession
+from slipkb.service.http.deps import RuntimeDep
+from slipkb.service.http.metrics import Metrics
+from slipkb.service.http.routes_robots import ROBOT_PATTERN
 from starlette.websockets import WebSocketDisconnect
-
-from .deps import RuntimeDep
-from .metrics import Metrics
-from .routes_robots import ROBOT_PATTERN
 
 router = APIRouter(tags=["workers"])
 

@@ -1,0 +1,413 @@
+"""``slipkb detect``, ``slipkb calibrate`` and ``slipkb prototypes learn`` (recordings).
+
+Parameters come from the knowledge base (``--kb DIR``, default the packaged one); a recording
+is a ROS 1 bag or a ROS 2 bag folder read by :func:`slipkb.detectors.io.recordings.read_recording`
+with the topic options below. ``simulate`` and ``evaluate`` are added by
+:mod:`.commands_sim` when it is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from slipkb.detectors.algorithms import batch
+from slipkb.detectors.algorithms.events import SlipEvent
+from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters, ParameterError
+from slipkb.detectors.algorithms.streams import Recording
+from slipkb.detectors.calibration.prototypes import DomainSpec, learn_prototypes, prototypes_turtle
+from slipkb.detectors.calibration.thresholds import DEFAULT_MARGIN, Calibration, calibrate
+from slipkb.detectors.io.recordings import (
+    JOINT_TOPIC,
+    LABEL_TOPIC,
+    TACTILE_TOPIC,
+    WRENCH_TOPIC,
+    read_recording,
+)
+from slipkb.ontology.errors import RecordingError
+from slipkb.ontology.model import KnowledgeBase
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``detect``, ``calibrate``, ``prototypes`` (and ``simulate``/``evaluate``)."""
+    detect = sub.add_parser(
+        "detect",
+        help="run a slip detector over a recording and print its slip events",
+        description="Run a slip detector over a ROS bag and print the slip events (time from "
+        "the start of the recording in s, kind, value).",
+    )
+    _recording_options(detect)
+    _detector_options(detect)
+    detect.add_argument("--json", action="store_true", help="print one JSON object")
+    detect.set_defaults(func=_detect)
+
+    cal = sub.add_parser(
+        "calibrate",
+        help="noise floor and recommended threshold from a recording without slip",
+        description="Run a detector over a recording in which nothing slips; report the noise "
+        "floor (largest |signal|), a recommended threshold = floor x (1 + margin) and the "
+        "alarms at the shipped threshold.",
+    )
+    _recording_options(cal)
+    _detector_options(cal, thresholds=False)
+    cal.add_argument(
+        "--margin",
+        type=float,
+        default=DEFAULT_MARGIN,
+        help=f"threshold = floor x (1 + margin) (default {DEFAULT_MARGIN:g}: ten times the floor)",
+    )
+    cal.add_argument("--json", action="store_true", help="print one JSON object")
+    cal.set_defaults(func=_calibrate)
+
+    protos = sub.add_parser("prototypes", help="motion-monitor prototypes")
+    protos_sub = protos.add_subparsers(dest="prototypes_command", metavar="ACTION", required=True)
+    learn = protos_sub.add_parser(
+        "learn",
+        help="learn prototypes (mean joint velocity per label) from a labelled recording",
+        description="Mean joint velocity per label of a labelled recording, written as Turtle "
+        "in the form of ontology/motion_space.ttl.",
+    )
+    _recording_options(learn, window=False)
+    learn.add_argument("--out", type=Path, help="Turtle file to write (default: stdout)")
+    learn.add_argument(
+        "--map",
+        action="append",
+        default=[],
+        metavar="LABEL=CONTEXT",
+        help="learn LABEL as a prototype of motion context CONTEXT (repeatable); a label that "
+        "is itself a motion context needs no mapping",
+    )
+    learn.add_argument(
+        "--ignore", action="append", default=[], metavar="LABEL", help="leave LABEL out"
+    )
+    learn.add_argument(
+        "--trim",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="skip the first S seconds after each label (the motion starting)",
+    )
+    learn.set_defaults(func=_learn)
+
+
+# --- options ------------------------------------------------------------------------------------
+
+
+def _recording_options(parser: argparse.ArgumentParser, *, window: bool = True) -> None:
+    parser.add_argument("--bag", required=True, type=Path, help="ROS 1 .bag or ROS 2 bag folder")
+    parser.add_argument("--kb", type=Path, help="knowledge-base directory (default: packaged)")
+    topics = parser.add_argument_group("topics")
+    topics.add_argument("--tactile-topic", default=TACTILE_TOPIC,
+                        help=f"schunk_sdh/TactileSensor (default {TACTILE_TOPIC})")
+    topics.add_argument("--wrench-topic", default=WRENCH_TOPIC,
+                        help=f"geometry_msgs/WrenchStamped (default {WRENCH_TOPIC})")
+    topics.add_argument("--joint-topic", default=JOINT_TOPIC,
+                        help=f"sensor_msgs/JointState (default {JOINT_TOPIC})")
+    topics.add_argument("--label-topic", default=LABEL_TOPIC,
+                        help=f"std_msgs/String action labels (default {LABEL_TOPIC})")
+    topics.add_argument(
+        "--multimodal-topic",
+        help="birl_baxter_tasks/Tag_MultiModal topic for joints, wrench and phase labels "
+        "(default: detected by type)",
+    )
+    if window:
+        win = parser.add_argument_group("time window (the detector is activated at its start)")
+        win.add_argument("--start", type=float, default=0.0, metavar="S",
+                         help="seconds from the start of the recording")
+        win.add_argument("--end", type=float, default=math.inf, metavar="S",
+                         help="seconds from the start of the recording")
+        win.add_argument("--during", metavar="LABEL",
+                         help="the first segment labelled LABEL (overrides --start/--end)")
+
+
+def _detector_options(parser: argparse.ArgumentParser, *, thresholds: bool = True) -> None:
+    parser.add_argument(
+        "--detector",
+        required=True,
+        help="force, tactile, combined or a full name (force_slip_detector, ...)",
+    )
+    if thresholds:
+        parser.add_argument("--threshold", type=float,
+                            help="threshold of the force or tactile detector")
+        parser.add_argument("--force-threshold", type=float,
+                            help="combined detector: force threshold (N)")
+        parser.add_argument("--tactile-threshold", type=float,
+                            help="combined detector: tactile threshold")
+    parser.add_argument("--direction", metavar="X,Y,Z",
+                        help="force/combined: slip axis in the grasp frame (overrides the KB)")
+    parser.add_argument("--tare-samples", type=int, metavar="N",
+                        help="force/combined: wrench samples tared at activation (0: no tare)")
+
+
+# --- shared steps -------------------------------------------------------------------------------
+
+
+def load_kb(kb_dir: Path | None) -> KnowledgeBase:
+    """The knowledge base's values (Turtle read and extracted; no rule checks)."""
+    from slipkb.service.kb.extract import extract
+    from slipkb.service.kb.loader import load_graph
+    from slipkb.service.kb.paths import kb_paths
+
+    return extract(load_graph(kb_paths(kb_dir).ontology_dir))
+
+
+def _read(
+    args: argparse.Namespace, require: tuple[str, ...], *, only: bool = False
+) -> Recording:
+    """The bag with the topic options; ``only``: read just ``require`` (and the labels a
+    ``--during`` window needs), so a broken topic the command does not use does not matter."""
+    streams = None
+    if only:
+        streams = (*require, "labels") if getattr(args, "during", None) else require
+    return read_recording(
+        args.bag,
+        tactile_topic=args.tactile_topic,
+        wrench_topic=args.wrench_topic,
+        joint_topic=args.joint_topic,
+        label_topic=args.label_topic,
+        multimodal_topic=args.multimodal_topic,
+        require=require,
+        streams=streams,
+    )
+
+
+def _windowed(args: argparse.Namespace, recording: Recording) -> tuple[Recording, float, float]:
+    start, end = float(args.start), float(args.end)
+    if args.during:
+        start, end = batch.label_window(recording.labels, args.during, recording.source)
+    if start == 0.0 and math.isinf(end):
+        return recording, start, end
+    return batch.clip(recording, start, end), start, end
+
+
+def _parameters(args: argparse.Namespace, kb: KnowledgeBase) -> batch.Parameters:
+    params = batch.parameters(args.detector, kb)
+    if getattr(args, "threshold", None) is not None or getattr(args, "force_threshold", None) \
+            is not None or getattr(args, "tactile_threshold", None) is not None:
+        params = batch.with_thresholds(
+            params,
+            threshold=args.threshold,
+            force=args.force_threshold,
+            tactile=args.tactile_threshold,
+        )
+    force_changes: dict[str, Any] = {}
+    if args.direction is not None:
+        try:
+            x, y, z = (float(v) for v in args.direction.split(","))
+        except ValueError:
+            raise ParameterError(
+                f"--direction {args.direction!r}: expected three numbers X,Y,Z, e.g. 0,0,1"
+            ) from None
+        force_changes["direction"] = (x, y, z)
+    if args.tare_samples is not None:
+        force_changes["tare_samples"] = args.tare_samples
+    if force_changes:
+        if isinstance(params, ForceParameters):
+            params = replace(params, **force_changes)
+        elif isinstance(params, CombinedParameters):
+            params = CombinedParameters(
+                force=replace(params.force, **force_changes), tactile=params.tactile
+            )
+        else:
+            raise ParameterError(
+                "--direction and --tare-samples apply to the force and combined detectors"
+            )
+    return params
+
+
+def _thresholds(params: batch.Parameters) -> float | dict[str, float]:
+    if isinstance(params, CombinedParameters):
+        return {
+            "force_threshold": params.force.threshold,
+            "tactile_threshold": params.tactile.threshold,
+        }
+    return params.threshold
+
+
+def _threshold_text(params: batch.Parameters) -> str:
+    value = _thresholds(params)
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {v:g}" for k, v in value.items())
+    return f"threshold {value:g}"
+
+
+def _window_json(start: float, end: float) -> dict[str, float | None]:
+    return {"start": start, "end": None if math.isinf(end) else end}
+
+
+# --- detect -------------------------------------------------------------------------------------
+
+
+def _detect(args: argparse.Namespace) -> int:
+    kb = load_kb(args.kb)
+    name = batch.resolve_detector_name(args.detector)
+    params = _parameters(args, kb)
+    recording = _read(args, batch.needed_streams(name), only=True)
+    recording, start, end = _windowed(args, recording)
+    trace = batch.run(name, recording, params)
+    stats = trace.stats
+    if args.json:
+        out = {
+            "bag": str(args.bag),
+            "detector": name,
+            "threshold": _thresholds(params),
+            "window": _window_json(start, end),
+            "frames": len(trace.t),
+            "dropped_frames": int(stats.get("dropped_frames", 0)),
+            "signal_max": float(abs(trace.value).max()) if len(trace.value) else None,
+            "events": [e.to_json() for e in trace.events],
+            "stats": stats,
+        }
+        print(json.dumps(out, indent=2))
+        return 0
+    print(
+        f"{name} on {args.bag}: {len(trace.t)} frames, "
+        f"{int(stats.get('dropped_frames', 0))} dropped, {_threshold_text(params)}"
+    )
+    if len(trace.value):
+        k = int(abs(trace.value).argmax())
+        print(f"largest |signal| {abs(trace.value[k]):.6g} at t={trace.t[k]:.3f} s")
+    _print_events(trace.events)
+    return 0
+
+
+def _print_events(events: list[SlipEvent] | tuple[SlipEvent, ...]) -> None:
+    if not events:
+        print("no slip events")
+        return
+    print(f"{len(events)} slip event{'s' if len(events) != 1 else ''}:")
+    print(f"{'t (s)':>10}  {'kind':<9}  value")
+    for e in events:
+        print(f"{e.t:10.3f}  {e.kind:<9}  {e.value:.6g}")
+
+
+# --- calibrate ----------------------------------------------------------------------------------
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    kb = load_kb(args.kb)
+    name = batch.resolve_detector_name(args.detector)
+    params = _parameters(args, kb)
+    recording = _read(args, batch.needed_streams(name), only=True)
+    recording, start, end = _windowed(args, recording)
+    result = calibrate(name, recording, params, margin=args.margin)
+    if args.json:
+        out = result.to_json()
+        out["bag"] = str(args.bag)
+        out["window"] = _window_json(start, end)
+        print(json.dumps(out, indent=2))
+        return 0
+    _print_calibration(args.bag, result)
+    return 0
+
+
+def _print_calibration(bag: Path, result: Calibration) -> None:
+    print(f"{result.detector} on {bag} (assumed: nothing slips in this recording)")
+    for f in result.floors:
+        over = "inf" if math.isinf(f.shipped_margin) else f"{f.shipped_margin:.1f}"
+        print(
+            f"  {f.signal}: {f.samples} values, noise floor (largest) {f.floor:.4g} "
+            f"at t={f.at:.3f} s; median {f.median:.3g}, p95 {f.p95:.3g}, p99 {f.p99:.3g}"
+        )
+        print(
+            f"    recommended {f.parameter} = floor x (1 + {result.margin:g}) -> "
+            f"{f.recommended:.4g}; shipped {f.shipped:g} ({over} x the floor)"
+        )
+    print(
+        f"  alarms at the shipped threshold: {len(result.alarms_shipped)}; "
+        f"at the recommended: {len(result.alarms_recommended)}"
+    )
+    if result.alarms_shipped:
+        _print_events(result.alarms_shipped)
+
+
+# --- prototypes learn ---------------------------------------------------------------------------
+
+
+def _learn(args: argparse.Namespace) -> int:
+    kb = load_kb(args.kb)
+    recording = _read(args, ("joints", "labels"))
+    assert recording.joints is not None and recording.labels is not None  # required above
+    concepts: dict[str, str] = {}
+    for item in args.map:
+        label, sep, concept = item.partition("=")
+        if not sep or not label or not concept:
+            raise ParameterError(f"--map {item!r}: expected LABEL=CONTEXT, e.g. idle=hold")
+        concepts[label] = concept
+    contexts = [m.name for m in kb.motion_contexts]
+    unknown = sorted(
+        {concepts.get(n, n) for n in recording.labels.names if n not in args.ignore}
+        - set(contexts)
+    )
+    if unknown:
+        raise RecordingError(
+            f"labels {unknown} name no motion context of the knowledge base; valid: "
+            f"{', '.join(sorted(contexts))}; map them with --map LABEL=CONTEXT or leave them "
+            "out with --ignore LABEL",
+            file=recording.source,
+            topic=recording.meta.get("labels_topic"),
+        )
+    space = kb.conceptual_space
+    joints = recording.joints
+    if space is not None and set(space.dimensions) <= set(joints.names):
+        domains = [DomainSpec(d.name, d.weight, d.dimensions) for d in space.domains]
+        space_name = space.name
+    else:
+        missing = sorted(set(space.dimensions) - set(joints.names)) if space else []
+        print(
+            f"note: the recording lacks {len(missing)} dimensions of the knowledge base's "
+            f"conceptual space ({', '.join(missing[:5])}{', ...' if len(missing) > 5 else ''}); "
+            f"learning over the recording's {len(joints.names)} joints in one domain 'joints'",
+            file=sys.stderr,
+        )
+        domains = [DomainSpec("joints", 1.0, joints.names)]
+        space_name = "motion_space"
+    learned = learn_prototypes(
+        joints,
+        recording.labels,
+        dimensions=[d for dom in domains for d in dom.dimensions],
+        concepts=concepts,
+        ignore=args.ignore,
+        trim=args.trim,
+        source=recording.source,
+    )
+    command = " ".join(["slipkb", *sys.argv[1:]]) if sys.argv else "slipkb prototypes learn"
+    header = [
+        "Motion-monitor prototypes learned by `slipkb prototypes learn` (mean joint velocity",
+        "per label; form of ontology/motion_space.ttl).",
+        f"command: {command}",
+        f"recording: {recording.source} ({len(joints)} joint-state samples, "
+        f"labels on {recording.meta.get('labels_topic', args.label_topic)})",
+        f"trim: {args.trim:g} s after each label; values rounded to 4 decimals, zeros left out.",
+        *[
+            f"{p.name}: {p.samples} samples in {p.segments} segment(s) -> cob:{p.concept}"
+            for p in learned
+        ],
+    ]
+    text = prototypes_turtle(learned, domains, space=space_name, header=header)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        _write_text(args.out, text)
+        print(f"wrote {len(learned)} prototypes to {args.out}", file=sys.stderr)
+    return 0
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(temp, path)
+    except BaseException:
+        Path(temp).unlink(missing_ok=True)
+        raise

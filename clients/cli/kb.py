@@ -1,0 +1,222 @@
+"""``slipkb validate | test | decide | table | strategies``: the knowledge-base verbs.
+
+Every verb takes ``--kb DIR`` (a folder with ``ontology/`` and ``rules/``; default: the
+knowledge base packaged with slipkb). Unknown strategy, context or sensor names end with a
+message that lists the valid ones (exit 2, printed by ``slipkb.clients.cli``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from slipkb.ontology.model import Decision
+
+
+def register(sub: Any) -> None:
+    """Add the knowledge-base sub-commands to the ``slipkb`` parser."""
+    p = sub.add_parser("validate", help="check the knowledge base: Turtle, SHACL, rules, OWL")
+    _kb_option(p)
+    p.add_argument("--no-reasoner", action="store_true",
+                   help="skip the OWL consistency check with HermiT (it starts a JVM)")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("test", help="run the decision test cases (rules/cases.toml)")
+    _kb_option(p)
+    p.set_defaults(func=cmd_test)
+
+    p = sub.add_parser("decide", help="the detector and controller for a context, explained")
+    p.add_argument("--motion", required=True, help="motion context, e.g. move_base")
+    p.add_argument("--task", required=True, help="task context, e.g. hand_over")
+    p.add_argument("--sensors", default=None,
+                   help="comma-separated available sensors (default: all; '' or none: no sensor)")
+    p.add_argument("--strategy", default=None,
+                   help="ranked, expected_cost, fixed or fixed:DETECTOR (default: ranked)")
+    p.add_argument("--json", action="store_true", help="print the decision as JSON")
+    p.add_argument("--url", default=None,
+                   help="ask a running slipkb service instead of the local knowledge base")
+    _kb_option(p)
+    p.set_defaults(func=cmd_decide)
+
+    p = sub.add_parser("table", help="the whole decision table of a strategy")
+    p.add_argument("--strategy", default=None, help="strategy (default: ranked)")
+    _kb_option(p)
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("strategies", help="list the selection strategies")
+    _kb_option(p)
+    p.set_defaults(func=cmd_strategies)
+
+
+def _kb_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--kb", type=Path, default=None, metavar="DIR",
+                        help="knowledge base folder with ontology/ and rules/ (default: packaged)")
+
+
+# --- validate ------------------------------------------------------------------------------------
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from slipkb.service.engine.validate import check_kb
+
+    report = check_kb(args.kb, reasoner=not args.no_reasoner)
+    for problem in report.problems:
+        print(problem)
+    if report.problems:
+        print(f"{len(report.problems)} problem(s) found", file=sys.stderr)
+        return 1
+    kb = report.kb
+    if kb is None or report.rules is None:  # cannot happen: no problems means every stage ran
+        return 1
+    tables = {name: len(result.table) for name, result in report.compiled.items()}
+    compile_s = sum(v for k, v in report.timings.items() if k != "reasoner")
+    print(
+        f"OK {report.revision}: {len(kb.detectors)} detectors, {len(kb.controllers)} "
+        f"controllers, {len(kb.motion_contexts)} motion x {len(kb.task_contexts)} task contexts; "
+        f"{len(report.rules.files)} rules files; strategies "
+        + ", ".join(f"{name} ({n} decisions)" for name, n in tables.items())
+        + f"; checks and compile {compile_s:.2f} s"
+    )
+    if report.reasoner is not None:
+        inferred = getattr(report.reasoner, "inferred", ())
+        print(f"OWL: consistent (HermiT, {report.reasoner.seconds:.2f} s, "
+              f"{len(inferred)} inferred class memberships)")
+    else:
+        print("OWL: not checked (--no-reasoner)")
+    return 0
+
+
+# --- test ----------------------------------------------------------------------------------------
+
+
+def cmd_test(args: argparse.Namespace) -> int:
+    from slipkb.service.engine.cases import CASES_FILE, load_cases, run_cases
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    snapshot = load_snapshot(args.kb)
+    cases = load_cases(snapshot.paths.rules_dir / CASES_FILE)
+    results = run_cases(snapshot, cases)
+    for r in results:
+        status = "PASS" if r.passed else "FAIL"
+        print(f"{status} {r.case.name} [{r.case.strategy}]")
+        if not r.passed:
+            print(f"     {r.case.file}:{r.case.line}: {r.message}")
+    failed = sum(not r.passed for r in results)
+    print(f"{len(results) - failed} passed, {failed} failed ({snapshot.revision})")
+    return 1 if failed else 0
+
+
+# --- decide --------------------------------------------------------------------------------------
+
+
+def parse_sensors(text: str | None) -> list[str] | None:
+    """``--sensors`` value: None (all), ``''``/``none`` (no sensor), or a comma list."""
+    if text is None:
+        return None
+    if text.strip().lower() in ("", "none"):
+        return []
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def cmd_decide(args: argparse.Namespace) -> int:
+    if args.url:
+        from slipkb.clients.cli import service
+        from slipkb.ontology.errors import SlipkbError
+
+        if args.kb is not None:
+            # The service answers from the knowledge base it loaded; --kb would be ignored.
+            raise SlipkbError(
+                "--kb and --url exclude each other: a service answers from its own knowledge "
+                "base (start it with `slipkb serve --kb DIR`)"
+            )
+
+        return int(service.remote_decide(args))
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    _check_strategy_name(args.strategy)
+    snapshot = load_snapshot(args.kb)
+    decision = snapshot.decide(args.motion, args.task, parse_sensors(args.sensors), args.strategy)
+    if args.json:
+        print(json.dumps(decision.to_json(), indent=2))
+    else:
+        print(render_decision(decision))
+    return 0
+
+
+def _check_strategy_name(spec: str | None) -> None:
+    """Fail on an unknown strategy name before the (slow) knowledge-base load.
+
+    Only the name: a ``fixed:DETECTOR`` argument is checked against the loaded knowledge
+    base's detectors, so the message can list them.
+    """
+    from slipkb.service.engine.strategies import get_strategy
+
+    if spec:
+        get_strategy(spec.strip().partition(":")[0])
+
+
+def render_decision(decision: Decision) -> str:
+    """A decision for a terminal: the answer, the reason, and a table of candidates."""
+    lines = [
+        f"detector:   {decision.detector or '(none)'}",
+        f"controller: {decision.controller or '(none)'}",
+        f"reason:     {decision.explanation.summary}",
+        f"context:    motion {decision.motion}, task {decision.task}, sensors "
+        f"{', '.join(sorted(decision.sensors)) or '(none)'}",
+        f"strategy:   {decision.strategy} (knowledge base {decision.revision})",
+        "",
+    ]
+    rows = [("kind", "candidate", "score", "outcome")]
+    for c in decision.explanation.candidates:
+        rows.append((c.kind, c.name, "-" if c.score is None else str(c.score),
+                     "selected" if c.selected else c.reason))
+    lines.extend(_format_rows(rows))
+    return "\n".join(lines)
+
+
+def _format_rows(rows: Sequence[Sequence[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    out = []
+    for row in rows:
+        cells = [cell.ljust(w) for cell, w in zip(row[:-1], widths, strict=True)]
+        out.append("  ".join([*cells, row[-1]]).rstrip())
+    return out
+
+
+# --- table, strategies ---------------------------------------------------------------------------
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    _check_strategy_name(args.strategy)
+    snapshot = load_snapshot(args.kb)
+    table = snapshot.table(args.strategy)
+    print(f"strategy {table.strategy}, knowledge base {table.revision}, {len(table)} decisions")
+    rows = [("motion", "task", "sensors", "detector", "controller")]
+    for d in table:
+        rows.append((d.motion, d.task, ",".join(sorted(d.sensors)) or "(none)",
+                     d.detector or "-", d.controller or "-"))
+    for line in _format_rows(rows):
+        print(line)
+    return 0
+
+
+def cmd_strategies(args: argparse.Namespace) -> int:
+    from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES
+    from slipkb.service.kb.paths import kb_paths
+
+    rules_dir = kb_paths(args.kb).rules_dir
+    for name, strategy in STRATEGIES.items():
+        marks = []
+        if name == DEFAULT_STRATEGY:
+            marks.append("default")
+        if not (rules_dir / strategy.file).is_file():
+            marks.append(f"missing {strategy.file}")
+        suffix = f" [{', '.join(marks)}]" if marks else ""
+        print(f"{name}{suffix}: {strategy.description}")
+    return 0

@@ -1,0 +1,429 @@
+"""``slipkb worker`` and ``slipkb demo``: the detector worker and the end-to-end demo.
+
+* ``worker --robot ID --source sim:SCENARIO|bag:PATH --service URL [--kb DIR]
+  [--realtime|--fast] [--duration S]`` runs one robot's detector worker against a running
+  service (``slipkb serve``) and prints its timeline.
+* ``demo [--out DIR] [--no-figure]`` runs everything on this machine: the service (the real
+  uvicorn server, in a thread of this process, on a free loopback port), one simulated robot
+  with its worker (a real WebSocket over loopback) and a scripted task planner (the real HTTP
+  client): pick -> carry while the base drives (the object slips down, the grip tightens) ->
+  hand over (a simulated person pulls the object up, the hand lets go). Exit 0 only if the
+  object was handed over and nothing was dropped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+DEFAULT_OUT = Path("slipkb-out")
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    worker = sub.add_parser(
+        "worker",
+        help="run a robot's detector worker (motion monitor, detector, grasp controller)",
+        description="Runs one robot's detector worker against a running slipkb service: it "
+        "grounds the motion context, runs the detector the service selects, feeds the "
+        "selected grasp controller and reports changes. It keeps its last decision while "
+        "the service is away and reconnects with backoff.",
+    )
+    worker.add_argument("--robot", required=True, help="robot id (as the planner names it)")
+    worker.add_argument(
+        "--source",
+        required=True,
+        metavar="sim:SCENARIO|bag:PATH",
+        help="sim:handover, sim:carry, sim:hold, sim:drop (closed-loop simulated world; "
+        "add ?stop=wrench_sensor@T0[-T1] to stop a stream) or bag:PATH (replay a recording)",
+    )
+    worker.add_argument("--service", required=True, metavar="URL", help="http://HOST:PORT")
+    worker.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
+    pace = worker.add_mutually_exclusive_group()
+    pace.add_argument(
+        "--realtime", dest="realtime", action="store_true", default=True, help="(default)"
+    )
+    pace.add_argument(
+        "--fast",
+        dest="realtime",
+        action="store_false",
+        help="run the source as fast as possible (message order kept)",
+    )
+    worker.add_argument(
+        "--duration", type=_positive_seconds, default=None, metavar="S", help="seconds"
+    )
+    worker.add_argument(
+        "--stale-after",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="a sensor with no frame for S seconds is reported unavailable (default 0.5)",
+    )
+    worker.add_argument("--seed", type=int, default=0, help="noise seed of the simulated world")
+    worker.add_argument("--quiet", action="store_true", help="print only the summary")
+    worker.set_defaults(func=_worker)
+
+    demo = sub.add_parser(
+        "demo",
+        help="run the service, a simulated robot with its worker, and a scripted planner",
+        description="The end-to-end demo on a SIMULATED robot: pick -> carry while the base "
+        "drives (the object slips down and the grip tightens) -> hand over to a simulated "
+        "person (the hand lets go). Exit 0 only if the object was handed over.",
+    )
+    demo.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="where the figure goes"
+    )
+    demo.add_argument("--no-figure", action="store_true", help="do not write the PNG")
+    demo.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
+    demo.add_argument("--seed", type=int, default=0, help="noise seed of the simulated world")
+    demo.add_argument(
+        "--timeout",
+        type=_positive_seconds,
+        default=50.0,
+        metavar="S",
+        help="give up after S wall seconds",
+    )
+    demo.set_defaults(func=_demo)
+
+
+def _positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0 (NaN would never end a run)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
+    return value
+
+
+# --- worker ------------------------------------------------------------------------------------
+
+
+def _worker(args: argparse.Namespace) -> int:
+    from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
+    from slipkb.detectors.runtime.worker import Worker, open_source
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    url = worker_url(args.service, args.robot)  # a bad URL is an error before anything starts
+    kb = load_snapshot(args.kb).kb
+    source = open_source(args.source, kb=kb, seed=args.seed)
+
+    def show(entry: Any) -> None:
+        if not args.quiet:
+            print(f"{entry.t:8.2f}  {entry.kind:<8} {entry.text}", flush=True)
+
+    print(
+        f"slipkb worker: robot {args.robot}, source {args.source}, service {url}"
+        + (" (simulated world)" if args.source.startswith("sim:") else ""),
+        flush=True,
+    )
+    worker = Worker(args.robot, source, kb, stale_after=args.stale_after, on_entry=show)
+    worker.setup()
+    link = WorkerLink(worker, args.service)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        # A fast (simulated) run waits briefly for the service, so its first seconds are not
+        # over before anyone listens; a real-time worker starts at once.
+        await run_worker(
+            worker,
+            link,
+            realtime=args.realtime,
+            duration=args.duration,
+            stop=stop,
+            connect_first=0.0 if args.realtime else 5.0,
+        )
+
+    asyncio.run(main())
+    detector, controller = worker.detector_name, worker.controller_name
+    worker.shutdown()
+    outcome = ""
+    world = getattr(source, "world", None)
+    if world is not None:
+        outcome = f", object {world.state.outcome.replace('_', ' ')}"
+    print(
+        f"slipkb worker: done at t={worker.t:.2f} s, decision r{worker.revision} "
+        f"({detector or 'no detector'} -> {controller or 'no controller'})"
+        f", {link.connects} connection(s){outcome}",
+        flush=True,
+    )
+    return 0
+
+
+# --- demo --------------------------------------------------------------------------------------
+
+ROBOT = "demo_robot"
+
+
+class _Printer:
+    """Thread-safe timeline lines: simulated time, who, what."""
+
+    def __init__(self, clock: Callable[[], float]) -> None:
+        self._lock = threading.Lock()
+        self._clock = clock
+
+    def __call__(self, who: str, text: str, t: float | None = None) -> None:
+        stamp = self._clock() if t is None else t
+        with self._lock:
+            print(f"{stamp:7.2f}  {who:<10} {text}", flush=True)
+
+
+class _ServiceThread:
+    """The real uvicorn server on a pre-bound free loopback port, in a daemon thread."""
+
+    def __init__(self, snapshot: Any) -> None:
+        import socket
+
+        import uvicorn
+        from slipkb.service.http.app import create_app
+        from slipkb.service.http.settings import Settings
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.app = create_app(Settings(host="127.0.0.1", port=self.port), loader=lambda _: snapshot)
+        config = uvicorn.Config(
+            self.app, log_level="error", lifespan="on", timeout_graceful_shutdown=2
+        )
+        owner = self
+
+        class Server(uvicorn.Server):
+            async def serve(self, sockets: Any = None) -> None:
+                owner.loop = asyncio.get_running_loop()
+                await super().serve(sockets)
+
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.server = Server(config)
+        self.thread = threading.Thread(
+            target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
+        )
+
+    def start(self, timeout: float = 10.0) -> None:
+        self.thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the demo's service did not start")
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        # End the event streams first, so the graceful shutdown has nobody to wait for.
+        hub = getattr(self.app.state.runtime, "hub", None)
+        if hub is not None and self.loop is not None and self.loop.is_running():
+            self.loop.call_soon_threadsafe(hub.close)
+        self.server.should_exit = True
+        self.thread.join(timeout=5.0)
+        self.sock.close()
+
+
+def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, Any]) -> None:
+    """The scripted task planner: only the public HTTP client, reacting to the robot's events."""
+    from slipkb.clients.errors import ClientError
+    from slipkb.clients.planner import PlannerClient
+
+    steps = [
+        ("pick", ("move_arm", "hold"), "robot still after the lift: the pick is done"),
+        ("carry", ("move_base", "hold"), "base stopped after driving: carry done"),
+        ("hand_over", None, ""),
+    ]
+    try:
+        with PlannerClient(url, timeout=10.0) as client:
+            client.set_task(ROBOT, steps[0][0])
+            say("planner", f"task -> {steps[0][0]}")
+            result["tasks"].append(steps[0][0])
+            index, seen = 0, list[str]()
+            for event in client.events(ROBOT):
+                if done.is_set():
+                    break
+                result["events"] = result.get("events", 0) + 1
+                if event.type == "slip":
+                    result["planner_slips"].append(event.data.get("kind"))
+                if event.type == "action" and event.data.get("action") == "release":
+                    say("planner", "saw the hand release the object")
+                    result["planner_saw_release"] = True
+                if event.type != "decision":
+                    continue
+                motion = event.data.get("motion")
+                wanted = steps[index][1]
+                if wanted is None:
+                    continue
+                if (not seen and motion == wanted[0]) or (seen and motion == wanted[1]):
+                    seen.append(motion)
+                if len(seen) == 2:
+                    index, seen = index + 1, []
+                    task = steps[index][0]
+                    say("planner", f"{steps[index - 1][2]}; task -> {task}")
+                    client.set_task(ROBOT, task)
+                    result["tasks"].append(task)
+    except ClientError as exc:
+        if not done.is_set():
+            say("planner", f"error: {exc}")
+            result["planner_error"] = str(exc)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from slipkb.clients.worker_link import WorkerLink, run_worker
+    from slipkb.detectors.runtime.worker import SimSource, Worker, open_source
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    wall0 = time.monotonic()
+    snapshot = load_snapshot(args.kb)
+    kb = snapshot.kb
+    source = open_source("sim:handover", kb=kb, seed=args.seed)
+    assert isinstance(source, SimSource)  # a sim: spec always gives the simulated world
+    world = source.world
+    print(
+        "slipkb demo: a SIMULATED robot (closed-loop world of detectors/world.py: a "
+        f"{world.object.mass_kg:g} kg {world.object.name.replace('_', ' ')} in an SDH-2 hand "
+        "on a mobile base)\n"
+        "  driven by the real parts: the decision service (HTTP + WebSocket), the knowledge "
+        "base, the slip detectors, the grasp controllers and the planner client.",
+        flush=True,
+    )
+    service = _ServiceThread(snapshot)
+    service.start()
+    print(
+        f"service: {service.url} (uvicorn in a thread of this process; kb "
+        f"{snapshot.revision[:12]}, strategy {snapshot.default_strategy})",
+        flush=True,
+    )
+    worker: Worker | None = None
+    say = _Printer(lambda: worker.t if worker is not None else 0.0)
+
+    def show(entry: Any) -> None:
+        if entry.kind == "decision":
+            say("service", entry.text.removeprefix("decision "), entry.t)
+        elif entry.kind == "info" and entry.text.startswith("link:"):
+            say("link", entry.text.removeprefix("link: "), entry.t)
+        elif entry.kind != "info":
+            say("worker", entry.text, entry.t)
+
+    world.on_event = lambda t, text: say("sim world", text, t)
+    worker = Worker(ROBOT, source, kb, on_entry=show)
+    worker.setup()
+    link = WorkerLink(worker, service.url)
+    print(f"worker: robot {ROBOT} on sim:handover, push channel {link.url}", flush=True)
+    print(
+        "who: planner = the scripted task planner (HTTP client); service = a decision pushed "
+        "to the worker,\n     with its reason; worker = motion monitor, slip detector and grasp "
+        "controller;\n     sim world = what really happens in the simulation (ground truth)\n",
+        flush=True,
+    )
+    print(f"{'t (s)':>7}  {'who':<10} what", flush=True)
+    done = threading.Event()
+    result: dict[str, Any] = {"tasks": [], "planner_slips": [], "planner_saw_release": False}
+    planner = threading.Thread(target=_planner, args=(service.url, say, done, result), daemon=True)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+
+        def watchdog() -> None:
+            if world.state.outcome in ("dropped", "pulled_out"):
+                stop.set()
+            elif time.monotonic() - wall0 > args.timeout:
+                say("demo", f"timed out after {args.timeout:g} s (wall clock)")
+                stop.set()
+            else:
+                loop.call_later(0.05, watchdog)
+
+        watchdog()
+        planner.start()
+        await run_worker(worker, link, realtime=False, stop=stop, connect_first=5.0)
+
+    try:
+        asyncio.run(main())
+    finally:
+        done.set()
+        worker.shutdown()
+        service.stop()
+        planner.join(timeout=3.0)
+    wall = time.monotonic() - wall0
+    figure = None
+    if not args.no_figure:
+        from slipkb.clients.cli.demo_figure import write_timeline
+
+        figure = write_timeline(args.out / "demo_timeline.png", worker, world)
+    return _summary(worker, world, link, result, figure, wall)
+
+
+def _summary(
+    worker: Any, world: Any, link: Any, result: dict[str, Any], figure: Path | None, wall: float
+) -> int:
+    state = world.state
+    slips = [e for e in worker.timeline if e.kind == "slip"]
+    actions = [e for e in worker.timeline if e.kind == "action"]
+    decisions = [e for e in worker.timeline if e.kind == "decision"]
+    kinds: dict[str, int] = {}
+    for entry in slips:
+        kind = entry.text.split()[1]
+        kinds[kind] = kinds.get(kind, 0) + 1
+    ok = state.outcome == "handed_over"
+    outcome = {
+        "handed_over": "HANDED OVER to the person",
+        "dropped": "DROPPED",
+        "pulled_out": "PULLED OUT of a hand that did not let go",
+        "held": "still held (the hand-over did not happen)",
+        "not_grasped": "never grasped",
+    }.get(state.outcome, state.outcome)
+    print("\nsummary (simulated world):")
+    print(f"  object:      {outcome}; dropped: {'yes' if state.outcome == 'dropped' else 'no'}")
+    print(f"  tasks set by the planner: {' -> '.join(result['tasks']) or '(none)'}")
+    print(
+        f"  decisions:   {len(decisions)} pushed and applied; detector activations "
+        + ", ".join(f"{k} x{v}" for k, v in sorted(worker.activations.items()))
+    )
+    # Score each detection against the world's ground truth: a detection within 0.3 s of a
+    # true slip (it may lag the slip by a frame or two) is a hit.
+    true = [(a, b) for a, b, _ in state.slips]
+    hits = sum(1 for e in slips if any(a - 0.05 <= e.t <= b + 0.3 for a, b in true))
+    print(
+        f"  slip events: {len(slips)} detected ("
+        + (", ".join(f"{k} x{v}" for k, v in sorted(kinds.items())) or "none")
+        + f"), {hits} during a true slip, {len(slips) - hits} false alarm(s)"
+    )
+    real = ", ".join(
+        f"{abs(mm):.1f} mm {'up' if mm > 0 else 'down'} at {a:.1f} s"
+        + (
+            " (out of the hand, into the person's)"
+            if mm > 0 and ok and k == len(state.slips) - 1
+            else ""
+        )
+        for k, (a, _, mm) in enumerate(state.slips)
+    )
+    print(f"  true slips:  {real or 'none'} (ground truth of the simulated world)")
+    tightened = sum(1 for a in actions if a.data.get("action") == "tighten")
+    released = any(a.data.get("action") == "release" for a in actions)
+    print(
+        f"  controller:  {tightened} tighten(s), "
+        f"{'released' if released else 'never released'}; final grip {worker.grip:.2f}"
+    )
+    print(
+        f"  planner:     {result.get('events', 0)} events received"
+        + (", saw the release" if result.get("planner_saw_release") else "")
+    )
+    print(f"  link:        {link.connects} connection(s), {link.decisions} decision(s) received")
+    if figure is not None:
+        print(f"  figure:      {figure}")
+    print(f"  simulated {worker.t:.1f} s in {wall:.1f} s wall clock")
+    print("demo: OK" if ok else "demo: FAILED", flush=True)
+    return 0 if ok else 1
+
+
+def _main() -> int:  # pragma: no cover - convenience for python -m
+    from slipkb.clients.cli import main
+
+    return main(["demo", *sys.argv[1:]])

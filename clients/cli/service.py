@@ -1,0 +1,394 @@
+"""``slipkb serve`` and the planner's verbs: ``task set``, ``robot show``, ``robots``,
+``events``, ``strategy set`` (and ``decide --url``, through :func:`remote_decide`)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+
+
+def _default_url() -> str:
+    return os.environ.get("SLIPKB_URL", DEFAULT_URL)
+
+
+def _add_url(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--url",
+        default=_default_url(),
+        help=f"the service (default: $SLIPKB_URL or {DEFAULT_URL})",
+    )
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    serve = sub.add_parser("serve", help="run the decision service (HTTP + worker push channel)")
+    serve.add_argument(
+        "--host", default=None, help="address to listen on (default: $SLIPKB_HOST or 127.0.0.1)"
+    )
+    serve.add_argument(
+        "--port", type=int, default=None, help="TCP port, 0 = any free one (default: 8000)"
+    )
+    serve.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
+    serve.add_argument("--strategy", default=None, help="selection strategy (default: ranked)")
+    serve.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="keep the robots' tasks in FILE (JSON), so a restarted service remembers them",
+    )
+    serve.add_argument(
+        "--http", default="auto", choices=["auto", "h11", "httptools"], help="HTTP parser"
+    )
+    serve.add_argument(
+        "--loop", default="auto", choices=["auto", "asyncio", "uvloop"], help="event loop"
+    )
+    serve.add_argument(
+        "--ws",
+        default="auto",
+        choices=["auto", "websockets", "websockets-sansio", "wsproto"],
+        help="WebSocket implementation",
+    )
+    serve.add_argument("--log-level", default="warning", help="uvicorn log level")
+    serve.set_defaults(func=_serve)
+
+    task = sub.add_parser("task", help="set a robot's task context")
+    task_sub = task.add_subparsers(dest="task_command", metavar="ACTION", required=True)
+    task_set = task_sub.add_parser("set", help="set the task context of a robot")
+    task_set.add_argument("--robot", required=True, help="robot id")
+    task_set.add_argument("--task", required=True, help="pick, place, carry, hand_over, ...")
+    task_set.add_argument("--json", action="store_true", help="print the robot state as JSON")
+    _add_url(task_set)
+    task_set.set_defaults(func=_task_set)
+
+    robot = sub.add_parser("robot", help="show one robot")
+    robot_sub = robot.add_subparsers(dest="robot_command", metavar="ACTION", required=True)
+    show = robot_sub.add_parser("show", help="contexts, sensors, decision, acknowledged state")
+    show.add_argument("robot", help="robot id")
+    show.add_argument("--json", action="store_true", help="print the state as JSON")
+    _add_url(show)
+    show.set_defaults(func=_robot_show)
+
+    robots = sub.add_parser("robots", help="list the robots the service knows")
+    robots.add_argument("--json", action="store_true", help="print JSON")
+    _add_url(robots)
+    robots.set_defaults(func=_robots)
+
+    events = sub.add_parser("events", help="follow a robot's events (decisions, slips, actions)")
+    events.add_argument("robot", help="robot id")
+    events.add_argument("--count", type=int, default=None, help="stop after N events")
+    events.add_argument("--json", action="store_true", help="one JSON object per line")
+    _add_url(events)
+    events.set_defaults(func=_events)
+
+    strategy = sub.add_parser("strategy", help="swap the running service's selection strategy")
+    strategy_sub = strategy.add_subparsers(dest="strategy_command", metavar="ACTION", required=True)
+    strategy_set = strategy_sub.add_parser("set", help="use another strategy from now on")
+    strategy_set.add_argument("name", help="ranked, expected_cost, fixed, fixed:DETECTOR")
+    _add_url(strategy_set)
+    strategy_set.set_defaults(func=_strategy_set)
+
+
+# --- serve -------------------------------------------------------------------------------------
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+    from slipkb.service.engine.snapshot import load_snapshot
+    from slipkb.service.fleet.hub import Hub, Snapshot
+    from slipkb.service.fleet.robot_store import load_tasks
+    from slipkb.service.http.app import create_app
+    from slipkb.service.http.settings import Settings
+
+    given = {
+        "host": args.host,
+        "port": args.port,
+        "kb_dir": args.kb,
+        "strategy": args.strategy,
+        "state_file": args.state,
+    }
+    # Options given on the command line win; the rest comes from SLIPKB_* variables.
+    settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
+    # Load once before binding the port, so a broken knowledge base or an unknown strategy is
+    # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
+    # takes this snapshot.
+    snapshot = load_snapshot(settings.kb_dir)
+    Hub(snapshot, strategy=settings.strategy)
+    if settings.state_file is not None:
+        load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
+
+    preloaded = [snapshot]
+
+    def loader(kb_dir: Path | None) -> Snapshot:
+        # Only start-up takes the snapshot checked above; POST /v1/kb/reload must read the
+        # edited files from disk again.
+        if preloaded:
+            return preloaded.pop()
+        return load_snapshot(kb_dir)
+
+    app = create_app(settings, loader=loader)
+    config = uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        http=args.http,
+        loop=args.loop,
+        ws=args.ws,
+        ws_max_size=settings.max_body_bytes,  # a worker's message is small; refuse floods
+        log_level=args.log_level,
+        lifespan="on",
+        timeout_graceful_shutdown=5,
+        ws_ping_interval=20.0,
+    )
+    server = _Server(config, app)
+    server.run()
+    why = f" ({signal.Signals(server.received[0]).name})" if server.received else ""
+    print(f"slipkb serve: stopped{why}", flush=True)
+    return 0 if server.started else 1
+
+
+def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
+    """``Settings(**given)``; a bad option or ``SLIPKB_*`` value is a clear message."""
+    from pydantic import ValidationError
+    from slipkb.ontology.errors import SlipkbError
+
+    try:
+        return settings_class(**given)
+    except ValidationError as exc:
+        bad = []
+        for err in exc.errors():
+            name = ".".join(str(part) for part in err["loc"])
+            option = {"kb_dir": "kb", "state_file": "state"}.get(name, name)
+            source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
+            bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
+        raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
+
+
+class _Server:
+    """uvicorn's server, printing the URL once listening and ending streams on SIGINT/SIGTERM.
+
+    Signals are taken with the event loop's ``add_signal_handler`` (run as loop callbacks, not
+    at an arbitrary point of the main thread), and are not re-raised after the shutdown, so
+    both end with exit code 0.
+    """
+
+    def __new__(cls, config: Any, app: Any) -> Any:
+        import uvicorn
+
+        class Server(uvicorn.Server):
+            received: list[int]
+
+            async def startup(self, sockets: Any = None) -> None:
+                await super().startup(sockets)
+                if self.started:
+                    host, port = self.servers[0].sockets[0].getsockname()[:2]
+                    hub = app.state.runtime.hub
+                    print(
+                        f"slipkb service listening on http://{host}:{port} "
+                        f"(kb {hub.snapshot.revision[:12]}, strategy {hub.strategy}); "
+                        "Ctrl-C stops it",
+                        flush=True,
+                    )
+
+            @contextlib.contextmanager
+            def capture_signals(self) -> Iterator[None]:
+                loop = asyncio.get_running_loop()
+                signals = (signal.SIGINT, signal.SIGTERM)
+                for sig in signals:
+                    loop.add_signal_handler(sig, self.handle_exit, sig, None)
+                try:
+                    yield
+                finally:
+                    for sig in signals:
+                        loop.remove_signal_handler(sig)
+
+            def handle_exit(self, sig: int, frame: Any) -> None:
+                self.received.append(sig)
+                # End event streams and worker connections first, so the graceful shutdown
+                # does not wait for clients that would never leave on their own.
+                hub = app.state.runtime.hub
+                if hub is not None:
+                    hub.close()
+                if self.should_exit and sig == signal.SIGINT:
+                    self.force_exit = True  # a second Ctrl-C: stop waiting for anyone
+                self.should_exit = True
+
+        server = Server(config)
+        server.received = []
+        return server
+
+
+# --- planner verbs -----------------------------------------------------------------------------
+
+
+def _client(args: argparse.Namespace) -> Any:
+    from slipkb.clients.planner import PlannerClient
+
+    return PlannerClient(args.url)
+
+
+def _dump(data: Any) -> None:
+    print(json.dumps(data, indent=2, sort_keys=True))
+
+
+def _describe_robot(state: Any) -> list[str]:
+    conf = f" ({state.confidence:.2f})" if state.confidence is not None else ""
+    sensors = ", ".join(state.sensors) if state.sensors is not None else "(not reported)"
+    lines = [
+        f"robot {state.robot}: task {state.task or '(not set)'}, "
+        f"motion {state.motion or '(not reported)'}{conf}",
+        f"  sensors:  {sensors}",
+    ]
+    d = state.decision
+    if d is None:
+        lines.append("  decision: none yet (needs a task and a motion context)")
+    else:
+        lines.append(
+            f"  decision: revision {state.revision}, detector {d.detector or '(none)'}, "
+            f"controller {d.controller or '(none)'} [strategy {d.strategy}]"
+        )
+        lines.append(f"  because:  {d.summary}")
+        for c in d.candidates:
+            if not c.selected and c.reason:
+                lines.append(f"    {c.kind} {c.name}: {c.reason}")
+    worker = "connected" if state.worker_connected else "not connected"
+    ack = state.acknowledged
+    if ack is not None:
+        worker += (
+            f", acknowledged revision {ack.revision}: detector {ack.detector or '(none)'}, "
+            f"controller {ack.controller or '(none)'}"
+        )
+    lines.append(f"  worker:   {worker}")
+    return lines
+
+
+def _print_robot(args: argparse.Namespace, state: Any) -> int:
+    if args.json:
+        _dump(dict(state.raw))
+    else:
+        print("\n".join(_describe_robot(state)))
+    return 0
+
+
+def _task_set(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        return _print_robot(args, client.set_task(args.robot, args.task))
+
+
+def _robot_show(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        return _print_robot(args, client.robot(args.robot))
+
+
+def _robots(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        states = client.robots()
+    if args.json:
+        _dump([dict(s.raw) for s in states])
+        return 0
+    if not states:
+        print("no robots yet (a robot appears with its worker's hello or its first task)")
+    for s in states:
+        d = s.decision
+        running = f"{d.detector} + {d.controller}" if d else "no decision"
+        worker = "worker connected" if s.worker_connected else "no worker"
+        print(
+            f"{s.robot}: task {s.task or '(not set)'}, motion {s.motion or '(not reported)'}, "
+            f"{running} (rev {s.revision}, {worker})"
+        )
+    return 0
+
+
+def _event_line(event: Any) -> str:
+    data = dict(event.data)
+    kind = event.type
+    if kind == "state":
+        return (
+            f"state     task {data.get('task')}, motion {data.get('motion')}, "
+            f"rev {data.get('revision')}"
+        )
+    if kind == "decision":
+        det = (data.get("detector") or {}).get("name")
+        ctl = (data.get("controller") or {}).get("name")
+        return (
+            f"decision  rev {data.get('revision')}: {data.get('motion')}/{data.get('task')} -> "
+            f"{det} + {ctl} [{data.get('strategy')}] {data.get('reason', '')}"
+        )
+    if kind == "slip":
+        return f"slip      {data.get('kind')} value {data.get('value')} from {data.get('detector')}"
+    if kind == "action":
+        return f"action    {data.get('controller')}: {data.get('action')} grip {data.get('grip')}"
+    rest = {k: v for k, v in data.items() if k not in {"robot", "t"}}
+    return f"{kind:<9} {json.dumps(rest, sort_keys=True)}"
+
+
+def _events(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        for event in client.events(args.robot, limit=args.count):
+            if args.json:
+                print(json.dumps({"id": event.id, "type": event.type, **event.data}), flush=True)
+            else:
+                print(_event_line(event), flush=True)
+    return 0
+
+
+def _strategy_set(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        change = client.set_strategy(args.name)
+    changed = ", ".join(change.changed) or "none"
+    print(f"strategy {change.previous} -> {change.strategy}; robots with a new decision: {changed}")
+    return 0
+
+
+def remote_decide(args: argparse.Namespace) -> int:
+    """``slipkb decide --url U``: ask a running service instead of the local knowledge base.
+
+    ``args`` has ``motion``, ``task``, ``sensors`` (comma-separated, ``none``, or None),
+    ``strategy``, ``json`` and ``url``; the answer is printed as the local ``decide`` prints it.
+    """
+    from slipkb.clients.cli.kb import parse_sensors, render_decision
+    from slipkb.clients.planner import PlannerClient
+    from slipkb.ontology.model import Candidate, Decision, Explanation
+
+    sensors = parse_sensors(getattr(args, "sensors", None))
+    url = getattr(args, "url", None) or _default_url()
+    with PlannerClient(url) as client:
+        result = client.decide(
+            args.motion, args.task, sensors=sensors, strategy=getattr(args, "strategy", None)
+        )
+    if getattr(args, "json", False):
+        print(json.dumps(dict(result.raw), indent=2))
+        return 0
+    decision = Decision(
+        motion=result.motion,
+        task=result.task,
+        sensors=frozenset(result.sensors),
+        detector=result.detector,
+        controller=result.controller,
+        explanation=Explanation(
+            candidates=tuple(
+                Candidate(
+                    kind="controller" if c.kind == "controller" else "detector",
+                    name=c.name,
+                    score=c.score,
+                    selected=c.selected,
+                    reason=c.reason,
+                )
+                for c in result.candidates
+            ),
+            summary=result.summary,
+        ),
+        strategy=result.strategy,
+        revision=result.kb_revision,
+    )
+    print(render_decision(decision))
+    print(f"(answered by {url})")
+    return 0

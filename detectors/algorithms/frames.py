@@ -1,0 +1,84 @@
+"""What streaming detectors eat and what they give back, one sample at a time.
+
+A worker merges the sensor streams in time order (wrench before tactile at equal times) and
+feeds each sample to the active detector's ``feed``; the detector answers with a
+:class:`SlipOutput` for every sample at which it produces output, and None otherwise (samples
+of streams it does not read; the combined detector holds wrench samples and answers at tactile
+frames). Batch runs return a :class:`SlipTrace` with the same numbers for a whole recording.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from slipkb.detectors.algorithms.events import SlipEvent, StateArray
+from slipkb.detectors.algorithms.streams import FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class WrenchSample:
+    """One wrench sample: time (s), header seq, force (N) in the sensor frame, shape (3,)."""
+
+    t: float
+    seq: int
+    force: Sequence[float] | FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class TactileFrame:
+    """One tactile message: time (s), header seq, one raw matrix per pad (stream order)."""
+
+    t: float
+    seq: int
+    pads: Sequence[FloatArray]
+
+
+Sample = WrenchSample | TactileFrame
+
+
+@dataclass(frozen=True, slots=True)
+class SlipOutput:
+    """A detector's answer to one sample.
+
+    Attributes:
+        t: the sample's time.
+        value: the detector's continuous signal (force: signed N along the slip axis; tactile:
+            unsigned slip_tactile; combined: the tactile signal).
+        state: ``none``, ``slip``, ``slip_up`` or ``slip_down`` for this sample.
+        event: the slip event this sample starts (rising edge after the hold-off), if any.
+        available: False when a stream the detector needs is missing or stale.
+    """
+
+    t: float
+    value: float
+    state: str
+    event: SlipEvent | None = None
+    available: bool = True
+
+
+@dataclass(frozen=True)
+class SlipTrace:
+    """A batch run over a recording.
+
+    Attributes:
+        detector: the registry name of the detector.
+        t: ``(n,)`` output times (wrench times for force, tactile times otherwise).
+        value: ``(n,)`` the continuous signal (as in :class:`SlipOutput`).
+        states: ``(n,)`` state codes (``events.STATE_NAMES``).
+        events: the slip events.
+        available: ``(n,)`` False where a needed stream was missing or stale.
+        signals: the detector's other per-sample signals by name, e.g. ``force`` (aligned
+            to ``t``) for the combined detector.
+        stats: counts a user should see (gaps, dropped frames, stale resets, ...).
+    """
+
+    detector: str
+    t: FloatArray
+    value: FloatArray
+    states: StateArray
+    events: list[SlipEvent]
+    available: np.ndarray
+    signals: dict[str, FloatArray] = field(default_factory=dict)
+    stats: dict[str, float] = field(default_factory=dict)

@@ -1,0 +1,1 @@
+"""Fitting the knowledge base to a robot's data: detector thresholds, motion prototypes."""

@@ -1,0 +1,1 @@
+"""The paper's evaluation (Tables 1-2, the adaptive column, the monitor's confusion)."""

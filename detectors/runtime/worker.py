@@ -1,0 +1,658 @@
+"""The detector worker's runtime: motion monitor, active detector, active controller, gripper.
+
+No network code lives here (:mod:`slipkb.clients.worker_link` connects a worker to the
+service). The worker has an explicit lifecycle::
+
+    worker = Worker("cob3", SimSource("handover"), kb)
+    worker.setup()                       # motion monitor, sensors, initial grip
+    hello = worker.hello()               # full state, sent on every (re)connect
+    worker.push(decision)                # from the service; applied at the next step
+    while not worker.done:
+        worker.step()                    # short, never blocks
+        for message in worker.drain():   # motion/sensors changes, slip events, actions, acks
+            ...
+    worker.shutdown()
+
+What one :meth:`Worker.step` does, in order:
+
+1. apply the decisions pushed since the last step (a queue): ``activate`` the decided detector
+   only if it is not already active with the same parameters (§3.3 of the paper), swap the
+   controller keeping the current grip, tell the robot its task, acknowledge;
+2. advance the source by ``step_dt`` seconds of its time and take its frames in time order:
+   every joint-state sample goes to the motion monitor and only a *change* of the reported
+   context is sent; wrench and tactile frames go to the active detector, whose output feeds
+   the active controller, whose grip command goes to the gripper (closed loop for ``sim:``);
+3. a detector sensor with no frame for ``stale_after`` seconds is reported unavailable (and
+   available again when its frames return).
+
+Slip events go out at their rising edge (the detector's own hold-off applies); a controller
+action goes out when it differs from the previous step's (hold -> tighten -> relax, release).
+If the service is away nothing changes here: the last decision stays in force.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol, TypeAlias
+
+from slipkb.detectors.algorithms.controllers import GraspController, GripCommand, make_controller
+from slipkb.detectors.algorithms.frames import SlipOutput, TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.motion import MotionMonitor
+from slipkb.detectors.algorithms.params import ForceParameters, motion_space
+from slipkb.detectors.algorithms.registry import DETECTORS, SlipDetector
+from slipkb.detectors.algorithms.streams import Recording
+from slipkb.detectors.sim.world import Frame, JointFrame, World, WorldConfig, with_geometry
+from slipkb.ontology.errors import SignalError, SlipkbError, WorkerError
+from slipkb.ontology.model import KnowledgeBase, ParameterValue
+from slipkb.ontology.protocol import (
+    Ack,
+    ActiveState,
+    ControllerAction,
+    DecisionMessage,
+    Hello,
+    MotionChange,
+    SensorsChange,
+    SlipEvent,
+)
+
+OutMessage: TypeAlias = MotionChange | SensorsChange | SlipEvent | ControllerAction | Ack
+DETECTOR_SENSORS = ("tactile_sensor", "wrench_sensor")
+#: Seconds a relax or hold must last before it is reported as a controller action.
+ACTION_SETTLE = 0.3
+SENSOR_OF_FRAME: dict[type, str] = {WrenchSample: "wrench_sensor", TactileFrame: "tactile_sensor"}
+
+
+
+# --- sources ------------------------------------------------------------------------------------
+
+
+class Source(Protocol):
+    """Where a worker's frames come from (``sim:SCENARIO`` or ``bag:PATH``)."""
+
+    spec: str
+    sensors: tuple[str, ...]
+    closed_loop: bool
+
+    def frames(self, until: float) -> Iterator[Frame]:
+        """The frames with times up to ``until`` (s), in time order."""
+
+    @property
+    def done(self) -> bool: ...
+
+    def set_grip(self, grip: float) -> None: ...
+
+    def set_task(self, task: str | None) -> None: ...
+
+    @property
+    def waiting_for(self) -> str | None:
+        """The planner task the robot waits for before going on, if any."""
+
+
+class SimSource:
+    """The closed-loop simulated world (:mod:`.world`) as a source."""
+
+    closed_loop = True
+    sensors: tuple[str, ...] = DETECTOR_SENSORS
+
+    def __init__(self, scenario: str, *, config: WorldConfig | None = None, seed: int = 0):
+        self.spec = f"sim:{scenario}"
+        self.world = World(scenario, config=config, seed=seed)
+
+    def frames(self, until: float) -> Iterator[Frame]:
+        return self.world.advance(until)
+
+    @property
+    def done(self) -> bool:
+        return self.world.done
+
+    def set_grip(self, grip: float) -> None:
+        self.world.set_grip(grip)
+
+    def set_task(self, task: str | None) -> None:
+        self.world.set_task(task)
+
+    @property
+    def waiting_for(self) -> str | None:
+        return self.world.waiting_for
+
+
+class BagSource:
+    """A recording replayed in time order (open loop: the grip command goes nowhere)."""
+
+    closed_loop = False
+
+    def __init__(self, recording: Recording, spec: str = "bag") -> None:
+        self.spec = spec
+        self.recording = recording
+        frames: list[tuple[float, int, Frame]] = []
+        if recording.wrench is not None:
+            w = recording.wrench
+            for i in range(len(w)):
+                frames.append(
+                    (float(w.t[i]), 0, WrenchSample(float(w.t[i]), int(w.seq[i]), w.force[i]))
+                )
+        if recording.tactile is not None:
+            tac = recording.tactile
+            for i in range(len(tac)):
+                pads = tuple(p[i] for p in tac.pads)
+                frames.append(
+                    (float(tac.t[i]), 1, TactileFrame(float(tac.t[i]), int(tac.seq[i]), pads))
+                )
+        if recording.joints is not None:
+            j = recording.joints
+            for i in range(len(j)):
+                frames.append(
+                    (
+                        float(j.t[i]),
+                        2,
+                        JointFrame(float(j.t[i]), j.position[i], j.velocity[i], j.names),
+                    )
+                )
+        # Wrench before tactile at equal times (the combined detector holds the wrench).
+        frames.sort(key=lambda f: (f[0], f[1]))
+        self._frames = [f[2] for f in frames]
+        self._next = 0
+        self.sensors = tuple(
+            name
+            for name, stream in (
+                ("tactile_sensor", recording.tactile),
+                ("wrench_sensor", recording.wrench),
+            )
+            if stream is not None and len(stream) > 0
+        )
+        self.end = frames[-1][0] if frames else 0.0
+
+    def frames(self, until: float) -> Iterator[Frame]:
+        while self._next < len(self._frames) and self._frames[self._next].t <= until:
+            self._next += 1
+            yield self._frames[self._next - 1]
+
+    @property
+    def done(self) -> bool:
+        return self._next >= len(self._frames)
+
+    def set_grip(self, grip: float) -> None:
+        """Open loop: a recording cannot react to the grip."""
+
+    def set_task(self, task: str | None) -> None:
+        """A recording does not follow the planner."""
+
+    @property
+    def waiting_for(self) -> str | None:
+        return None
+
+
+def open_source(
+    spec: str, *, kb: KnowledgeBase | None = None, seed: int = 0, **bag_options: Any
+) -> Source:
+    """``sim:SCENARIO[?stop=SENSOR@T0[-T1]]`` or ``bag:PATH``.
+
+    For ``sim:`` the world takes the grasp geometry (``direction``, ``grasp_rotation``) of the
+    knowledge base's force detector, so the simulated wrench means what the KB says it means.
+
+    Raises:
+        WorkerError: a spec of neither form (says what is valid).
+        RecordingError / WorldError: from the bag reader or the scenario parser.
+    """
+    kind, sep, rest = spec.partition(":")
+    if not sep or not rest or kind not in ("sim", "bag"):
+        raise WorkerError(f"source {spec!r}: expected sim:SCENARIO (e.g. sim:handover) or bag:PATH")
+    if kind == "sim":
+        config = WorldConfig()
+        if kb is not None:
+            force = next((d for d in kb.detectors if d.name == "force_slip_detector"), None)
+            if force is not None:
+                # Through ForceParameters, so the world uses the geometry exactly as the
+                # detector reads (and validates) it.
+                geometry = ForceParameters.from_detector(force, kb)
+                config = with_geometry(
+                    config,
+                    slip_axis=geometry.direction,
+                    grasp_rotation=geometry.grasp_rotation,
+                )
+        return SimSource(rest, config=config, seed=seed)
+    from slipkb.detectors.io.recordings import read_recording
+
+    return BagSource(read_recording(rest, **bag_options), spec=spec)
+
+
+# --- the worker ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TimelineEntry:
+    """One line of the worker's own log (what a person watching the robot wants to see)."""
+
+    t: float
+    kind: Literal["motion", "sensors", "decision", "slip", "action", "info"]
+    text: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Sample:
+    """One detector output as the worker saw it (for plots): normalised by the threshold."""
+
+    t: float
+    detector: str
+    value: float
+    threshold: float
+    state: str
+    grip: float
+
+
+class Worker:
+    """A robot's detector worker (see the module docstring for the lifecycle).
+
+    Args:
+        robot: the robot's name (the service's ``/v1/robots/{robot}``).
+        source: where frames come from (:func:`open_source`).
+        kb: the knowledge base: conceptual space, detectors, controllers, sensors.
+        stale_after: seconds without a frame after which a sensor is reported unavailable.
+        step_dt: seconds of source time one :meth:`step` covers.
+        min_dwell: the motion monitor's flicker suppression (s).
+        initial_grip: the grip the grasp starts with before any controller is active.
+        on_entry: called with every :class:`TimelineEntry` as it happens.
+        keep: how many timeline entries and detector samples are kept (the newest).
+    """
+
+    def __init__(
+        self,
+        robot: str,
+        source: Source,
+        kb: KnowledgeBase,
+        *,
+        stale_after: float = 0.5,
+        step_dt: float = 0.01,
+        min_dwell: float = 0.1,
+        initial_grip: float = 0.3,
+        on_entry: Callable[[TimelineEntry], None] | None = None,
+        keep: int = 100_000,
+    ) -> None:
+        if not (stale_after > 0 and step_dt > 0):
+            raise WorkerError(f"stale_after and step_dt must be > 0, got {stale_after}, {step_dt}")
+        self.robot = robot
+        self.source = source
+        self.kb = kb
+        self.stale_after = stale_after
+        self.step_dt = step_dt
+        self.min_dwell = min_dwell
+        self.grip = initial_grip
+        self.on_entry = on_entry
+        self.state: Literal["new", "ready", "shut"] = "new"
+        self.t = 0.0
+        self._steps = 0
+        self.motion: str | None = None
+        self.confidence = 1.0
+        self.revision = 0
+        self.task: str | None = None
+        self.detector: SlipDetector | None = None
+        self.detector_name: str | None = None
+        self.detector_parameters: dict[str, Any] | None = None
+        self.controller: GraspController | None = None
+        self.controller_name: str | None = None
+        self.controller_parameters: dict[str, Any] | None = None
+        self.activations: dict[str, int] = {}
+        self.last_reason = ""
+        # Bounded, so a worker that runs for days does not grow without end.
+        self.timeline: deque[TimelineEntry] = deque(maxlen=keep)
+        self.samples: deque[Sample] = deque(maxlen=keep)
+        self._monitor: MotionMonitor | None = None
+        self._inbox: deque[DecisionMessage] = deque()
+        self._outbox: deque[OutMessage] = deque()
+        self._lock = threading.Lock()
+        self._last_seen: dict[str, float] = {}
+        self._available: tuple[str, ...] = ()
+        self._last_action = "hold"
+        self._pending_action: str | None = None
+        self._pending_since = 0.0
+        self._threshold = 1.0
+        self._signal_threshold = 1.0
+        self._discrete = False
+        #: Set when a change that should bring a decision was sent; cleared by the decision.
+        self.awaiting_decision = False
+
+    # --- lifecycle -----------------------------------------------------------------------------
+
+    def setup(self) -> None:
+        """Build the motion monitor from the knowledge base and start the grasp."""
+        if self.state != "new":
+            raise WorkerError(f"setup() on a worker that is {self.state}")
+        if self.kb.conceptual_space is None:
+            raise WorkerError("the knowledge base has no conceptual space: no motion monitor")
+        self._monitor = MotionMonitor(motion_space(self.kb.conceptual_space), self.min_dwell)
+        known = {s.name for s in self.kb.sensors}
+        self._available = tuple(sorted(s for s in self.source.sensors if s in known))
+        for sensor in self._available:
+            self._last_seen[sensor] = 0.0
+        self.source.set_grip(self.grip)
+        self.state = "ready"
+        self._log("info", f"worker for robot {self.robot} ready on {self.source.spec}")
+
+    def hello(self) -> Hello:
+        """The full state, for every (re)connect (the channel is level-triggered)."""
+        active = None
+        if self.revision > 0:
+            active = ActiveState(
+                revision=self.revision,
+                detector=self.detector_name,
+                controller=self.controller_name,
+            )
+        return Hello(
+            motion=self.motion,
+            confidence=self.confidence,
+            sensors=list(self._available),
+            active=active,
+        )
+
+    def activate(self, name: str, parameters: dict[str, ParameterValue] | None = None) -> None:
+        """Run detector ``name`` from now on (fresh history: flow, tare, events)."""
+        if name not in DETECTORS:
+            raise WorkerError(
+                f"decision names detector {name!r}, which this worker cannot run; "
+                f"known: {', '.join(sorted(DETECTORS))}"
+            )
+        kb_detector = self.kb.detector(name)
+        if parameters is not None:
+            kb_detector = dataclasses.replace(kb_detector, parameters=_freeze(parameters))
+        spec = DETECTORS[name]
+        built = spec.build(spec.parameters(kb_detector, self.kb))  # may raise: nothing changed
+        built.reset()
+        self.detector = built
+        self.detector_name = name
+        self.detector_parameters = dict(parameters) if parameters is not None else None
+        self.activations[name] = self.activations.get(name, 0) + 1
+        self._discrete = spec.output_type == "directional_slip_event"
+        params = kb_detector.parameters
+        # The controller reads a continuous signal on its detector's threshold; the plots
+        # show the combined detector's tactile signal on the tactile threshold.
+        threshold = params.get("threshold", params.get("force_threshold", 1.0))
+        self._threshold = float(threshold) if isinstance(threshold, int | float) else 1.0
+        shown = params.get("tactile_threshold", threshold) if self._discrete else threshold
+        self._signal_threshold = float(shown) if isinstance(shown, int | float) else 1.0
+        if self.controller is not None and self.controller_name is not None:
+            # The controller reads the new detector's signal on the new detector's scale.
+            self._make_controller(self.controller_name, self.controller_parameters)
+
+    def deactivate(self, name: str | None = None) -> None:
+        """Stop the active detector (``name``, if given, must be it)."""
+        if name is not None and name != self.detector_name:
+            return
+        self.detector = None
+        self.detector_name = None
+        self.detector_parameters = None
+
+    def shutdown(self) -> None:
+        """Stop everything; the gripper keeps its last command."""
+        self.deactivate()
+        self.controller = None
+        self.controller_name = None
+        self.state = "shut"
+        self._log("info", "worker shut down")
+
+    # --- the service's side --------------------------------------------------------------------
+
+    def push(self, decision: DecisionMessage) -> None:
+        """Queue a decision from the service (thread-safe); applied at the next step."""
+        with self._lock:
+            self._inbox.append(decision)
+
+    def has_pending(self) -> bool:
+        """Whether a pushed decision waits for the next step."""
+        with self._lock:
+            return bool(self._inbox)
+
+    def discard_pending(self) -> None:
+        """Forget decisions not applied yet (a reconnect brings the current one in full)."""
+        with self._lock:
+            self._inbox.clear()
+
+    def note(self, text: str) -> None:
+        """Add a line to the timeline (the connection's news, for example)."""
+        self._log("info", text)
+
+    def drain(self) -> list[OutMessage]:
+        """Take the messages for the service produced so far (thread-safe)."""
+        with self._lock:
+            out = list(self._outbox)
+            self._outbox.clear()
+        return out
+
+    # --- stepping ------------------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        return self.state == "shut" or self.source.done
+
+    def step(self) -> None:
+        """Apply queued decisions, then advance the source by ``step_dt`` and react to it."""
+        if self.state != "ready":
+            raise WorkerError(f"step() on a worker that is {self.state}; call setup() first")
+        with self._lock:
+            pending = list(self._inbox)
+            self._inbox.clear()
+        for decision in pending:
+            self._apply(decision)
+        # Times from a step count, not a running sum, so they do not drift.
+        self._steps += 1
+        self.t = self._steps * self.step_dt
+        for frame in self.source.frames(self.t):
+            if isinstance(frame, JointFrame):
+                self._on_joints(frame)
+            else:
+                self._on_sensor_frame(frame)
+        self._check_stale()
+
+    def _apply(self, msg: DecisionMessage) -> None:
+        if msg.revision < self.revision:
+            return  # an old decision overtaken by a newer one: nothing to do, nothing to ack
+        self.awaiting_decision = False
+        target = msg.detector.name if msg.detector else None
+        params = dict(msg.detector.parameters) if msg.detector else None
+        activated = False
+        try:
+            if target is None:
+                if self.detector_name is not None:
+                    self.deactivate()
+            elif target != self.detector_name or params != self.detector_parameters:
+                # §3.3: only a detector that is not already active is activated.
+                self.activate(target, params)
+                activated = True
+            ctl = msg.controller.name if msg.controller else None
+            ctl_params = dict(msg.controller.parameters) if msg.controller else None
+            if ctl is None:
+                self.controller = None
+                self.controller_name = None
+                self.controller_parameters = None
+            elif ctl != self.controller_name or ctl_params != self.controller_parameters:
+                self._make_controller(ctl, ctl_params)
+        except SlipkbError as exc:
+            # A decision this worker cannot run (another knowledge base, bad parameters): keep
+            # what runs, say why, and acknowledge what really is active.
+            self.revision = msg.revision
+            self._log(
+                "info",
+                f"cannot apply decision r{msg.revision}: {exc}; still running "
+                f"{self.detector_name or 'no detector'} -> "
+                f"{self.controller_name or 'no controller'}",
+            )
+            self._send(
+                Ack(
+                    revision=msg.revision,
+                    detector=self.detector_name,
+                    controller=self.controller_name,
+                )
+            )
+            return
+        self.revision = msg.revision
+        self.task = msg.task
+        self.last_reason = msg.reason
+        self.source.set_task(msg.task)
+        self._log(
+            "decision",
+            f"decision r{msg.revision} [{msg.motion}/{msg.task}]: {target or 'no detector'} -> "
+            f"{ctl or 'no controller'}"
+            + ("" if activated or target is None else " (kept active)")
+            + f" - {msg.reason}",
+            {
+                "revision": msg.revision,
+                "detector": target,
+                "controller": ctl,
+                "activated": activated,
+                "reason": msg.reason,
+                "task": msg.task,
+                "motion": msg.motion,
+            },
+        )
+        self._send(
+            Ack(revision=msg.revision, detector=self.detector_name, controller=self.controller_name)
+        )
+
+    def _make_controller(self, name: str, parameters: dict[str, Any] | None) -> None:
+        kb_ctl = next((c for c in self.kb.controllers if c.name == name), None)
+        params = (
+            _freeze(parameters) if parameters is not None else (kb_ctl.parameters if kb_ctl else {})
+        )
+        self.controller = make_controller(name, parameters=params, threshold=self._threshold)
+        self.controller.reset(self.grip)
+        self.controller_name = name
+        self.controller_parameters = parameters
+
+    def _on_joints(self, frame: JointFrame) -> None:
+        if self._monitor is None:
+            return
+        try:
+            estimate = self._monitor.update(frame.t, frame.velocity, frame.names)
+        except SignalError as exc:
+            raise WorkerError(
+                f"{self.source.spec}: joint state at t={frame.t:.3f} s: {exc}. The motion "
+                "monitor classifies the joints of the knowledge base's conceptual space; a "
+                "recording of another robot needs a knowledge base (--kb) with its joints"
+            ) from exc
+        self.confidence = float(min(max(estimate.confidence, 0.0), 1.0))
+        if estimate.concept != self.motion:
+            self.motion = estimate.concept
+            self._log(
+                "motion",
+                f"motion context -> {self.motion} (confidence {self.confidence:.2f})",
+                {"motion": self.motion, "confidence": self.confidence},
+            )
+            self._send(MotionChange(motion=self.motion, confidence=self.confidence, t=frame.t))
+            self.awaiting_decision = True
+
+    def _on_sensor_frame(self, frame: WrenchSample | TactileFrame) -> None:
+        self._last_seen[SENSOR_OF_FRAME[type(frame)]] = frame.t
+        if self.detector is None:
+            return
+        out = self.detector.feed(frame)
+        if out is None:
+            return
+        self._on_output(out)
+
+    def _on_output(self, out: SlipOutput) -> None:
+        name = self.detector_name or ""
+        if out.event is not None:
+            self._log("slip", f"slip {out.event.kind} ({name}, value {out.event.value:.3g})")
+            self._send(
+                SlipEvent(detector=name, kind=out.event.kind, value=out.event.value, t=out.t)
+            )
+        if self.controller is not None and out.available:
+            # A discrete detector gives its state; a continuous one its value.
+            event = out.state if out.state != "none" else None
+            slip: float | str | None = event if self._discrete else out.value
+            command = self.controller.step(out.t, slip)
+            self._command(out.t, command)
+        self.samples.append(
+            Sample(out.t, name, out.value, self._signal_threshold, out.state, self.grip)
+        )
+
+    def _command(self, t: float, command: GripCommand) -> None:
+        self.grip = command.grip
+        self.source.set_grip(command.grip)
+        action = command.action
+        if action == self._last_action:
+            self._pending_action = None
+            return
+        # Tighten and release are news at once; a relax or hold only once it lasted a while,
+        # so a grip that tightens frame by frame does not flood the timeline.
+        if action not in ("tighten", "release"):
+            if action != self._pending_action:
+                self._pending_action, self._pending_since = action, t
+                return
+            if t - self._pending_since < ACTION_SETTLE:
+                return
+        self._pending_action = None
+        self._last_action = action
+        self._log(
+            "action",
+            f"{self.controller_name}: {action} (grip {command.grip:.2f})",
+            {"action": action, "grip": command.grip, "controller": self.controller_name},
+        )
+        self._send(
+            ControllerAction(
+                controller=self.controller_name or "", action=action, grip=command.grip, t=t
+            )
+        )
+
+    def _check_stale(self) -> None:
+        available = tuple(
+            sorted(s for s, seen in self._last_seen.items() if self.t - seen <= self.stale_after)
+        )
+        if available != self._available:
+            lost = sorted(set(self._available) - set(available))
+            back = sorted(set(available) - set(self._available))
+            self._available = available
+            text = ", ".join(
+                [f"{s} stopped (no frame for {self.stale_after:g} s)" for s in lost]
+                + [f"{s} back" for s in back]
+            )
+            self._log("sensors", f"sensors: {text}; available: {', '.join(available) or 'none'}")
+            self._send(SensorsChange(sensors=list(available), t=self.t))
+            self.awaiting_decision = True
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """The detector sensors currently delivering frames."""
+        return self._available
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def _send(self, message: OutMessage) -> None:
+        with self._lock:
+            self._outbox.append(message)
+
+    def _log(self, kind: Any, text: str, data: dict[str, Any] | None = None) -> None:
+        entry = TimelineEntry(self.t, kind, text, data or {})
+        self.timeline.append(entry)
+        if self.on_entry is not None:
+            self.on_entry(entry)
+
+
+def _freeze(parameters: dict[str, Any]) -> dict[str, ParameterValue]:
+    """JSON lists (as pushed over the wire) back to the tuples the knowledge base uses."""
+
+    def conv(value: Any) -> Any:
+        if isinstance(value, list):
+            return tuple(conv(v) for v in value)
+        return value
+
+    return {key: conv(value) for key, value in parameters.items()}
+
+
+def run_offline(
+    worker: Worker, decisions: Iterable[DecisionMessage] = (), max_steps: int = 100_000
+) -> None:
+    """Step a worker to the end of its source without a service (for scripts and tests)."""
+    for decision in decisions:
+        worker.push(decision)
+    steps = 0
+    while not worker.done and steps < max_steps:
+        worker.step()
+        worker.drain()
+        steps += 1
+    if steps >= max_steps and not worker.done:
+        raise WorkerError(f"source {worker.source.spec} did not end within {max_steps} steps")

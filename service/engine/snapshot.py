@@ -1,0 +1,152 @@
+"""A loaded, checked and compiled knowledge base: an immutable snapshot.
+
+:func:`load_snapshot` runs the whole pipeline of :mod:`slipkb.service.engine.validate` (Turtle,
+SHACL, extraction, rules, every strategy compiled with the consistency checks) and refuses a
+knowledge base with any problem. A :class:`Snapshot` never changes: live edits build a new one
+and swap it in whole. Answering a query is a dict lookup in a compiled :class:`DecisionTable`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError
+from slipkb.ontology.model import Decision, KnowledgeBase
+from slipkb.service.engine.asp import RuleSet
+from slipkb.service.engine.compile import DecisionTable, compile_table
+from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES, parse_spec
+from slipkb.service.engine.validate import check_kb
+from slipkb.service.kb.paths import KbPaths
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """One knowledge base, checked and compiled (compared and hashed by identity).
+
+    Attributes:
+        kb: What the ontology says.
+        revision: Content hash of the ontology and rules files (12 hex characters).
+        strategies: The registered strategy names, each compiled.
+        default_strategy: The strategy :meth:`decide` uses when given none (``ranked``).
+        tables: The compiled decision table of each registered strategy.
+        paths: Where the knowledge base was read from.
+        timings: Seconds per stage of loading (``load``, ``shacl``, ``compile:ranked``, ...).
+    """
+
+    kb: KnowledgeBase
+    revision: str
+    strategies: tuple[str, ...]
+    default_strategy: str
+    tables: Mapping[str, DecisionTable]
+    paths: KbPaths
+    rules: RuleSet
+    facts: str
+    timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    # Tables of argument specs (fixed:NAME), compiled on first use; a cache, not state.
+    _extra: dict[str, DecisionTable] = field(default_factory=dict, repr=False, compare=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    _motions: frozenset[str] = field(init=False, repr=False, compare=False)
+    _tasks: frozenset[str] = field(init=False, repr=False, compare=False)
+    _sensors: frozenset[str] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_motions", frozenset(m.name for m in self.kb.motion_contexts))
+        object.__setattr__(self, "_tasks", frozenset(t.name for t in self.kb.task_contexts))
+        object.__setattr__(self, "_sensors", frozenset(s.name for s in self.kb.sensors))
+
+    def table(self, strategy: str | None = None) -> DecisionTable:
+        """The decision table of ``strategy`` (a registered name or ``fixed:DETECTOR``).
+
+        Raises:
+            UnknownNameError: unknown strategy or detector (lists the valid ones).
+        """
+        name = strategy or self.default_strategy
+        found = self.tables.get(name) or self._extra.get(name)
+        if found is not None:
+            return found
+        spec = parse_spec(name, (d.name for d in self.kb.detectors))
+        if spec.name in self.tables:
+            return self.tables[spec.name]
+        with self._lock:
+            if spec.name not in self._extra:
+                result = compile_table(
+                    self.kb, self.rules, spec, revision=self.revision, facts=self.facts
+                )
+                self._extra[spec.name] = result.table
+            return self._extra[spec.name]
+
+    def decide(
+        self,
+        motion: str,
+        task: str,
+        sensors: Iterable[str] | None = None,
+        strategy: str | None = None,
+    ) -> Decision:
+        """The decision for a context: a dict lookup in the compiled table.
+
+        Args:
+            motion: Motion context name.
+            task: Task context name.
+            sensors: Sensors delivering data; None means all of the robot's detector sensors.
+                Sensors no detector uses (``joint_state_sensor``) are ignored.
+            strategy: Strategy spec; None for :attr:`default_strategy`.
+
+        Raises:
+            UnknownNameError: unknown motion, task, sensor or strategy (lists the valid ones).
+        """
+        table = self.table(strategy)
+        if sensors is None:
+            available = table.sensors
+        else:
+            given = frozenset(sensors)
+            unknown = given - self._sensors
+            if unknown:
+                raise UnknownNameError("sensor", sorted(unknown)[0], self._sensors)
+            available = given & table.sensors
+        decision = table.decisions.get((motion, task, available))
+        if decision is not None:
+            return decision
+        if motion not in self._motions:
+            raise UnknownNameError("motion context", motion, self._motions)
+        if task not in self._tasks:
+            raise UnknownNameError("task context", task, self._tasks)
+        raise KeyError((motion, task, sorted(available)))  # a table always covers every key
+
+    def motions(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.kb.motion_contexts)
+
+    def tasks(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.kb.task_contexts)
+
+
+def load_snapshot(kb_dir: Path | str | None = None, *, reasoner: bool = False) -> Snapshot:
+    """Load, check and compile a knowledge base.
+
+    Args:
+        kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
+        reasoner: Also require OWL consistency from HermiT (slow: starts a JVM).
+
+    Raises:
+        KnowledgeBaseError: with every located problem found (RuleError for rules problems).
+    """
+    report = check_kb(kb_dir, reasoner=reasoner)
+    if report.problems:
+        raise KnowledgeBaseError(report.problems)
+    if report.kb is None or report.rules is None or report.paths is None or report.facts is None:
+        raise KnowledgeBaseError([])  # unreachable: a stage that did not run reported why
+    tables = {name: result.table for name, result in report.compiled.items()}
+    return Snapshot(
+        kb=report.kb,
+        revision=report.revision,
+        strategies=tuple(STRATEGIES),
+        default_strategy=DEFAULT_STRATEGY,
+        tables=MappingProxyType(tables),
+        paths=report.paths,
+        rules=report.rules,
+        facts=report.facts,
+        timings=report.timings,
+    )

@@ -1,0 +1,266 @@
+"""Check a knowledge base end to end, collecting every problem with its location.
+
+The stages, in order (a stage that cannot run because an earlier one failed is skipped, the
+others still run, so one ``slipkb validate`` shows every mistake it can):
+
+1. Turtle: every ``ontology/*.ttl`` parses (``loader``);
+2. SHACL shapes (``shacl``);
+3. extraction into a :class:`KnowledgeBase` (``extract``) and its names as ASP constants;
+4. rules: ``#script``/``#include`` screening, then syntax and safety of every rules file;
+5. every registered strategy compiled with ``consistency.lp`` (port types, graph shape,
+   rankings, coverage per strategy);
+6. OWL consistency with HermiT (``reasoner``), when asked for.
+
+:func:`check_kb` also returns what it built, so :func:`slipkb.service.engine.snapshot.load_snapshot`
+runs the same pipeline and keeps the compiled tables.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from slipkb.ontology.errors import KnowledgeBaseError, Problem
+from slipkb.ontology.model import KnowledgeBase
+from slipkb.service.engine.asp import RuleSet, check_rules, read_rules
+from slipkb.service.engine.compile import CONSISTENCY_FILE, CompileResult, compile_table
+from slipkb.service.engine.facts import kb_facts_checked
+from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.kb.paths import KbPaths, kb_paths
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Everything :func:`check_kb` found and built."""
+
+    paths: KbPaths | None
+    problems: tuple[Problem, ...]
+    kb: KnowledgeBase | None = None
+    rules: RuleSet | None = None
+    facts: str | None = None
+    revision: str = ""
+    compiled: Mapping[str, CompileResult] = field(default_factory=lambda: MappingProxyType({}))
+    timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    reasoner: Any = None  # slipkb.service.kb.reasoner.ReasonerResult when the reasoner ran
+    loaded: Any = None  # slipkb.service.kb.loader.LoadedGraph when the Turtle files parsed
+
+
+def revision_of(paths: KbPaths) -> str:
+    """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars."""
+    digest = hashlib.sha256()
+    for label, root, pattern in (
+        ("ontology", paths.ontology_dir, "*.ttl"),
+        ("rules", paths.rules_dir, "**/*.lp"),
+    ):
+        for path in sorted(Path(root).glob(pattern)):
+            if not path.is_file():
+                continue  # a folder named x.ttl is not part of the knowledge base
+            digest.update(f"{label}/{path.relative_to(root).as_posix()}\0".encode())
+            try:
+                digest.update(path.read_bytes())
+            except OSError:
+                digest.update(b"\0unreadable")  # the loaders report it as a located problem
+            digest.update(b"\0")
+    return digest.hexdigest()[:12]
+
+
+def validate(kb_dir: Path | str | None = None, *, reasoner: bool = True) -> list[Problem]:
+    """Every problem of the knowledge base in ``kb_dir`` (default: the packaged one).
+
+    Args:
+        kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
+        reasoner: Also check OWL consistency with HermiT (starts a JVM, about 1-2 s).
+
+    Returns:
+        The problems, each located by file and line where the check can say; empty when the
+        knowledge base can go live.
+    """
+    return list(check_kb(kb_dir, reasoner=reasoner).problems)
+
+
+def check_kb(
+    kb_dir: Path | str | None = None,
+    *,
+    reasoner: bool = False,
+    strategies: Mapping[str, StrategySpec] | None = None,
+) -> CheckReport:
+    """Run every check of the module docstring and keep what was built.
+
+    Args:
+        kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
+        reasoner: Also run HermiT.
+        strategies: The strategies to compile (default: every registered one).
+    """
+    timings: dict[str, float] = {}
+    problems: list[Problem] = []
+    try:
+        paths = kb_paths(kb_dir)
+    except KnowledgeBaseError as exc:
+        return CheckReport(None, exc.problems)
+
+    loaded = _stage(timings, "load", problems, _load, paths.ontology_dir)
+    kb: KnowledgeBase | None = None
+    if loaded is not None:
+        shape_problems = _stage(timings, "shacl", problems, _shapes, loaded)
+        problems.extend(shape_problems or [])
+        kb = _stage(timings, "extract", problems, _extract, loaded)
+
+    facts: str | None = None
+    if kb is not None:
+        facts, name_problems = kb_facts_checked(kb)
+        problems.extend(_locate(p, loaded) for p in name_problems)
+        if name_problems:
+            facts = None
+
+    rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir)
+    rules_ok = False
+    if rules is not None:
+        started = time.perf_counter()
+        syntax = check_rules(rules)
+        timings["rules"] = timings.get("rules", 0.0) + time.perf_counter() - started
+        problems.extend(syntax)
+        rules_ok = not syntax
+
+    revision = revision_of(paths)
+    compiled: dict[str, CompileResult] = {}
+    specs = strategies or {name: StrategySpec(s) for name, s in STRATEGIES.items()}
+    if rules is not None:
+        needed = {CONSISTENCY_FILE: "the consistency checks"}
+        needed.update({spec.strategy.file: f"strategy {name}" for name, spec in specs.items()})
+        for file, user in needed.items():
+            if file not in rules.files:
+                rules_ok = False
+                problems.append(Problem(
+                    "asp_missing",
+                    f"{user} needs {file}, which is not in the rules folder "
+                    f"(found: {', '.join(sorted(rules.files)) or 'no .lp files'})",
+                    file=str(paths.rules_dir),
+                ))
+    if kb is not None and rules is not None and rules_ok and facts is not None:
+        for name, spec in specs.items():
+            result = _stage(
+                timings,
+                f"compile:{name}",
+                problems,
+                _compile,
+                kb,
+                rules,
+                spec,
+                revision,
+                facts,
+                loaded,
+            )
+            if result is not None:
+                compiled[name] = result
+                problems.extend(result.problems)
+
+    reasoner_result = None
+    if reasoner and loaded is not None:
+        reasoner_result = _stage(timings, "reasoner", problems, _classify, loaded)
+        if reasoner_result is not None:
+            problems.extend(reasoner_result.problems)
+
+    return CheckReport(
+        paths=paths,
+        problems=tuple(_unique(problems)),
+        kb=kb,
+        rules=rules,
+        facts=facts,
+        revision=revision,
+        compiled=MappingProxyType(compiled),
+        timings=MappingProxyType(timings),
+        reasoner=reasoner_result,
+        loaded=loaded,
+    )
+
+
+def _stage(
+    timings: dict[str, float], name: str, problems: list[Problem], fn: Any, *args: Any
+) -> Any:
+    """Run one stage; its KnowledgeBaseError becomes problems and the stage result None."""
+    started = time.perf_counter()
+    try:
+        return fn(*args)
+    except KnowledgeBaseError as exc:
+        problems.extend(exc.problems)
+        return None
+    finally:
+        timings[name] = timings.get(name, 0.0) + time.perf_counter() - started
+
+
+def _load(ontology_dir: Path) -> Any:
+    from slipkb.service.kb.loader import load_graph
+
+    return load_graph(ontology_dir)
+
+
+def _shapes(loaded: Any) -> list[Problem]:
+    from slipkb.service.kb.shacl import validate_shapes
+
+    return list(validate_shapes(loaded))
+
+
+def _extract(loaded: Any) -> KnowledgeBase:
+    from slipkb.service.kb.extract import extract
+
+    return extract(loaded)
+
+
+def _classify(loaded: Any) -> Any:
+    from slipkb.service.kb.reasoner import classify
+
+    return classify(loaded)
+
+
+def _compile(
+    kb: KnowledgeBase, rules: RuleSet, spec: StrategySpec, revision: str, facts: str, loaded: Any
+) -> CompileResult:
+    return compile_table(
+        kb, rules, spec, revision=revision, facts=facts, locate=_locator(loaded)
+    )
+
+
+def _locator(loaded: Any) -> Any:
+    """``loaded.locate`` that also finds a ranking by ``ranking:<subject>:<context>``."""
+    if loaded is None:
+        return None
+    from slipkb.service.kb.loader import local_name
+    from slipkb.service.kb.vocab import SLIP
+
+    rankings: dict[str, Any] = {}
+    for node in loaded.graph.subjects(SLIP.rankedComponent, None):
+        for subject in loaded.graph.objects(node, SLIP.rankedComponent):
+            for context in loaded.graph.objects(node, SLIP.forContext):
+                key = f"ranking:{local_name(subject)}:{local_name(context)}"
+                rankings.setdefault(key, node)
+
+    def locate(name: str) -> tuple[str, int] | None:
+        if name.startswith("ranking:"):
+            node = rankings.get(name)
+            return None if node is None else loaded.locate(node)
+        return loaded.locate(name)
+
+    return locate
+
+
+def _locate(problem: Problem, loaded: Any) -> Problem:
+    if loaded is None or problem.subject is None or problem.file:
+        return problem
+    where = loaded.locate(problem.subject)
+    return problem if where is None else replace(problem, file=where[0], line=where[1])
+
+
+def _unique(problems: list[Problem]) -> list[Problem]:
+    seen: set[tuple[str, str, str | None, int | None]] = set()
+    out: list[Problem] = []
+    for p in problems:
+        key = (p.check, p.message, p.file, p.line)
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+    return out

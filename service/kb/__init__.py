@@ -1,0 +1,1 @@
+"""The knowledge base: Turtle files read, checked (SHACL, OWL) and extracted into values."""

@@ -1,0 +1,63 @@
+"""Where a knowledge base lives: its ``ontology/`` and ``rules/`` folders.
+
+The default knowledge base ships inside the distribution as the packages ``slipkb.ontology``
+and ``slipkb.rules``; every command's ``--kb DIR`` points at another one laid out the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from slipkb.ontology.errors import KnowledgeBaseError, Problem
+
+
+@dataclass(frozen=True)
+class KbPaths:
+    """The two folders of one knowledge base."""
+
+    ontology_dir: Path
+    rules_dir: Path
+
+
+def kb_paths(kb_dir: Path | str | None = None) -> KbPaths:
+    """Resolve a knowledge-base directory.
+
+    Args:
+        kb_dir: A folder holding ``ontology/*.ttl`` and ``rules/*.lp``; ``None`` for the
+            knowledge base packaged with slipkb.
+
+    Returns:
+        The ontology and rules folders.
+
+    Raises:
+        KnowledgeBaseError: ``kb_dir`` is not a folder or lacks ``ontology/`` or ``rules/``.
+    """
+    if kb_dir is None:
+        return KbPaths(
+            ontology_dir=_package_dir("slipkb.ontology"), rules_dir=_package_dir("slipkb.rules")
+        )
+    root = Path(kb_dir)
+    if not root.is_dir():
+        raise KnowledgeBaseError(
+            [Problem("kb_dir", f"knowledge-base directory {root} does not exist", file=str(root))]
+        )
+    missing = [f"{name}/" for name in ("ontology", "rules") if not (root / name).is_dir()]
+    if missing:
+        raise KnowledgeBaseError(
+            [
+                Problem(
+                    "kb_dir",
+                    f"knowledge-base directory {root} has no {' and no '.join(missing)} folder; "
+                    "expected DIR/ontology/*.ttl and DIR/rules/*.lp",
+                    file=str(root),
+                )
+            ]
+        )
+    return KbPaths(ontology_dir=root / "ontology", rules_dir=root / "rules")
+
+
+def _package_dir(package: str) -> Path:
+    # Installed normally or editable, both packages are plain folders on disk.
+    return Path(str(resources.files(package)))
