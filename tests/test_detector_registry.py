@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from slipkb.detectors.algorithms.frames import SlipOutput, TactileFrame, WrenchSample
-from slipkb.detectors.algorithms.params import ParameterError
 from slipkb.detectors.algorithms.registry import (
     DETECTORS,
     SlipDetector,
@@ -14,7 +13,7 @@ from slipkb.detectors.algorithms.registry import (
     run_detector,
 )
 from slipkb.detectors.algorithms.streams import Recording, TactileStream, WrenchStream
-from slipkb.ontology.errors import RecordingError, UnknownNameError
+from slipkb.ontology.errors import ParameterError, RecordingError, UnknownNameError
 from slipkb.ontology.model import KnowledgeBase
 from slipkb.service.engine.snapshot import load_snapshot
 

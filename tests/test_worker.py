@@ -5,7 +5,9 @@ from __future__ import annotations
 import itertools
 
 import pytest
-from slipkb.detectors.runtime.worker import BagSource, Worker, WorkerError, open_source
+from slipkb.detectors.runtime.worker import Worker
+from slipkb.detectors.sources import RecordingSource, open_source
+from slipkb.ontology.errors import WorkerError
 from slipkb.ontology.protocol import (
     Ack,
     ControllerAction,
@@ -99,7 +101,7 @@ def test_lifecycle(snapshot):
 
 
 def test_unknown_source_spec_says_what_is_valid(snapshot):
-    with pytest.raises(WorkerError, match=r"sim:SCENARIO .* or bag:PATH"):
+    with pytest.raises(WorkerError, match=r"SCHEME:ARGUMENT with scheme bag or sim"):
         open_source("camera:front", kb=snapshot.kb)
 
 
@@ -212,7 +214,7 @@ def test_the_selected_controller_keeps_the_object_that_a_fixed_grip_drops(snapsh
 
 
 def test_hand_over_releases_when_the_person_pulls(snapshot):
-    worker = make(snapshot, "sim:handover")
+    worker = make(snapshot, "sim:hand_over")
     world = worker.source.world
     task = "pick"
     revision, motion = 0, None
@@ -259,7 +261,7 @@ def test_a_recording_is_replayed_open_loop_in_time_order(snapshot):
 
     spec = next(s for s in trial_specs(trials=1) if s.action == "move_base")
     recording = simulate_trial(spec)
-    source = BagSource(recording, spec="bag:simulated")
+    source = RecordingSource(recording, spec="bag:simulated")
     assert source.sensors == ("tactile_sensor", "wrench_sensor")
     worker = Worker("r1", source, snapshot.kb)
     worker.setup()

@@ -8,7 +8,8 @@ import socket
 import pytest
 from slipkb.clients.errors import ClientError
 from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
-from slipkb.detectors.runtime.worker import Worker, open_source
+from slipkb.detectors.runtime.worker import Worker
+from slipkb.detectors.sources import open_source
 from slipkb.service.engine.snapshot import load_snapshot
 
 

@@ -6,16 +6,15 @@ import math
 
 import numpy as np
 import pytest
-from slipkb.detectors.algorithms.frames import TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.frames import JointFrame, TactileFrame, WrenchSample
 from slipkb.detectors.sim.world import (
     JOINT_NAMES,
-    JointFrame,
     World,
     WorldConfig,
-    WorldError,
-    parse_scenario,
+    parse_script,
     with_geometry,
 )
+from slipkb.ontology.errors import WorldError
 
 
 def advance(world: World, until: float) -> list:
@@ -75,7 +74,7 @@ def test_releasing_with_nobody_there_drops_the_object():
 
 
 def test_releasing_while_the_person_pulls_hands_the_object_over():
-    world = World("handover")
+    world = World("hand_over")
     world.set_grip(0.6)
     for task, phase in (("pick", "hold"), ("carry", "stop"), ("hand_over", "hand over")):
         world.set_task(task)
@@ -88,7 +87,7 @@ def test_releasing_while_the_person_pulls_hands_the_object_over():
 
 
 def test_a_hand_that_never_lets_go_loses_the_tug_of_war():
-    world = World("handover", config=WorldConfig(pull_max=40.0))
+    world = World("hand_over", config=WorldConfig(pull_max=40.0))
     world.set_grip(0.3)
     for task, phase in (("pick", "hold"), ("carry", "stop"), ("hand_over", "hand over")):
         world.set_task(task)
@@ -98,7 +97,7 @@ def test_a_hand_that_never_lets_go_loses_the_tug_of_war():
 
 
 def test_phases_wait_for_the_planners_task():
-    world = World("handover")
+    world = World("hand_over")
     world.set_grip(0.5)
     advance(world, 3.0)
     assert world.waiting_for == "pick"
@@ -171,11 +170,12 @@ def test_a_stopped_sensor_sends_no_frames_in_its_window():
     assert any(t >= 2.0 for t in wrench_t)
 
 
-def test_scenario_specs():
-    assert parse_scenario("handover") == ("handover", ())
-    name, (stop,) = parse_scenario("hold?stop=tactile_sensor@3")
+def test_script_specs():
+    assert parse_script("hand_over") == ("hand_over", ())
+    assert parse_script("handover") == ("hand_over", ())  # the alias users typed
+    name, (stop,) = parse_script("hold?stop=tactile_sensor@3")
     assert (name, stop.sensor, stop.start, stop.end) == ("hold", "tactile_sensor", 3.0, math.inf)
-    name, stops = parse_scenario("carry?stop=tactile_sensor@1-2,wrench_sensor@4")
+    name, stops = parse_script("carry?stop=tactile_sensor@1-2,wrench_sensor@4")
     assert name == "carry"
     assert [(s.sensor, s.start, s.end) for s in stops] == [
         ("tactile_sensor", 1.0, 2.0),
@@ -186,13 +186,13 @@ def test_scenario_specs():
 @pytest.mark.parametrize(
     ("spec", "says"),
     [
-        ("juggle", "valid: carry, drop, handover, hold"),
+        ("juggle", "valid: carry, drop, hand_over, hold"),
         ("hold?stop=camera@1", "valid: tactile_sensor, wrench_sensor"),
         ("hold?stop=wrench_sensor@soon", "times must be seconds"),
         ("hold?stop=wrench_sensor@3-1", "start < end"),
         ("hold?speed=2", "valid: stop="),
     ],
 )
-def test_bad_scenario_specs_say_what_is_valid(spec, says):
+def test_bad_script_specs_say_what_is_valid(spec, says):
     with pytest.raises(WorldError, match=says):
         World(spec)

@@ -20,7 +20,7 @@ from typing import Any
 
 from slipkb.detectors.algorithms import batch
 from slipkb.detectors.algorithms.events import SlipEvent
-from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters, ParameterError
+from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters
 from slipkb.detectors.algorithms.streams import Recording
 from slipkb.detectors.calibration.prototypes import DomainSpec, learn_prototypes, prototypes_turtle
 from slipkb.detectors.calibration.thresholds import DEFAULT_MARGIN, Calibration, calibrate
@@ -31,7 +31,7 @@ from slipkb.detectors.io.recordings import (
     WRENCH_TOPIC,
     read_recording,
 )
-from slipkb.ontology.errors import RecordingError
+from slipkb.ontology.errors import ParameterError, RecordingError
 from slipkb.ontology.model import KnowledgeBase
 
 

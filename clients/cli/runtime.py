@@ -1,6 +1,6 @@
 """``slipkb worker`` and ``slipkb demo``: the detector worker and the end-to-end demo.
 
-* ``worker --robot ID --source sim:SCENARIO|bag:PATH --service URL [--kb DIR]
+* ``worker --robot ID --source sim:SCRIPT|bag:PATH --service URL [--kb DIR]
   [--realtime|--fast] [--duration S]`` runs one robot's detector worker against a running
   service (``slipkb serve``) and prints its timeline.
 * ``demo [--out DIR] [--no-figure]`` runs everything on this machine: the service (the real
@@ -40,8 +40,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     worker.add_argument(
         "--source",
         required=True,
-        metavar="sim:SCENARIO|bag:PATH",
-        help="sim:handover, sim:carry, sim:hold, sim:drop (closed-loop simulated world; "
+        metavar="sim:SCRIPT|bag:PATH",
+        help="sim:hand_over, sim:carry, sim:hold, sim:drop (closed-loop simulated world; "
         "add ?stop=wrench_sensor@T0[-T1] to stop a stream) or bag:PATH (replay a recording)",
     )
     worker.add_argument("--service", required=True, metavar="URL", help="http://HOST:PORT")
@@ -109,7 +109,8 @@ def _positive_seconds(text: str) -> float:
 
 def _worker(args: argparse.Namespace) -> int:
     from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
-    from slipkb.detectors.runtime.worker import Worker, open_source
+    from slipkb.detectors.runtime.worker import Worker
+    from slipkb.detectors.sources import open_source
     from slipkb.service.engine.snapshot import load_snapshot
 
     url = worker_url(args.service, args.robot)  # a bad URL is an error before anything starts
@@ -276,13 +277,15 @@ def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, A
 
 def _demo(args: argparse.Namespace) -> int:
     from slipkb.clients.worker_link import WorkerLink, run_worker
-    from slipkb.detectors.runtime.worker import SimSource, Worker, open_source
+    from slipkb.detectors.runtime.worker import Worker
+    from slipkb.detectors.sources import open_source
+    from slipkb.detectors.sources.sim import SimSource
     from slipkb.service.engine.snapshot import load_snapshot
 
     wall0 = time.monotonic()
     snapshot = load_snapshot(args.kb)
     kb = snapshot.kb
-    source = open_source("sim:handover", kb=kb, seed=args.seed)
+    source = open_source("sim:hand_over", kb=kb, seed=args.seed)
     assert isinstance(source, SimSource)  # a sim: spec always gives the simulated world
     world = source.world
     print(
@@ -315,7 +318,7 @@ def _demo(args: argparse.Namespace) -> int:
     worker = Worker(ROBOT, source, kb, on_entry=show)
     worker.setup()
     link = WorkerLink(worker, service.url)
-    print(f"worker: robot {ROBOT} on sim:handover, push channel {link.url}", flush=True)
+    print(f"worker: robot {ROBOT} on sim:hand_over, push channel {link.url}", flush=True)
     print(
         "who: planner = the scripted task planner (HTTP client); service = a decision pushed "
         "to the worker,\n     with its reason; worker = motion monitor, slip detector and grasp "

@@ -1,4 +1,4 @@
-"""What streaming detectors eat and what they give back, one sample at a time.
+"""What streaming detectors and the motion monitor eat and give back, one sample at a time.
 
 A worker merges the sensor streams in time order (wrench before tactile at equal times) and
 feeds each sample to the active detector's ``feed``; the detector answers with a
@@ -35,7 +35,20 @@ class TactileFrame:
     pads: Sequence[FloatArray]
 
 
+@dataclass(frozen=True, slots=True)
+class JointFrame:
+    """One joint-state sample: time (s), positions and velocities ``(n_joints,)``, their names."""
+
+    t: float
+    position: FloatArray
+    velocity: FloatArray
+    names: tuple[str, ...]
+
+
+#: What a detector is fed.
 Sample = WrenchSample | TactileFrame
+#: What a worker's source yields: detector samples and, for the motion monitor, joint states.
+Frame = WrenchSample | TactileFrame | JointFrame
 
 
 @dataclass(frozen=True, slots=True)

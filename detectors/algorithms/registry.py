@@ -25,12 +25,11 @@ from slipkb.detectors.algorithms.frames import Sample, SlipOutput, SlipTrace
 from slipkb.detectors.algorithms.params import (
     CombinedParameters,
     ForceParameters,
-    ParameterError,
     TactileParameters,
 )
 from slipkb.detectors.algorithms.streams import Recording
 from slipkb.detectors.algorithms.tactile import TactileSlipDetector, tactile_trace
-from slipkb.ontology.errors import RecordingError, UnknownNameError
+from slipkb.ontology.errors import ParameterError, RecordingError, UnknownNameError
 from slipkb.ontology.model import Detector, KnowledgeBase
 
 Parameters = ForceParameters | TactileParameters | CombinedParameters

@@ -53,7 +53,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import convolve2d
 from slipkb.detectors.algorithms.events import (
     STATE_NAMES,
     EventGate,
@@ -87,6 +86,9 @@ def literal_flow(current: FloatArray, previous: FloatArray) -> tuple[float, floa
     Returns:
         The flow, or None when it is undefined (``sum p = 0``: an empty pad).
     """
+    # Imported here: only this reference needs scipy, and importing it costs most of a second.
+    from scipy.signal import convolve2d
+
     m, n = current.shape
     conv = convolve2d(current, previous, mode="full")
     r, s = conv.shape  # (2m - 1, 2n - 1)

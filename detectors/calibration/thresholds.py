@@ -34,11 +34,10 @@ from slipkb.detectors.algorithms.frames import SlipTrace
 from slipkb.detectors.algorithms.params import (
     CombinedParameters,
     ForceParameters,
-    ParameterError,
     TactileParameters,
 )
 from slipkb.detectors.algorithms.streams import Recording
-from slipkb.ontology.errors import RecordingError
+from slipkb.ontology.errors import ParameterError, RecordingError
 
 #: threshold = floor x (1 + DEFAULT_MARGIN): ten times the largest no-slip value.
 DEFAULT_MARGIN = 9.0

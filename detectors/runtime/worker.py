@@ -3,7 +3,7 @@
 No network code lives here (:mod:`slipkb.clients.worker_link` connects a worker to the
 service). The worker has an explicit lifecycle::
 
-    worker = Worker("cob3", SimSource("handover"), kb)
+    worker = Worker("cob3", open_source("sim:hand_over", kb=kb), kb)
     worker.setup()                       # motion monitor, sensors, initial grip
     hello = worker.hello()               # full state, sent on every (re)connect
     worker.push(decision)                # from the service; applied at the next step
@@ -40,12 +40,16 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, TypeAlias
 
 from slipkb.detectors.algorithms.controllers import GraspController, GripCommand, make_controller
-from slipkb.detectors.algorithms.frames import SlipOutput, TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.frames import (
+    Frame,
+    JointFrame,
+    SlipOutput,
+    TactileFrame,
+    WrenchSample,
+)
 from slipkb.detectors.algorithms.motion import MotionMonitor
-from slipkb.detectors.algorithms.params import ForceParameters, motion_space
+from slipkb.detectors.algorithms.params import motion_space
 from slipkb.detectors.algorithms.registry import DETECTORS, SlipDetector
-from slipkb.detectors.algorithms.streams import Recording
-from slipkb.detectors.sim.world import Frame, JointFrame, World, WorldConfig, with_geometry
 from slipkb.ontology.errors import SignalError, SlipkbError, WorkerError
 from slipkb.ontology.model import KnowledgeBase, ParameterValue
 from slipkb.ontology.protocol import (
@@ -71,7 +75,11 @@ SENSOR_OF_FRAME: dict[type, str] = {WrenchSample: "wrench_sensor", TactileFrame:
 
 
 class Source(Protocol):
-    """Where a worker's frames come from (``sim:SCENARIO`` or ``bag:PATH``)."""
+    """Where a worker's frames come from; :mod:`slipkb.detectors.sources` has the built-in ones.
+
+    A closed-loop source (the simulated world) reacts to the grip the controller commands and
+    to the planner's task; a replayed recording ignores both.
+    """
 
     spec: str
     sensors: tuple[str, ...]
@@ -90,134 +98,6 @@ class Source(Protocol):
     @property
     def waiting_for(self) -> str | None:
         """The planner task the robot waits for before going on, if any."""
-
-
-class SimSource:
-    """The closed-loop simulated world (:mod:`.world`) as a source."""
-
-    closed_loop = True
-    sensors: tuple[str, ...] = DETECTOR_SENSORS
-
-    def __init__(self, scenario: str, *, config: WorldConfig | None = None, seed: int = 0):
-        self.spec = f"sim:{scenario}"
-        self.world = World(scenario, config=config, seed=seed)
-
-    def frames(self, until: float) -> Iterator[Frame]:
-        return self.world.advance(until)
-
-    @property
-    def done(self) -> bool:
-        return self.world.done
-
-    def set_grip(self, grip: float) -> None:
-        self.world.set_grip(grip)
-
-    def set_task(self, task: str | None) -> None:
-        self.world.set_task(task)
-
-    @property
-    def waiting_for(self) -> str | None:
-        return self.world.waiting_for
-
-
-class BagSource:
-    """A recording replayed in time order (open loop: the grip command goes nowhere)."""
-
-    closed_loop = False
-
-    def __init__(self, recording: Recording, spec: str = "bag") -> None:
-        self.spec = spec
-        self.recording = recording
-        frames: list[tuple[float, int, Frame]] = []
-        if recording.wrench is not None:
-            w = recording.wrench
-            for i in range(len(w)):
-                frames.append(
-                    (float(w.t[i]), 0, WrenchSample(float(w.t[i]), int(w.seq[i]), w.force[i]))
-                )
-        if recording.tactile is not None:
-            tac = recording.tactile
-            for i in range(len(tac)):
-                pads = tuple(p[i] for p in tac.pads)
-                frames.append(
-                    (float(tac.t[i]), 1, TactileFrame(float(tac.t[i]), int(tac.seq[i]), pads))
-                )
-        if recording.joints is not None:
-            j = recording.joints
-            for i in range(len(j)):
-                frames.append(
-                    (
-                        float(j.t[i]),
-                        2,
-                        JointFrame(float(j.t[i]), j.position[i], j.velocity[i], j.names),
-                    )
-                )
-        # Wrench before tactile at equal times (the combined detector holds the wrench).
-        frames.sort(key=lambda f: (f[0], f[1]))
-        self._frames = [f[2] for f in frames]
-        self._next = 0
-        self.sensors = tuple(
-            name
-            for name, stream in (
-                ("tactile_sensor", recording.tactile),
-                ("wrench_sensor", recording.wrench),
-            )
-            if stream is not None and len(stream) > 0
-        )
-        self.end = frames[-1][0] if frames else 0.0
-
-    def frames(self, until: float) -> Iterator[Frame]:
-        while self._next < len(self._frames) and self._frames[self._next].t <= until:
-            self._next += 1
-            yield self._frames[self._next - 1]
-
-    @property
-    def done(self) -> bool:
-        return self._next >= len(self._frames)
-
-    def set_grip(self, grip: float) -> None:
-        """Open loop: a recording cannot react to the grip."""
-
-    def set_task(self, task: str | None) -> None:
-        """A recording does not follow the planner."""
-
-    @property
-    def waiting_for(self) -> str | None:
-        return None
-
-
-def open_source(
-    spec: str, *, kb: KnowledgeBase | None = None, seed: int = 0, **bag_options: Any
-) -> Source:
-    """``sim:SCENARIO[?stop=SENSOR@T0[-T1]]`` or ``bag:PATH``.
-
-    For ``sim:`` the world takes the grasp geometry (``direction``, ``grasp_rotation``) of the
-    knowledge base's force detector, so the simulated wrench means what the KB says it means.
-
-    Raises:
-        WorkerError: a spec of neither form (says what is valid).
-        RecordingError / WorldError: from the bag reader or the scenario parser.
-    """
-    kind, sep, rest = spec.partition(":")
-    if not sep or not rest or kind not in ("sim", "bag"):
-        raise WorkerError(f"source {spec!r}: expected sim:SCENARIO (e.g. sim:handover) or bag:PATH")
-    if kind == "sim":
-        config = WorldConfig()
-        if kb is not None:
-            force = next((d for d in kb.detectors if d.name == "force_slip_detector"), None)
-            if force is not None:
-                # Through ForceParameters, so the world uses the geometry exactly as the
-                # detector reads (and validates) it.
-                geometry = ForceParameters.from_detector(force, kb)
-                config = with_geometry(
-                    config,
-                    slip_axis=geometry.direction,
-                    grasp_rotation=geometry.grasp_rotation,
-                )
-        return SimSource(rest, config=config, seed=seed)
-    from slipkb.detectors.io.recordings import read_recording
-
-    return BagSource(read_recording(rest, **bag_options), spec=spec)
 
 
 # --- the worker ---------------------------------------------------------------------------------

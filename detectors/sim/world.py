@@ -1,4 +1,4 @@
-"""A closed-loop simulated world for ``sim:SCENARIO`` sources: a gripper, an object, a person.
+"""A closed-loop simulated world for ``sim:SCRIPT`` sources: a gripper, an object, a person.
 
 **This world is simulated.** It is not the paper's robot; it closes the loop so that a grasp
 controller's command changes what the sensors see next. Physics (SI units, one axis: the slip
@@ -39,7 +39,7 @@ axis of the grasp, positive = up along the object):
   plan (hand closing/opening, arm lift, base forward/backward, all still when holding) with
   smooth ramps, plus noise; positions integrate velocities.
 
-Scenarios are scripts of phases; a phase may wait for the planner's task (``gate``), so the
+A script is a list of phases; a phase may wait for the planner's task (``gate``), so the
 robot does what its task says and the order of events stays real when the world runs faster
 than real time.
 """
@@ -52,9 +52,8 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
-from slipkb.detectors.algorithms.frames import TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.frames import Frame, JointFrame, TactileFrame, WrenchSample
 from slipkb.detectors.algorithms.params import IDENTITY, SDH2_PADS
-from slipkb.detectors.algorithms.streams import FloatArray
 from slipkb.detectors.sim.simulator import (
     CELL_PITCH_MM,
     GRASPS,
@@ -67,7 +66,7 @@ from slipkb.detectors.sim.simulator import (
 )
 from slipkb.ontology.errors import WorldError
 
-__all__ = ["JOINT_NAMES", "JointFrame", "Phase", "World", "WorldConfig", "WorldError"]
+__all__ = ["JOINT_NAMES", "Phase", "World", "WorldConfig"]
 
 
 WRENCH_RATE = 50.0
@@ -109,12 +108,12 @@ _OUTCOME_TEXT = {
 
 @dataclass(frozen=True)
 class Phase:
-    """One step of a scenario's script.
+    """One step of a world's script.
 
     Attributes:
         name: what the robot is doing (shown in logs).
         motion: the joint motion of the plan (a key of :data:`MOTION_VELOCITIES`).
-        duration: seconds (``math.inf``: until the scenario is stopped).
+        duration: seconds (``math.inf``: until the world is stopped).
         gate: the phase starts only once the planner's task is this (None: at once).
         grasp: the hand closes on the object in this phase (contact from 60 % of it).
         lift: the table stops carrying the object at the start of this phase.
@@ -159,23 +158,7 @@ class WorldConfig:
     grasp_rotation: tuple[tuple[float, float, float], ...] = IDENTITY
 
 
-# --- frames the world renders -------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class JointFrame:
-    """One joint-state sample of the 17 joints of :data:`JOINT_NAMES` (shapes ``(17,)``)."""
-
-    t: float
-    position: FloatArray
-    velocity: FloatArray
-    names: tuple[str, ...] = JOINT_NAMES
-
-
-Frame = JointFrame | WrenchSample | TactileFrame
-
-
-# --- scenarios ----------------------------------------------------------------------------------
+# --- scripts ------------------------------------------------------------------------------------
 
 
 def _pick(gate: str | None) -> list[Phase]:
@@ -195,8 +178,8 @@ def _drive(gate: str | None) -> list[Phase]:
     ]
 
 
-SCENARIOS: dict[str, tuple[str, list[Phase]]] = {
-    "handover": (
+SCRIPTS: dict[str, tuple[str, list[Phase]]] = {
+    "hand_over": (
         "pick (planner task pick) -> carry while the base drives over a bumpy floor (task "
         "carry) -> hold and hand over to a person who pulls the object up (task hand_over)",
         [
@@ -219,6 +202,8 @@ SCENARIOS: dict[str, tuple[str, list[Phase]]] = {
         [*_pick(None), Phase("open", "release", 0.8, pull=False), Phase("hold", "hold", 0.5)],
     ),
 }
+#: Spellings of earlier versions that users typed (``sim:handover``), kept as aliases.
+SCRIPT_ALIASES = {"handover": "hand_over"}
 
 
 @dataclass(frozen=True)
@@ -230,20 +215,21 @@ class SensorStop:
     end: float = math.inf
 
 
-def parse_scenario(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
+def parse_script(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
     """Read ``NAME[?stop=SENSOR@T0[-T1][,SENSOR@T0[-T1]]]``.
 
     Raises:
-        WorldError: unknown scenario, sensor or a malformed option (says what is valid).
+        WorldError: unknown script, sensor or a malformed option (says what is valid).
     """
     name, _, query = spec.partition("?")
-    if name not in SCENARIOS:
-        raise WorldError(f"unknown scenario {name!r}; valid: {', '.join(sorted(SCENARIOS))}")
+    name = SCRIPT_ALIASES.get(name, name)
+    if name not in SCRIPTS:
+        raise WorldError(f"unknown script {name!r}; valid: {', '.join(sorted(SCRIPTS))}")
     stops: list[SensorStop] = []
     for option in filter(None, query.split("&")):
         key, _, value = option.partition("=")
         if key != "stop":
-            raise WorldError(f"scenario option {key!r} unknown; valid: stop=SENSOR@T0[-T1]")
+            raise WorldError(f"script option {key!r} unknown; valid: stop=SENSOR@T0[-T1]")
         for item in value.split(","):
             sensor, _, times = item.partition("@")
             if sensor not in ("wrench_sensor", "tactile_sensor"):
@@ -300,16 +286,16 @@ class World:
     """The closed loop's plant: advance it with :meth:`advance`, command it with :meth:`set_grip`.
 
     Args:
-        scenario: a name of :data:`SCENARIOS`, optionally ``?stop=SENSOR@T0[-T1]``.
+        script: a name of :data:`SCRIPTS`, optionally ``?stop=SENSOR@T0[-T1]``.
         config: physical constants.
         seed: the noise generator's seed (the same seed gives the same frames).
     """
 
     def __init__(
-        self, scenario: str = "handover", *, config: WorldConfig | None = None, seed: int = 0
+        self, script: str = "hand_over", *, config: WorldConfig | None = None, seed: int = 0
     ) -> None:
-        self.scenario, self.stops = parse_scenario(scenario)
-        self.description, phases = SCENARIOS[self.scenario]
+        self.script, self.stops = parse_script(script)
+        self.description, phases = SCRIPTS[self.script]
         self.phases: Sequence[Phase] = tuple(phases)
         self.config = config or WorldConfig()
         self._rng = np.random.default_rng(seed)
@@ -537,7 +523,7 @@ class World:
 
     def _joint_frame(self, t: float) -> JointFrame:
         noise = self._rng.normal(0.0, self.config.joint_noise, len(JOINT_NAMES))
-        return JointFrame(t, self._position.copy(), self._velocity + noise)
+        return JointFrame(t, self._position.copy(), self._velocity + noise, JOINT_NAMES)
 
     def _wrench_frame(self, t: float) -> WrenchSample:
         s, cfg = self.state, self.config

@@ -9,7 +9,7 @@ import time
 
 from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
-from slipkb.ontology.errors import UnknownNameError
+from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
 from slipkb.ontology.protocol import (
     Ack,
     ControllerAction,
@@ -19,7 +19,7 @@ from slipkb.ontology.protocol import (
     SlipEvent,
     parse_worker_message,
 )
-from slipkb.service.fleet.hub import Hub, Outgoing, ProtocolViolation, WorkerSession
+from slipkb.service.fleet.hub import Hub, Outgoing, WorkerSession
 from slipkb.service.http.deps import RuntimeDep
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.routes_robots import ROBOT_PATTERN
