@@ -120,7 +120,7 @@ def bench_generated(sizes: list[tuple[int, int]], detectors: int) -> dict[str, o
         }
         largest = (motions, tasks) == sizes[-1]
         for name in STRATEGIES if largest else ["ranked"]:
-            result = compile_table(kb, rules, StrategySpec(STRATEGIES[name]), revision="gen",
+            result = compile_table(kb, rules, StrategySpec(STRATEGIES[name]), kb_hash="gen",
                                    timeout=900.0)
             row[f"{name}_s"] = result.seconds
             row[f"{name}_clingo_s"] = result.clingo_seconds

@@ -9,8 +9,11 @@ separate process: asyncio ``websockets`` clients (on uvloop when installed) acti
 3. echo fleet: the same load pattern as 4 (robots, rate, seconds, phases) against the bare
    echo route, the floor that server, load generator and machine give together;
 4. ``--robots`` robots connected at once, each changing context ``--rate`` times a second for
-   ``--seconds`` (target p99 15 ms), with every decision checked: one per change, revisions
-   consecutive, in order, for the motion sent.
+   ``--seconds`` (target p99 15 ms), with every decision checked: one per change, numbered
+   consecutively (``decision_seq``), in order, for the motion sent.
+
+Every message is built and read with the protocol's own models (:mod:`slipkb.ontology.protocol`),
+so the benchmark speaks exactly what a worker speaks.
 
 Meanwhile a third process (the stall probe) sleeps 1 ms at a time and records every wake-up
 that came more than 2 ms late: a pause of the whole machine (a virtual machine whose virtual
@@ -42,6 +45,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, Server, free_port, has_module, machine
+from slipkb.ontology.protocol import Ack, DecisionMessage, Hello, MotionChange
 from websockets.asyncio.client import connect
 
 MOTIONS = ["hold", "move_base", "grasp", "move_arm", "release"]
@@ -77,23 +81,24 @@ def put_task(url: str, robot: str, task: str) -> None:
         response.read()
 
 
-def ack(message: dict[str, Any]) -> str:
-    return json.dumps(
-        {
-            "type": "ack",
-            "revision": message["revision"],
-            "detector": (message["detector"] or {}).get("name"),
-            "controller": (message["controller"] or {}).get("name"),
-        }
-    )
+def ack(message: DecisionMessage) -> str:
+    return Ack(
+        decision_seq=message.decision_seq,
+        detector=message.detector.name if message.detector else None,
+        controller=message.controller.name if message.controller else None,
+    ).model_dump_json()
 
 
 def hello(motion: str) -> str:
-    return json.dumps({"type": "hello", "motion": motion, "confidence": 1.0, "sensors": SENSORS})
+    return Hello(motion=motion, confidence=1.0, sensors=SENSORS).model_dump_json()
 
 
 def motion(name: str) -> str:
-    return json.dumps({"type": "motion", "motion": name, "confidence": 0.9})
+    return MotionChange(motion=name, confidence=0.9).model_dump_json()
+
+
+def decision(text: str | bytes) -> DecisionMessage:
+    return DecisionMessage.model_validate_json(text)
 
 
 async def baseline(ws_url: str, n: int) -> dict[str, float]:
@@ -113,15 +118,15 @@ async def single(url: str, ws_url: str, n: int) -> dict[str, float]:
     latencies = []
     async with connect(f"{ws_url}/v1/robots/solo/worker") as ws:
         await ws.send(hello(MOTIONS[0]))
-        last = json.loads(await ws.recv())
+        last = decision(await ws.recv())
         await ws.send(ack(last))
         for i in range(1, n + 51):
             t = time.perf_counter()
             await ws.send(motion(MOTIONS[i % len(MOTIONS)]))
-            message = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            message = decision(await asyncio.wait_for(ws.recv(), 5))
             elapsed = (time.perf_counter() - t) * 1000
-            if message["revision"] != last["revision"] + 1:
-                raise SystemExit(f"solo: revision {message['revision']} after {last['revision']}")
+            if message.decision_seq != last.decision_seq + 1:
+                raise SystemExit(f"solo: decision {message.decision_seq} after {last.decision_seq}")
             await ws.send(ack(message))
             last = message
             if i > 50:
@@ -289,9 +294,9 @@ async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[s
         sends: list[tuple[str, float]] = []  # FIFO of (motion, time sent)
         async with connect(f"{ws_url}/v1/robots/{name}/worker") as ws:
             await ws.send(hello(MOTIONS[0]))
-            first = json.loads(await ws.recv())
+            first = decision(await ws.recv())
             await ws.send(ack(first))
-            expected_revision = first["revision"] + 1
+            expected_seq = first.decision_seq + 1
             connected += 1
             if connected == robots:  # the clock starts once everyone is connected
                 clock["start"] = time.perf_counter() + 0.5
@@ -302,24 +307,22 @@ async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[s
             done = asyncio.Event()
 
             async def receiver() -> None:
-                nonlocal expected_revision
+                nonlocal expected_seq
                 received = 0
                 while received < changes:
-                    message = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                    message = decision(await asyncio.wait_for(ws.recv(), 10))
                     now = time.perf_counter()
                     if not sends:
-                        problems.append(f"{name}: decision {message['revision']} with no change")
+                        problems.append(f"{name}: decision {message.decision_seq} with no change")
                         continue
                     sent_motion, sent_at = sends.pop(0)
-                    if message["revision"] != expected_revision:
+                    if message.decision_seq != expected_seq:
                         problems.append(
-                            f"{name}: revision {message['revision']}, expected {expected_revision}"
+                            f"{name}: decision {message.decision_seq}, expected {expected_seq}"
                         )
-                    if message["motion"] != sent_motion:
-                        problems.append(
-                            f"{name}: decision for {message['motion']}, not {sent_motion}"
-                        )
-                    expected_revision = message["revision"] + 1
+                    if message.motion != sent_motion:
+                        problems.append(f"{name}: decision for {message.motion}, not {sent_motion}")
+                    expected_seq = message.decision_seq + 1
                     latencies.append((now - sent_at) * 1000)
                     flights.append((sent_at, now))
                     second = int(sent_at - clock["start"])

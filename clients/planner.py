@@ -44,7 +44,7 @@ class DecisionResult:
     detector: str | None
     controller: str | None
     strategy: str
-    kb_revision: str
+    kb_hash: str
     summary: str
     candidates: tuple[CandidateResult, ...]
     raw: Mapping[str, Any] = field(repr=False, compare=False)
@@ -60,7 +60,7 @@ class DecisionResult:
                 detector=data.get("detector"),
                 controller=data.get("controller"),
                 strategy=data["strategy"],
-                kb_revision=data["revision"],
+                kb_hash=data["kb_hash"],
                 summary=explanation.get("summary", ""),
                 candidates=tuple(
                     CandidateResult(
@@ -82,7 +82,7 @@ class DecisionResult:
 class ActiveState:
     """What a robot's worker acknowledged as running."""
 
-    revision: int
+    decision_seq: int
     detector: str | None
     controller: str | None
 
@@ -97,7 +97,7 @@ class RobotState:
     confidence: float | None
     sensors: tuple[str, ...] | None
     strategy: str
-    revision: int
+    decision_seq: int
     decision: DecisionResult | None
     acknowledged: ActiveState | None
     worker_connected: bool
@@ -115,12 +115,12 @@ class RobotState:
                 confidence=data.get("confidence"),
                 sensors=tuple(sensors) if sensors is not None else None,
                 strategy=data["strategy"],
-                revision=int(data["revision"]),
+                decision_seq=int(data["decision_seq"]),
                 decision=DecisionResult.from_json(data["decision"])
                 if data.get("decision")
                 else None,
                 acknowledged=ActiveState(
-                    ack["revision"], ack.get("detector"), ack.get("controller")
+                    ack["decision_seq"], ack.get("detector"), ack.get("controller")
                 )
                 if ack
                 else None,
@@ -136,7 +136,7 @@ class Strategies:
     names: tuple[str, ...]
     current: str
     default: str
-    kb_revision: str
+    kb_hash: str
 
 
 @dataclass(frozen=True)
@@ -148,8 +148,8 @@ class StrategyChange:
 
 @dataclass(frozen=True)
 class KbReload:
-    kb_revision: str
-    previous: str
+    kb_hash: str
+    previous_kb_hash: str
     changed: tuple[str, ...]  # robots whose decision changed (and got a push)
 
 
@@ -246,7 +246,7 @@ def _read(response: httpx.Response) -> Any:
 
 def _strategies(data: Mapping[str, Any]) -> Strategies:
     return Strategies(
-        tuple(data["strategies"]), data["current"], data["default"], data["kb_revision"]
+        tuple(data["strategies"]), data["current"], data["default"], data["kb_hash"]
     )
 
 
@@ -255,7 +255,7 @@ def _change(data: Mapping[str, Any]) -> StrategyChange:
 
 
 def _reload(data: Mapping[str, Any]) -> KbReload:
-    return KbReload(data["kb_revision"], data["previous"], tuple(data["changed"]))
+    return KbReload(data["kb_hash"], data["previous_kb_hash"], tuple(data["changed"]))
 
 
 def _stream_timeout(timeout: float) -> httpx.Timeout:

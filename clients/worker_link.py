@@ -39,7 +39,7 @@ from urllib.parse import quote, urlsplit, urlunsplit
 from pydantic import ValidationError
 from slipkb.clients.errors import ClientError
 from slipkb.detectors.runtime.worker import OutMessage, Worker
-from slipkb.ontology.protocol import Ack, ControllerAction, DecisionMessage, SlipEvent
+from slipkb.ontology.protocol import Ack, ControllerAction, DecisionMessage, SlipMessage
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
@@ -196,7 +196,7 @@ class WorkerLink:
 
     async def _flush(self, ws: ClientConnection) -> None:
         for message in self.worker.drain():
-            if isinstance(message, Ack) and message.revision not in self._received:
+            if isinstance(message, Ack) and message.decision_seq not in self._received:
                 continue  # a decision of an earlier connection: the hello covered it
             await ws.send(message.model_dump_json())
             self.sent += 1
@@ -209,7 +209,7 @@ class WorkerLink:
                 self._status(f"link: ignored a message that is not a decision: {exc.errors()[0]}")
                 continue
             self.decisions += 1
-            self._received.add(decision.revision)
+            self._received.add(decision.decision_seq)
             self.worker.push(decision)
         # The iterator ends on a normal close; report it like an abnormal one.
         proto = ws.protocol
@@ -217,7 +217,7 @@ class WorkerLink:
 
     def _hold(self, messages: list[OutMessage]) -> None:
         for message in messages:
-            if isinstance(message, SlipEvent | ControllerAction):
+            if isinstance(message, SlipMessage | ControllerAction):
                 self._held.append(message)
 
     def _lost(self, text: str) -> None:

@@ -24,6 +24,9 @@ from typing import Any, Literal
 ParameterValue = float | int | str | bool | tuple[float, ...] | tuple[tuple[float, ...], ...]
 
 PortDirection = Literal["in", "out"]
+#: A discrete slip event: ``slip_up``/``slip_down`` from a directional detector, ``slip`` from
+#: one that cannot tell the direction.
+SlipKind = Literal["slip", "slip_up", "slip_down"]
 ComponentKind = Literal["sensor", "processing"]
 
 
@@ -310,7 +313,7 @@ class Decision:
     controller: str | None
     explanation: Explanation
     strategy: str
-    revision: str  # content hash of the knowledge base (ontology + rules)
+    kb_hash: str  # content hash of the knowledge base (ontology + rules)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -320,7 +323,7 @@ class Decision:
             "detector": self.detector,
             "controller": self.controller,
             "strategy": self.strategy,
-            "revision": self.revision,
+            "kb_hash": self.kb_hash,
             "explanation": {
                 "summary": self.explanation.summary,
                 "candidates": [

@@ -9,32 +9,33 @@ Worker -> service::
 
     hello    {"type": "hello", "motion": "hold", "confidence": 0.9,
               "sensors": ["wrench_sensor", "tactile_sensor"],
-              "active": {"revision": 3, "detector": "...", "controller": "..."} | null}
+              "active": {"decision_seq": 3, "detector": "...", "controller": "..."} | null}
     motion   {"type": "motion", "motion": "move_base", "confidence": 0.7, "t": 12.5}
     sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6}
     slip     {"type": "slip", "detector": "...", "kind": "slip_down", "value": -2.1, "t": 13.0}
     action   {"type": "action", "controller": "...", "action": "tighten", "grip": 0.7, "t": 13.0}
-    ack      {"type": "ack", "revision": 4, "detector": "...", "controller": "..."}
+    ack      {"type": "ack", "decision_seq": 4, "detector": "...", "controller": "..."}
 
 Service -> worker::
 
-    decision {"type": "decision", "revision": 4, "motion": ..., "task": ..., "sensors": [...],
+    decision {"type": "decision", "decision_seq": 4, "motion": ..., "task": ..., "sensors": [...],
               "detector": {"name": ..., "parameters": {...}} | null,
               "controller": {"name": ..., "parameters": {...}} | null,
               "activate": ["combined_slip_detector"], "deactivate": ["tactile_slip_detector"],
-              "strategy": "ranked", "kb_revision": "3f2a...", "reason": "one line"}
+              "strategy": "ranked", "kb_hash": "3f2a9c0d1e2b", "reason": "one line"}
 
-``revision`` counts this robot's decisions and only ever grows. ``activate`` never names what
-the worker has acknowledged as active (§3.3 of the paper: a detector is activated only if it
-is not already active). A worker that acknowledges a revision the service never sent, or sends a
+``decision_seq`` counts this robot's decisions and only ever grows; ``kb_hash`` is the content
+hash of the knowledge base the decision came from. ``activate`` never names what the worker
+has acknowledged as active (§3.3 of the paper: a detector is activated only if it is not
+already active). A worker that acknowledges a decision the service never sent, or sends a
 message that does not parse, is closed with code 1008 (policy violation) and a reason.
 
-How the service (``service/hub.py``) fills this in:
+How the service (:mod:`slipkb.service.fleet`) fills this in:
 
 * The first message must be ``hello``. The service sends a decision only once it knows both
   contexts: before the planner set a task (or while ``motion`` is null) there is none; it
-  comes as soon as both are known. Every decision message has a new ``revision``; after a
-  service restart the counter continues above the ``active.revision`` of the worker's hello.
+  comes as soon as both are known. Every decision message has a new ``decision_seq``; after a
+  service restart the counter continues above the ``active.decision_seq`` of the worker's hello.
 * A decision is pushed when what the worker acts on changes: motion, task, sensors, detector,
   controller or their parameters. A strategy swap that keeps all of these pushes nothing.
 * ``activate``/``deactivate`` name detectors and controllers, computed against what the worker
@@ -50,8 +51,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
-
-SlipKind = Literal["slip", "slip_up", "slip_down"]
+from slipkb.ontology.model import SlipKind
 
 
 class _Message(BaseModel):
@@ -59,7 +59,7 @@ class _Message(BaseModel):
 
 
 class ActiveState(_Message):
-    revision: int = Field(ge=0)
+    decision_seq: int = Field(ge=0)
     detector: str | None
     controller: str | None
 
@@ -85,7 +85,7 @@ class SensorsChange(_Message):
     t: float | None = None
 
 
-class SlipEvent(_Message):
+class SlipMessage(_Message):
     type: Literal["slip"] = "slip"
     detector: str
     kind: SlipKind
@@ -103,13 +103,13 @@ class ControllerAction(_Message):
 
 class Ack(_Message):
     type: Literal["ack"] = "ack"
-    revision: int = Field(ge=0)
+    decision_seq: int = Field(ge=0)
     detector: str | None
     controller: str | None
 
 
 WorkerMessage = Annotated[
-    Hello | MotionChange | SensorsChange | SlipEvent | ControllerAction | Ack,
+    Hello | MotionChange | SensorsChange | SlipMessage | ControllerAction | Ack,
     Field(discriminator="type"),
 ]
 worker_message = TypeAdapter(WorkerMessage)
@@ -122,7 +122,7 @@ class Selected(_Message):
 
 class DecisionMessage(_Message):
     type: Literal["decision"] = "decision"
-    revision: int = Field(ge=1)
+    decision_seq: int = Field(ge=1)
     motion: str
     task: str
     sensors: list[str]
@@ -131,7 +131,7 @@ class DecisionMessage(_Message):
     activate: list[str]
     deactivate: list[str]
     strategy: str
-    kb_revision: str
+    kb_hash: str
     reason: str
 
 

@@ -22,7 +22,7 @@ def test_decide_json_answers_combined_and_hand_over() -> None:
     data = json.loads(run.stdout)
     assert data["detector"] == "combined_slip_detector"
     assert data["controller"] == "hand_over_controller"
-    assert data["strategy"] == "ranked" and len(data["revision"]) == 12
+    assert data["strategy"] == "ranked" and len(data["kb_hash"]) == 12
     losers = [c for c in data["explanation"]["candidates"] if not c["selected"]]
     assert losers and all(c["reason"] for c in losers)
 

@@ -12,7 +12,7 @@ from slipkb.detectors.algorithms.controllers import (
 from slipkb.ontology.errors import UnknownNameError
 from slipkb.service.engine.snapshot import load_snapshot
 
-ACTIONS = {"hold", "tighten", "relax", "release"}
+ACTIONS = {"keep", "tighten", "relax", "release"}
 THRESHOLD = 1.5  # the force detector's, in N
 
 
@@ -104,7 +104,7 @@ def test_tighten_ignores_noise_below_threshold_and_relaxes_slowly_to_the_floor()
     assert cmds[-1].grip == pytest.approx(0.6 - 0.05 * 1.0, abs=1e-9)
     cmds = run(ctl, [None] * 1000, t0=2.0)
     assert cmds[-1].grip == pytest.approx(0.3)
-    assert cmds[-1].action == "hold"
+    assert cmds[-1].action == "keep"
 
 
 def test_tighten_uses_the_magnitude_of_a_signed_signal():
@@ -123,9 +123,9 @@ def test_hand_over_releases_on_slip_up_and_stays_open(slip_up):
     )
     ctl.reset(grip=0.6)
     cmds = run(ctl, [None, 0.4, slip_up, None, "slip_down", -5.0])
-    assert [c.action for c in cmds[:2]] == ["hold", "hold"]
+    assert [c.action for c in cmds[:2]] == ["keep", "keep"]
     assert cmds[2] == GripCommand(0.0, "release")
-    assert all(c.action == "hold" and c.grip == 0.0 for c in cmds[3:])
+    assert all(c.action == "keep" and c.grip == 0.0 for c in cmds[3:])
 
 
 @pytest.mark.parametrize("slip_down", [-2.0, "slip_down"])
@@ -140,7 +140,7 @@ def test_hand_over_tightens_on_slip_down(slip_down):
 def test_hand_over_keeps_the_grip_on_a_slip_without_direction():
     ctl = make_controller("hand_over_controller", threshold=THRESHOLD)
     ctl.reset(grip=0.5)
-    assert {c for c in run(ctl, ["slip"] * 10)} == {GripCommand(0.5, "hold")}
+    assert {c for c in run(ctl, ["slip"] * 10)} == {GripCommand(0.5, "keep")}
 
 
 # --- place --------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ def test_every_context_of_the_robot_is_compiled(snapshot: Snapshot) -> None:
     for name in snapshot.strategies:
         table = snapshot.table(name)
         assert set(table.decisions) == expected
-        assert all(d.strategy == name and d.revision == snapshot.revision for d in table)
+        assert all(d.strategy == name and d.kb_hash == snapshot.kb_hash for d in table)
 
 
 def test_move_base_hand_over_needs_direction_and_explains_losers(snapshot: Snapshot) -> None:
@@ -48,7 +48,7 @@ def test_move_base_hand_over_needs_direction_and_explains_losers(snapshot: Snaps
     assert all(c.reason for c in decision.explanation.losers())
     assert decision.explanation.summary.startswith("combined_slip_detector is the best-ranked")
     data = decision.to_json()
-    assert {"detector", "controller", "explanation", "revision", "strategy"} <= set(data)
+    assert {"detector", "controller", "explanation", "kb_hash", "strategy"} <= set(data)
 
 
 def test_missing_sensor_is_the_stated_reason(snapshot: Snapshot) -> None:
@@ -103,7 +103,7 @@ def test_expected_cost_optimum_matches_a_python_recomputation(snapshot: Snapshot
 def test_hand_built_and_turtle_knowledge_bases_agree_on_ranked() -> None:
     rules = read_rules(kb_paths(None).rules_dir)
     table = compile_table(paper_kb(), rules, StrategySpec(STRATEGIES["ranked"]),
-                          revision="x").table
+                          kb_hash="x").table
     assert table.lookup("move_base", "hand_over", FULL).detector == "combined_slip_detector"
     assert table.lookup("move_base", "carry", FULL).detector == "tactile_slip_detector"
 
@@ -141,16 +141,16 @@ def test_fixed_spec_overrides_the_configured_detector(snapshot: Snapshot) -> Non
 
 def test_snapshot_is_frozen(snapshot: Snapshot) -> None:
     with pytest.raises(FrozenInstanceError):
-        snapshot.revision = "other"  # type: ignore[misc]
+        snapshot.kb_hash = "other"  # type: ignore[misc]
     with pytest.raises(TypeError):
         snapshot.tables["ranked"] = snapshot.tables["fixed"]  # type: ignore[index]
 
 
-def test_revision_changes_with_the_rules_text(tmp_path: Path, snapshot: Snapshot) -> None:
+def test_kb_hash_changes_with_the_rules_text(tmp_path: Path, snapshot: Snapshot) -> None:
     kb_dir = copy_kb(tmp_path)
-    assert load_snapshot(kb_dir).revision == snapshot.revision
+    assert load_snapshot(kb_dir).kb_hash == snapshot.kb_hash
     append(kb_dir / "rules" / "ranked.lp", "% a comment changes the content hash\n")
-    assert load_snapshot(kb_dir).revision != snapshot.revision
+    assert load_snapshot(kb_dir).kb_hash != snapshot.kb_hash
 
 
 def test_scenarios_without_robot_use_every_detector_sensor() -> None:

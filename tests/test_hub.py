@@ -76,12 +76,12 @@ def test_swap_snapshot_pushes_only_to_robots_whose_detector_changed(
     assert changed == ["a"]
     (pushed,) = drain(a)
     assert pushed.detector is not None and pushed.detector.parameters["threshold"] == 2.5
-    assert pushed.revision == first.revision + 1
-    assert pushed.kb_revision == edited_snapshot.revision != snapshot.revision
+    assert pushed.decision_seq == first.decision_seq + 1
+    assert pushed.kb_hash == edited_snapshot.kb_hash != snapshot.kb_hash
     assert hub.snapshot is edited_snapshot
     assert drain(b) == []  # same detector, same parameters: nothing to push
     decision = hub.robot("b").decision
-    assert decision is not None and decision.revision == edited_snapshot.revision
+    assert decision is not None and decision.kb_hash == edited_snapshot.kb_hash
 
 
 class _FailsFor:
@@ -89,7 +89,7 @@ class _FailsFor:
 
     def __init__(self, inner: Any, task: str) -> None:
         self._inner, self._task = inner, task
-        self.kb, self.revision = inner.kb, inner.revision
+        self.kb, self.kb_hash = inner.kb, inner.kb_hash
         self.strategies, self.default_strategy = inner.strategies, inner.default_strategy
 
     def decide(self, motion: str, task: str, sensors: Any = None, strategy: Any = None) -> Any:

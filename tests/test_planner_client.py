@@ -20,7 +20,7 @@ from slipkb.clients import (
     ProblemError,
     ServiceUnavailable,
 )
-from slipkb.ontology.protocol import ControllerAction, Hello, SlipEvent
+from slipkb.ontology.protocol import ControllerAction, Hello, SlipMessage
 from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
@@ -46,7 +46,7 @@ def client(app: FastAPI) -> Iterator[PlannerClient]:
 
 def test_sync_client_covers_every_endpoint(client: PlannerClient, snapshot: Any) -> None:
     assert client.health() == {"status": "ok"}
-    assert client.ready()["kb_revision"] == snapshot.revision
+    assert client.ready()["kb_hash"] == snapshot.kb_hash
     assert {m["name"] for m in client.motion_contexts()} == {
         m.name for m in snapshot.kb.motion_contexts
     }
@@ -73,7 +73,7 @@ def test_sync_client_covers_every_endpoint(client: PlannerClient, snapshot: Any)
     assert [r.robot for r in client.robots()] == ["cob3"]
 
     reload = client.reload_kb()
-    assert reload.kb_revision == reload.previous == snapshot.revision  # nothing was edited
+    assert reload.kb_hash == reload.previous_kb_hash == snapshot.kb_hash  # nothing was edited
     assert reload.changed == ()
 
     change = client.set_strategy("expected_cost")
@@ -156,7 +156,7 @@ def test_async_client_and_event_subscription(app: FastAPI, snapshot: Any) -> Non
                     if hub.subscribers("cob3"):
                         break
                     await asyncio.sleep(0.01)
-                hub.on_slip(session, SlipEvent(detector="x", kind="slip_down", value=-2.0, t=1.0))
+                hub.on_slip(session, SlipMessage(detector="x", kind="slip_down", value=-2.0, t=1.0))
                 hub.on_action(
                     session,
                     ControllerAction(controller="y", action="tighten", grip=0.7, t=1.1),

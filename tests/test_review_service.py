@@ -50,7 +50,7 @@ def test_serve_reload_reads_the_edited_knowledge_base_from_disk(tmp_path: Path) 
         while time.monotonic() < deadline and before is None:  # bounded wait for readiness
             assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
             try:
-                before = httpx.get(f"{url}/v1/ready", timeout=1.0).json()["kb_revision"]
+                before = httpx.get(f"{url}/v1/ready", timeout=1.0).json()["kb_hash"]
             except httpx.HTTPError:
                 time.sleep(0.1)
         assert before is not None, "slipkb serve did not become ready within 60 s"
@@ -59,16 +59,16 @@ def test_serve_reload_reads_the_edited_knowledge_base_from_disk(tmp_path: Path) 
             f.write("% an edit that changes the content hash, not a decision\n")
         reloaded = httpx.post(f"{url}/v1/kb/reload", timeout=30.0)
         assert reloaded.status_code == 200, reloaded.text
-        assert reloaded.json()["previous"] == before
-        assert reloaded.json()["kb_revision"] != before
+        assert reloaded.json()["previous_kb_hash"] == before
+        assert reloaded.json()["kb_hash"] != before
 
         with (kb / "rules" / "ranked.lp").open("a", encoding="utf-8") as f:
             f.write("bad(X) :- .\n")
         refused = httpx.post(f"{url}/v1/kb/reload", timeout=30.0)
         assert refused.status_code == 422
         assert "ranked.lp" in refused.text
-        live = httpx.get(f"{url}/v1/ready", timeout=5.0).json()["kb_revision"]
-        assert live == reloaded.json()["kb_revision"]  # the broken edit left the old one live
+        live = httpx.get(f"{url}/v1/ready", timeout=5.0).json()["kb_hash"]
+        assert live == reloaded.json()["kb_hash"]  # the broken edit left the old one live
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -135,13 +135,13 @@ def test_decide_refuses_kb_together_with_url(
 
 
 def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(tmp_path: Path) -> None:
-    from slipkb.service.engine.validate import check_kb, revision_of
+    from slipkb.service.engine.validate import check_kb, content_hash
 
     kb = _copy_kb(tmp_path / "kb")
-    before = revision_of(kb_paths(kb))
+    before = content_hash(kb_paths(kb))
     (kb / "ontology" / "drafts.ttl").mkdir()
     (kb / "rules" / "old.lp").mkdir()
-    assert revision_of(kb_paths(kb)) == before  # folders are not part of the knowledge base
+    assert content_hash(kb_paths(kb)) == before  # folders are not part of the knowledge base
     report = check_kb(kb)
     assert [p.check for p in report.problems] == ["asp_read"]  # the rules loader names it
     assert report.problems[0].file == str(kb / "rules" / "old.lp")

@@ -21,7 +21,7 @@ def rules() -> RuleSet:
 
 def problems(kb: KnowledgeBase, rules: RuleSet, strategy: str = "ranked") -> list[Problem]:
     spec = StrategySpec(STRATEGIES[strategy])
-    return list(compile_table(kb, rules, spec, revision="test").problems)
+    return list(compile_table(kb, rules, spec, kb_hash="test").problems)
 
 
 def checks(found: list[Problem]) -> set[str]:
@@ -56,7 +56,7 @@ def test_specialised_type_may_feed_its_super_type(rules: RuleSet) -> None:
     # signed_slip_signal specialises continuous_slip_signal: tighten_on_slip may consume it.
     kb = paper_kb()
     assert "port_type" not in checks(problems(kb, rules))
-    table = compile_table(kb, rules, StrategySpec(STRATEGIES["ranked"]), revision="t").table
+    table = compile_table(kb, rules, StrategySpec(STRATEGIES["ranked"]), kb_hash="t").table
     decision = table.lookup("grasp", "pick", table.sensors)
     assert decision is not None and decision.detector == "force_slip_detector"
 

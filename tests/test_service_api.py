@@ -287,11 +287,11 @@ def test_kb_reload_swaps_an_edited_kb_and_refuses_a_broken_one(tmp_path: Path) -
     kb_dir = copy_packaged_kb(tmp_path / "kb")
     robot_ttl = kb_dir / "ontology" / "care_o_bot3.ttl"
     with TestClient(create_app(Settings(kb_dir=kb_dir))) as c:
-        before = c.get("/v1/ready").json()["kb_revision"]
+        before = c.get("/v1/ready").json()["kb_hash"]
         text = robot_ttl.read_text()
         robot_ttl.write_text(text.replace(FORCE_THRESHOLD, FORCE_THRESHOLD.replace("1.5", "2.5")))
         reload = c.post("/v1/kb/reload").json()
-        assert reload["previous"] == before != reload["kb_revision"]
+        assert reload["previous_kb_hash"] == before != reload["kb_hash"]
         force = next(
             d
             for d in c.get("/v1/detectors").json()["detectors"]
@@ -299,9 +299,9 @@ def test_kb_reload_swaps_an_edited_kb_and_refuses_a_broken_one(tmp_path: Path) -
         )
         assert force["parameters"]["threshold"] == 2.5
         decided = c.post("/v1/decide", json={"motion": "hold", "task": "pick"}).json()
-        assert decided["revision"] == reload["kb_revision"]
+        assert decided["kb_hash"] == reload["kb_hash"]
 
         robot_ttl.write_text(text + "\nthis is not turtle .\n")
         problem = assert_problem(c.post("/v1/kb/reload"), 422)
         assert any("care_o_bot3.ttl" in e["field"] for e in problem["errors"])
-        assert c.get("/v1/ready").json()["kb_revision"] == reload["kb_revision"]  # still live
+        assert c.get("/v1/ready").json()["kb_hash"] == reload["kb_hash"]  # still live

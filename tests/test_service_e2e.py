@@ -119,7 +119,7 @@ def ack(message: dict[str, Any]) -> str:
     return json.dumps(
         {
             "type": "ack",
-            "revision": message["revision"],
+            "decision_seq": message["decision_seq"],
             "detector": (message["detector"] or {}).get("name"),
             "controller": (message["controller"] or {}).get("name"),
         }
@@ -158,12 +158,12 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) ->
             await ws.send(json.dumps(slip))
             await ws.send(json.dumps({"type": "motion", "motion": "hold", "confidence": 0.8}))
             m2 = await receive(ws)
-            assert m2["revision"] == m1["revision"] + 1
+            assert m2["decision_seq"] == m1["decision_seq"] + 1
             assert m2["motion"] == "hold"
             events = await asyncio.wait_for(follower, timeout=10)
             assert [e.type for e in events] == ["state", "slip", "decision"]
             assert events[1].data["kind"] == "slip_down"
-            assert events[2].data["revision"] == m2["revision"]
+            assert events[2].data["decision_seq"] == m2["decision_seq"]
             await ws.send(ack(m2))
             # The event stream ended with its limit: the service dropped the subscription.
             assert "slipkb_event_subscribers 0.0" in httpx.get(f"{service.url}/metrics").text
@@ -177,15 +177,15 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) ->
                 assert closed.value.rcvd.code == 1008
             await ws.send(json.dumps({"type": "motion", "motion": "move_base", "confidence": 1}))
             m3 = await receive(ws)
-            assert m3["revision"] == m2["revision"] + 1
+            assert m3["decision_seq"] == m2["decision_seq"] + 1
             await ws.send(ack(m3))
             for _ in range(100):  # bounded: the ack is applied once the service read it
                 state = planner.robot("cob3")
-                if state.acknowledged and state.acknowledged.revision == m3["revision"]:
+                if state.acknowledged and state.acknowledged.decision_seq == m3["decision_seq"]:
                     break
                 await asyncio.sleep(0.05)
             assert state.acknowledged is not None
-            assert state.acknowledged.revision == m3["revision"]
+            assert state.acknowledged.decision_seq == m3["decision_seq"]
             # A stream a dashboard walks away from is dropped by the service.
             async with (
                 httpx.AsyncClient(timeout=10) as http,
@@ -219,7 +219,7 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) ->
 
     async def second_life() -> dict[str, Any]:
         active = {
-            "revision": last["revision"],
+            "decision_seq": last["decision_seq"],
             "detector": last["detector"]["name"],
             "controller": last["controller"]["name"],
         }
@@ -228,7 +228,7 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) ->
             return await receive(ws)
 
     resync = asyncio.run(second_life())
-    assert resync["revision"] > last["revision"]  # revisions only grow for the worker
+    assert resync["decision_seq"] > last["decision_seq"]  # the numbers only grow for the worker
     assert resync["detector"]["name"] == expected.detector
     assert resync["activate"] == []  # already running: not activated again (§3.3)
     code, out = service.stop()

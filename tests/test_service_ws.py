@@ -42,7 +42,7 @@ def hello(
 def ack(message: dict[str, Any]) -> dict[str, Any]:
     return {
         "type": "ack",
-        "revision": message["revision"],
+        "decision_seq": message["decision_seq"],
         "detector": message["detector"]["name"] if message["detector"] else None,
         "controller": message["controller"]["name"] if message["controller"] else None,
     }
@@ -75,7 +75,7 @@ def test_hello_gets_the_full_current_decision(client: TestClient, snapshot: Any)
         message = ws.receive_json()
     expected = snapshot.decide("move_base", "carry", ALL_SENSORS)
     assert message["type"] == "decision"
-    assert message["revision"] >= 1
+    assert message["decision_seq"] >= 1
     assert (message["motion"], message["task"]) == ("move_base", "carry")
     assert message["detector"]["name"] == expected.detector
     assert message["controller"]["name"] == expected.controller
@@ -84,7 +84,7 @@ def test_hello_gets_the_full_current_decision(client: TestClient, snapshot: Any)
     assert message["activate"] == [expected.detector, expected.controller]  # nothing active yet
     assert message["deactivate"] == []
     assert message["strategy"] == "ranked"
-    assert message["kb_revision"] == snapshot.revision
+    assert message["kb_hash"] == snapshot.kb_hash
     assert message["reason"] == expected.explanation.summary
 
 
@@ -101,7 +101,7 @@ def test_no_decision_before_a_task_then_the_task_is_pushed(
         assert message["detector"]["name"] == snapshot.decide("hold", "pick", ALL_SENSORS).detector
 
 
-def test_motion_change_pushes_decisions_with_increasing_revisions(
+def test_motion_change_pushes_decisions_with_increasing_numbers(
     client: TestClient, snapshot: Any
 ) -> None:
     first, second = motion_pair(snapshot, "carry")
@@ -114,7 +114,7 @@ def test_motion_change_pushes_decisions_with_increasing_revisions(
         m2 = ws.receive_json()
         ws.send_json({"type": "motion", "motion": first, "confidence": 0.8, "t": 2.0})
         m3 = ws.receive_json()
-        assert m1["revision"] < m2["revision"] < m3["revision"]
+        assert m1["decision_seq"] < m2["decision_seq"] < m3["decision_seq"]
         assert m2["motion"] == second
         assert m2["detector"]["name"] == snapshot.decide(second, "carry", ALL_SENSORS).detector
         assert m2["deactivate"] == [m1["detector"]["name"]]
@@ -123,10 +123,12 @@ def test_motion_change_pushes_decisions_with_increasing_revisions(
         ws.send_json(ack(m2))
         ws.send_json(ack(m3))
         state = eventually(
-            client, "cob3", lambda s: (s["acknowledged"] or {}).get("revision") == m3["revision"]
+            client,
+            "cob3",
+            lambda s: (s["acknowledged"] or {}).get("decision_seq") == m3["decision_seq"],
         )
     assert state["motion"] == first
-    assert state["revision"] == m3["revision"]
+    assert state["decision_seq"] == m3["decision_seq"]
 
 
 def test_never_activates_what_the_worker_acknowledged_as_active(
@@ -134,12 +136,12 @@ def test_never_activates_what_the_worker_acknowledged_as_active(
 ) -> None:
     expected = snapshot.decide("move_base", "carry", ALL_SENSORS)
     client.put("/v1/robots/cob3/task", json={"task": "carry"})
-    active = {"revision": 41, "detector": expected.detector, "controller": expected.controller}
+    active = {"decision_seq": 41, "detector": expected.detector, "controller": expected.controller}
     with client.websocket_connect("/v1/robots/cob3/worker") as ws:
         # A worker that survived a service restart with the right detector already running.
         ws.send_json(hello("move_base", active=active))
         message = ws.receive_json()
-    assert message["revision"] > 41  # revisions only grow for the worker
+    assert message["decision_seq"] > 41  # decision numbers only grow for the worker
     assert message["activate"] == []
     assert message["deactivate"] == []
     assert message["detector"]["name"] == expected.detector
@@ -186,7 +188,7 @@ def test_garbage_is_closed_with_a_reason_and_others_keep_working(
         ({"type": "motion", "motion": "fly", "confidence": 0.5}, "unknown motion context 'fly'"),
         ({"type": "motion", "motion": "hold", "confidence": 7}, "confidence"),
         ({"type": "teleport"}, "bad message"),
-        ({"type": "ack", "revision": 999, "detector": None, "controller": None}, "never sent"),
+        ({"type": "ack", "decision_seq": 999, "detector": None, "controller": None}, "never sent"),
     ],
 )
 def test_bad_messages_close_1008_with_reason(
@@ -217,7 +219,8 @@ def test_out_of_order_ack_is_closed(client: TestClient, snapshot: Any) -> None:
             ws.receive_json()
     assert closed.value.code == 1008
     assert "out of order" in closed.value.reason
-    assert client.get("/v1/robots/cob3").json()["acknowledged"]["revision"] == m2["revision"]
+    acknowledged = client.get("/v1/robots/cob3").json()["acknowledged"]
+    assert acknowledged["decision_seq"] == m2["decision_seq"]
 
 
 def test_first_message_must_be_hello(client: TestClient) -> None:
@@ -241,7 +244,7 @@ def test_a_second_worker_replaces_the_first(client: TestClient) -> None:
                 old.receive_json()
             assert closed.value.code == 4000
             assert "replaced" in closed.value.reason
-            assert m_new["revision"] > m_old["revision"]
+            assert m_new["decision_seq"] > m_old["decision_seq"]
             eventually(client, "cob3", lambda s: s["worker_connected"])
 
 
@@ -258,7 +261,7 @@ def test_strategy_swap_pushes_only_changed_decisions(client: TestClient, snapsho
             assert change["changed"] == ["cob3"]
             m2 = ws.receive_json()
             assert m2["strategy"] == spec
-            assert m2["revision"] == m1["revision"] + 1
+            assert m2["decision_seq"] == m1["decision_seq"] + 1
         else:
             assert change["changed"] == []
     assert client.get("/v1/robots/cob3").json()["decision"]["strategy"] == spec

@@ -15,7 +15,7 @@ from slipkb.ontology.protocol import (
     MotionChange,
     Selected,
     SensorsChange,
-    SlipEvent,
+    SlipMessage,
 )
 from slipkb.service.engine.snapshot import load_snapshot
 
@@ -25,12 +25,12 @@ def snapshot():
     return load_snapshot()
 
 
-def decision(snapshot, revision, motion, task, sensors=None) -> DecisionMessage:
+def decision(snapshot, seq, motion, task, sensors=None) -> DecisionMessage:
     """What the service would push for this context (built from the real engine)."""
     kb = snapshot.kb
     d = snapshot.decide(motion, task, sensors)
     return DecisionMessage(
-        revision=revision,
+        decision_seq=seq,
         motion=motion,
         task=task,
         sensors=sorted(d.sensors),
@@ -45,7 +45,7 @@ def decision(snapshot, revision, motion, task, sensors=None) -> DecisionMessage:
         activate=[],
         deactivate=[],
         strategy=d.strategy,
-        kb_revision=d.revision,
+        kb_hash=d.kb_hash,
         reason=d.explanation.summary,
     )
 
@@ -58,7 +58,7 @@ def make(snapshot, spec="sim:carry", **kw) -> Worker:
 
 def closed_loop(worker: Worker, snapshot, task: str, steps: int) -> list:
     """Answer every change like the service would (the engine's decision); returns messages."""
-    sent, revision, motion, sensors = [], 0, None, None
+    sent, seq, motion, sensors = [], 0, None, None
     for _ in range(steps):
         if worker.done:
             break
@@ -68,8 +68,8 @@ def closed_loop(worker: Worker, snapshot, task: str, steps: int) -> list:
             if isinstance(message, MotionChange | SensorsChange):
                 motion = message.motion if isinstance(message, MotionChange) else motion
                 sensors = message.sensors if isinstance(message, SensorsChange) else sensors
-                revision += 1
-                worker.push(decision(snapshot, revision, motion, task, sensors))
+                seq += 1
+                worker.push(decision(snapshot, seq, motion, task, sensors))
     return sent
 
 
@@ -142,10 +142,10 @@ def test_decisions_are_applied_between_steps_and_acknowledged(snapshot):
     assert worker.detector_name == expected.detector
     assert worker.controller_name == expected.controller
     acks = [m for m in worker.drain() if isinstance(m, Ack)]
-    assert acks == [Ack(revision=1, detector=expected.detector, controller=expected.controller)]
+    assert acks == [Ack(decision_seq=1, detector=expected.detector, controller=expected.controller)]
     hello = worker.hello()
     assert hello.active is not None
-    assert (hello.active.revision, hello.active.detector) == (1, expected.detector)
+    assert (hello.active.decision_seq, hello.active.detector) == (1, expected.detector)
 
 
 def test_an_active_detector_is_not_activated_again(snapshot):
@@ -156,21 +156,21 @@ def test_an_active_detector_is_not_activated_again(snapshot):
     # Same detector for hold/carry and grasp/carry (the paper's ranks): kept, not re-activated.
     same = snapshot.decide("grasp", "carry").detector
     assert same == first
-    for revision, motion in enumerate(["hold", "grasp", "move_base", "hold"], start=1):
-        worker.push(decision(snapshot, revision, motion, "carry"))
+    for seq, motion in enumerate(["hold", "grasp", "move_base", "hold"], start=1):
+        worker.push(decision(snapshot, seq, motion, "carry"))
         worker.step()
     assert worker.activations == {first: 2, other: 1}
-    assert worker.revision == 4
+    assert worker.decision_seq == 4
 
 
-def test_an_older_revision_is_ignored_and_not_acknowledged(snapshot):
+def test_an_older_decision_is_ignored_and_not_acknowledged(snapshot):
     worker = make(snapshot)
     worker.push(decision(snapshot, 5, "move_base", "carry"))
     worker.push(decision(snapshot, 3, "hold", "hand_over"))
     worker.step()
-    assert worker.revision == 5
+    assert worker.decision_seq == 5
     assert worker.detector_name == snapshot.decide("move_base", "carry").detector
-    assert [m.revision for m in worker.drain() if isinstance(m, Ack)] == [5]
+    assert [m.decision_seq for m in worker.drain() if isinstance(m, Ack)] == [5]
 
 
 def test_a_decision_the_worker_cannot_run_keeps_what_runs_and_says_so(snapshot):
@@ -188,8 +188,8 @@ def test_a_decision_the_worker_cannot_run_keeps_what_runs_and_says_so(snapshot):
     worker.step()
     assert worker.detector_name == running
     acks = [m for m in worker.drain() if isinstance(m, Ack)]
-    assert [(a.revision, a.detector) for a in acks] == [(2, running)]
-    assert any("cannot apply decision r2" in e.text for e in worker.timeline)
+    assert [(a.decision_seq, a.detector) for a in acks] == [(2, running)]
+    assert any("cannot apply decision #2" in e.text for e in worker.timeline)
 
 
 # --- the closed loop ----------------------------------------------------------------------------
@@ -206,7 +206,7 @@ def test_the_selected_controller_keeps_the_object_that_a_fixed_grip_drops(snapsh
     world = worker.source.world
     assert world.state.outcome == "held"
     assert world.state.slips, "the bumps made it slip"
-    slips = [m for m in sent if isinstance(m, SlipEvent)]
+    slips = [m for m in sent if isinstance(m, SlipMessage)]
     actions = [m for m in sent if isinstance(m, ControllerAction)]
     assert slips and slips[0].detector == "tactile_slip_detector"
     assert any(a.action == "tighten" for a in actions)
@@ -217,7 +217,7 @@ def test_hand_over_releases_when_the_person_pulls(snapshot):
     worker = make(snapshot, "sim:hand_over")
     world = worker.source.world
     task = "pick"
-    revision, motion = 0, None
+    seq, motion = 0, None
     for _ in range(2000):
         if worker.done:
             break
@@ -225,12 +225,12 @@ def test_hand_over_releases_when_the_person_pulls(snapshot):
         for message in worker.drain():
             if isinstance(message, MotionChange):
                 motion = message.motion
-                revision += 1
-                worker.push(decision(snapshot, revision, motion, task))
+                seq += 1
+                worker.push(decision(snapshot, seq, motion, task))
         if world.waiting_for and motion == "hold":  # a planner: next task when still
             task = world.waiting_for
-            revision += 1
-            worker.push(decision(snapshot, revision, motion, task))
+            seq += 1
+            worker.push(decision(snapshot, seq, motion, task))
     assert world.state.outcome == "handed_over"
     assert worker.controller_name == "hand_over_controller"
     assert any(e.kind == "action" and e.data["action"] == "release" for e in worker.timeline)
@@ -288,7 +288,7 @@ def test_the_real_sdh2_recording_replays_through_the_tactile_detector(snapshot, 
         sent += worker.drain()
     assert worker.activations == {"tactile_slip_detector": 1}
     assert len(worker.samples) > 250  # 286 frames, the first has no previous frame
-    assert not [m for m in sent if isinstance(m, SlipEvent)]  # nothing slips in it
+    assert not [m for m in sent if isinstance(m, SlipMessage)]  # nothing slips in it
 
 
 @pytest.mark.real_data

@@ -193,7 +193,7 @@ def wait_for(what: str, check: Callable[[], bool], timeout: float = 45.0) -> Non
 
 
 def settled(client: PlannerClient, motion: str, task: str, detector: str | None,
-            sensors: list[str] | None = None, after_revision: int = 0) -> Callable[[], bool]:
+            sensors: list[str] | None = None, after_seq: int = 0) -> Callable[[], bool]:
     """The robot's decision is ``detector`` for this context and its worker runs it."""
 
     def check() -> bool:
@@ -207,8 +207,8 @@ def settled(client: PlannerClient, motion: str, task: str, detector: str | None,
             and state.decision is not None
             and state.decision.detector == detector
             and ack is not None
-            and ack.revision == state.revision
-            and ack.revision > after_revision
+            and ack.decision_seq == state.decision_seq
+            and ack.decision_seq > after_seq
             and ack.detector == detector
         )
 
@@ -225,7 +225,7 @@ def test_worker_converges_across_a_cut_connection_and_a_service_restart(
         client.set_task(ROBOT, "carry")
         carry = snapshot.decide("hold", "carry").detector
         wait_for("hold/carry to be acknowledged", settled(client, "hold", "carry", carry))
-        before = client.robot(ROBOT).revision
+        before = client.robot(ROBOT).decision_seq
 
         # 1. The connection is cut; the planner changes the task while the worker is away.
         proxy.cut()
@@ -235,9 +235,9 @@ def test_worker_converges_across_a_cut_connection_and_a_service_restart(
         hand_over = snapshot.decide("hold", "hand_over").detector
         assert hand_over != carry
         wait_for("hold/hand_over after the reconnect",
-                 settled(client, "hold", "hand_over", hand_over, after_revision=before))
+                 settled(client, "hold", "hand_over", hand_over, after_seq=before))
         assert proxy.accepted >= 2
-        middle = client.robot(ROBOT).revision
+        middle = client.robot(ROBOT).decision_seq
 
         # 2. The service restarts (and forgets the task); the planner sets it again.
         port = service.url.rsplit(":", 1)[1]
@@ -248,7 +248,7 @@ def test_worker_converges_across_a_cut_connection_and_a_service_restart(
                  lambda: client.robot(ROBOT).worker_connected)
         client.set_task(ROBOT, "hand_over")
         wait_for("hold/hand_over after the restart",
-                 settled(client, "hold", "hand_over", hand_over, after_revision=middle))
+                 settled(client, "hold", "hand_over", hand_over, after_seq=middle))
         assert worker.alive(), worker.output()
         log = worker.output()
         assert log.count("link: connected") >= 3

@@ -75,7 +75,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     tables = {name: len(result.table) for name, result in report.compiled.items()}
     compile_s = sum(v for k, v in report.timings.items() if k != "reasoner")
     print(
-        f"OK {report.revision}: {len(kb.detectors)} detectors, {len(kb.controllers)} "
+        f"OK {report.kb_hash}: {len(kb.detectors)} detectors, {len(kb.controllers)} "
         f"controllers, {len(kb.motion_contexts)} motion x {len(kb.task_contexts)} task contexts; "
         f"{len(report.rules.files)} rules files; strategies "
         + ", ".join(f"{name} ({n} decisions)" for name, n in tables.items())
@@ -106,7 +106,7 @@ def cmd_test(args: argparse.Namespace) -> int:
         if not r.passed:
             print(f"     {r.case.file}:{r.case.line}: {r.message}")
     failed = sum(not r.passed for r in results)
-    print(f"{len(results) - failed} passed, {failed} failed ({snapshot.revision})")
+    print(f"{len(results) - failed} passed, {failed} failed ({snapshot.kb_hash})")
     return 1 if failed else 0
 
 
@@ -167,7 +167,7 @@ def render_decision(decision: Decision) -> str:
         f"reason:     {decision.explanation.summary}",
         f"context:    motion {decision.motion}, task {decision.task}, sensors "
         f"{', '.join(sorted(decision.sensors)) or '(none)'}",
-        f"strategy:   {decision.strategy} (knowledge base {decision.revision})",
+        f"strategy:   {decision.strategy} (knowledge base {decision.kb_hash})",
         "",
     ]
     rows = [("kind", "candidate", "score", "outcome")]
@@ -196,7 +196,7 @@ def cmd_table(args: argparse.Namespace) -> int:
     _check_strategy_name(args.strategy)
     snapshot = load_snapshot(args.kb)
     table = snapshot.table(args.strategy)
-    print(f"strategy {table.strategy}, knowledge base {table.revision}, {len(table)} decisions")
+    print(f"strategy {table.strategy}, knowledge base {table.kb_hash}, {len(table)} decisions")
     rows = [("motion", "task", "sensors", "detector", "controller")]
     for d in table:
         rows.append((d.motion, d.task, ",".join(sorted(d.sensors)) or "(none)",

@@ -154,7 +154,7 @@ def _worker(args: argparse.Namespace) -> int:
     if world is not None:
         outcome = f", object {world.state.outcome.replace('_', ' ')}"
     print(
-        f"slipkb worker: done at t={worker.t:.2f} s, decision r{worker.revision} "
+        f"slipkb worker: done at t={worker.t:.2f} s, decision #{worker.decision_seq} "
         f"({detector or 'no detector'} -> {controller or 'no controller'})"
         f", {link.connects} connection(s){outcome}",
         flush=True,
@@ -300,7 +300,7 @@ def _demo(args: argparse.Namespace) -> int:
     service.start()
     print(
         f"service: {service.url} (uvicorn in a thread of this process; kb "
-        f"{snapshot.revision[:12]}, strategy {snapshot.default_strategy})",
+        f"{snapshot.kb_hash[:12]}, strategy {snapshot.default_strategy})",
         flush=True,
     )
     worker: Worker | None = None

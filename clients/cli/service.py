@@ -193,7 +193,7 @@ class _Server:
                     hub = app.state.runtime.hub
                     print(
                         f"slipkb service listening on http://{host}:{port} "
-                        f"(kb {hub.snapshot.revision[:12]}, strategy {hub.strategy}); "
+                        f"(kb {hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}); "
                         "Ctrl-C stops it",
                         flush=True,
                     )
@@ -252,7 +252,7 @@ def _describe_robot(state: Any) -> list[str]:
         lines.append("  decision: none yet (needs a task and a motion context)")
     else:
         lines.append(
-            f"  decision: revision {state.revision}, detector {d.detector or '(none)'}, "
+            f"  decision: #{state.decision_seq}, detector {d.detector or '(none)'}, "
             f"controller {d.controller or '(none)'} [strategy {d.strategy}]"
         )
         lines.append(f"  because:  {d.summary}")
@@ -263,7 +263,7 @@ def _describe_robot(state: Any) -> list[str]:
     ack = state.acknowledged
     if ack is not None:
         worker += (
-            f", acknowledged revision {ack.revision}: detector {ack.detector or '(none)'}, "
+            f", acknowledged #{ack.decision_seq}: detector {ack.detector or '(none)'}, "
             f"controller {ack.controller or '(none)'}"
         )
     lines.append(f"  worker:   {worker}")
@@ -302,7 +302,7 @@ def _robots(args: argparse.Namespace) -> int:
         worker = "worker connected" if s.worker_connected else "no worker"
         print(
             f"{s.robot}: task {s.task or '(not set)'}, motion {s.motion or '(not reported)'}, "
-            f"{running} (rev {s.revision}, {worker})"
+            f"{running} (decision #{s.decision_seq}, {worker})"
         )
     return 0
 
@@ -313,13 +313,13 @@ def _event_line(event: Any) -> str:
     if kind == "state":
         return (
             f"state     task {data.get('task')}, motion {data.get('motion')}, "
-            f"rev {data.get('revision')}"
+            f"decision #{data.get('decision_seq')}"
         )
     if kind == "decision":
         det = (data.get("detector") or {}).get("name")
         ctl = (data.get("controller") or {}).get("name")
         return (
-            f"decision  rev {data.get('revision')}: {data.get('motion')}/{data.get('task')} -> "
+            f"decision  #{data.get('decision_seq')}: {data.get('motion')}/{data.get('task')} -> "
             f"{det} + {ctl} [{data.get('strategy')}] {data.get('reason', '')}"
         )
     if kind == "slip":
@@ -387,7 +387,7 @@ def remote_decide(args: argparse.Namespace) -> int:
             summary=result.summary,
         ),
         strategy=result.strategy,
-        revision=result.kb_revision,
+        kb_hash=result.kb_hash,
     )
     print(render_decision(decision))
     print(f"(answered by {url})")

@@ -305,7 +305,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     source = "SIMULATED trials" if provenance["simulated"] else "recorded trials"
     print(
         f"slipkb evaluate: {len(result.trials)} {source}, task {result.task}, strategy "
-        f"{result.strategy}, KB revision {result.revision[:12]}"
+        f"{result.strategy}, knowledge base {result.kb_hash[:12]}"
     )
     print(ev.format_tables(result))
     print(f"\n{seconds:.1f} s; wrote {', '.join(p.name for p in paths)} to {args.out}")

@@ -36,7 +36,7 @@ from typing import Literal, Protocol
 from slipkb.ontology.errors import ControllerError, UnknownNameError
 from slipkb.ontology.model import Controller, ParameterValue
 
-Action = Literal["hold", "tighten", "relax", "release"]
+Action = Literal["keep", "tighten", "relax", "release"]
 SlipInput = float | str | None
 
 EVENTS = ("slip_up", "slip_down", "slip")
@@ -134,16 +134,16 @@ class _Base:
     def _tighten(self, s: float, dt: float) -> GripCommand:
         before = self.grip
         self.grip = min(self.max_grip, self.grip + self.gain * min(s, self.max_ratio) * dt)
-        return GripCommand(self.grip, "tighten" if self.grip > before else "hold")
+        return GripCommand(self.grip, "tighten" if self.grip > before else "keep")
 
     def _relax(self, dt: float) -> GripCommand:
         before = self.grip
         self.grip = max(self.min_grip, self.grip - self.relax_rate * dt)
-        return GripCommand(self.grip, "relax" if self.grip < before else "hold")
+        return GripCommand(self.grip, "relax" if self.grip < before else "keep")
 
     def _release(self) -> GripCommand:
         if self.released:
-            return GripCommand(self.grip, "hold")
+            return GripCommand(self.grip, "keep")
         self.released = True
         self.grip = self.release_grip
         return GripCommand(self.grip, "release")
@@ -177,13 +177,13 @@ class HandOverController(_Base):
     def step(self, t: float, slip: SlipInput) -> GripCommand:
         dt = self._dt(t)
         if self.released:
-            return GripCommand(self.grip, "hold")
+            return GripCommand(self.grip, "keep")
         direction = self._direction(slip)
         if direction == "slip_up":
             return self._release()
         if direction == "slip_down":
             return self._tighten(max(self._magnitude(slip), 1.0), dt)
-        return GripCommand(self.grip, "hold")
+        return GripCommand(self.grip, "keep")
 
 
 class PlaceController(HandOverController):
@@ -231,7 +231,7 @@ class ForceMinimisingController(_Base):
             self.grip = min(self.max_grip, self.grip + self.margin)
         self._slipping = True
         command = self._tighten(s, dt)
-        return GripCommand(command.grip, "tighten" if command.grip > before else "hold")
+        return GripCommand(command.grip, "tighten" if command.grip > before else "keep")
 
 
 ControllerClass = (

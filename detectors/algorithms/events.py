@@ -18,13 +18,12 @@ Rules (the same in batch and stream):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from slipkb.detectors.algorithms.streams import FloatArray
+from slipkb.ontology.model import SlipKind
 
-SlipKind = Literal["slip", "slip_up", "slip_down"]
 #: Integer codes of per-sample states in state arrays (index = code).
 STATE_NAMES: tuple[str, ...] = ("none", "slip", "slip_up", "slip_down")
 NONE, SLIP, SLIP_UP, SLIP_DOWN = 0, 1, 2, 3

@@ -180,7 +180,7 @@ class Evaluation:
 
     task: str
     strategy: str
-    revision: str
+    kb_hash: str
     contexts: tuple[str, ...]  # rows/columns of the confusion matrix
     thresholds: dict[str, float]
     trials: list[TrialResult] = field(default_factory=list)
@@ -243,7 +243,7 @@ class Evaluation:
         return {
             "task": self.task,
             "strategy": self.strategy,
-            "revision": self.revision,
+            "kb_hash": self.kb_hash,
             "thresholds": self.thresholds,
             "decisions": self.decisions,
             "trials": len(self.trials),
@@ -307,18 +307,18 @@ class Harness:
         self.contexts = tuple(contexts)
         # The context space is finite: one decision per motion context, looked up once.
         self.selected: dict[str, str | None] = {}
-        revision = ""
+        kb_hash = ""
         for motion in self.contexts:
             decision = snapshot.decide(motion, task, None, self.strategy)
             self.selected[motion] = decision.detector
-            revision = str(decision.revision)
-        self.revision = revision
+            kb_hash = str(decision.kb_hash)
+        self.kb_hash = kb_hash
 
     def new_evaluation(self) -> Evaluation:
         return Evaluation(
             task=self.task,
             strategy=self.strategy,
-            revision=self.revision,
+            kb_hash=self.kb_hash,
             contexts=self.contexts,
             thresholds={
                 "force": self.detectors.force.threshold,

@@ -26,7 +26,7 @@ What one :meth:`Worker.step` does, in order:
    available again when its frames return).
 
 Slip events go out at their rising edge (the detector's own hold-off applies); a controller
-action goes out when it differs from the previous step's (hold -> tighten -> relax, release).
+action goes out when it differs from the previous step's (keep -> tighten -> relax, release).
 If the service is away nothing changes here: the last decision stays in force.
 """
 
@@ -60,12 +60,12 @@ from slipkb.ontology.protocol import (
     Hello,
     MotionChange,
     SensorsChange,
-    SlipEvent,
+    SlipMessage,
 )
 
-OutMessage: TypeAlias = MotionChange | SensorsChange | SlipEvent | ControllerAction | Ack
+OutMessage: TypeAlias = MotionChange | SensorsChange | SlipMessage | ControllerAction | Ack
 DETECTOR_SENSORS = ("tactile_sensor", "wrench_sensor")
-#: Seconds a relax or hold must last before it is reported as a controller action.
+#: Seconds a relax or keep must last before it is reported as a controller action.
 ACTION_SETTLE = 0.3
 SENSOR_OF_FRAME: dict[type, str] = {WrenchSample: "wrench_sensor", TactileFrame: "tactile_sensor"}
 
@@ -168,7 +168,7 @@ class Worker:
         self._steps = 0
         self.motion: str | None = None
         self.confidence = 1.0
-        self.revision = 0
+        self.decision_seq = 0
         self.task: str | None = None
         self.detector: SlipDetector | None = None
         self.detector_name: str | None = None
@@ -187,7 +187,7 @@ class Worker:
         self._lock = threading.Lock()
         self._last_seen: dict[str, float] = {}
         self._available: tuple[str, ...] = ()
-        self._last_action = "hold"
+        self._last_action = "keep"
         self._pending_action: str | None = None
         self._pending_since = 0.0
         self._threshold = 1.0
@@ -216,9 +216,9 @@ class Worker:
     def hello(self) -> Hello:
         """The full state, for every (re)connect (the channel is level-triggered)."""
         active = None
-        if self.revision > 0:
+        if self.decision_seq > 0:
             active = ActiveState(
-                revision=self.revision,
+                decision_seq=self.decision_seq,
                 detector=self.detector_name,
                 controller=self.controller_name,
             )
@@ -328,7 +328,7 @@ class Worker:
         self._check_stale()
 
     def _apply(self, msg: DecisionMessage) -> None:
-        if msg.revision < self.revision:
+        if msg.decision_seq < self.decision_seq:
             return  # an old decision overtaken by a newer one: nothing to do, nothing to ack
         self.awaiting_decision = False
         target = msg.detector.name if msg.detector else None
@@ -353,33 +353,33 @@ class Worker:
         except SlipkbError as exc:
             # A decision this worker cannot run (another knowledge base, bad parameters): keep
             # what runs, say why, and acknowledge what really is active.
-            self.revision = msg.revision
+            self.decision_seq = msg.decision_seq
             self._log(
                 "info",
-                f"cannot apply decision r{msg.revision}: {exc}; still running "
+                f"cannot apply decision #{msg.decision_seq}: {exc}; still running "
                 f"{self.detector_name or 'no detector'} -> "
                 f"{self.controller_name or 'no controller'}",
             )
             self._send(
                 Ack(
-                    revision=msg.revision,
+                    decision_seq=msg.decision_seq,
                     detector=self.detector_name,
                     controller=self.controller_name,
                 )
             )
             return
-        self.revision = msg.revision
+        self.decision_seq = msg.decision_seq
         self.task = msg.task
         self.last_reason = msg.reason
         self.source.set_task(msg.task)
         self._log(
             "decision",
-            f"decision r{msg.revision} [{msg.motion}/{msg.task}]: {target or 'no detector'} -> "
+            f"decision #{msg.decision_seq} [{msg.motion}/{msg.task}]: {target or 'no detector'} -> "
             f"{ctl or 'no controller'}"
             + ("" if activated or target is None else " (kept active)")
             + f" - {msg.reason}",
             {
-                "revision": msg.revision,
+                "decision_seq": msg.decision_seq,
                 "detector": target,
                 "controller": ctl,
                 "activated": activated,
@@ -389,7 +389,11 @@ class Worker:
             },
         )
         self._send(
-            Ack(revision=msg.revision, detector=self.detector_name, controller=self.controller_name)
+            Ack(
+                decision_seq=msg.decision_seq,
+                detector=self.detector_name,
+                controller=self.controller_name,
+            )
         )
 
     def _make_controller(self, name: str, parameters: dict[str, Any] | None) -> None:
@@ -438,7 +442,7 @@ class Worker:
         if out.event is not None:
             self._log("slip", f"slip {out.event.kind} ({name}, value {out.event.value:.3g})")
             self._send(
-                SlipEvent(detector=name, kind=out.event.kind, value=out.event.value, t=out.t)
+                SlipMessage(detector=name, kind=out.event.kind, value=out.event.value, t=out.t)
             )
         if self.controller is not None and out.available:
             # A discrete detector gives its state; a continuous one its value.
@@ -457,7 +461,7 @@ class Worker:
         if action == self._last_action:
             self._pending_action = None
             return
-        # Tighten and release are news at once; a relax or hold only once it lasted a while,
+        # Tighten and release are news at once; a relax or keep only once it lasted a while,
         # so a grip that tightens frame by frame does not flood the timeline.
         if action not in ("tighten", "release"):
             if action != self._pending_action:

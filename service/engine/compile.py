@@ -43,7 +43,7 @@ class DecisionTable:
     """
 
     strategy: str
-    revision: str
+    kb_hash: str
     sensors: frozenset[str]
     decisions: Mapping[DecisionKey, Decision] = field(default_factory=lambda: MappingProxyType({}))
 
@@ -87,7 +87,7 @@ def compile_table(
     rules: RuleSet,
     spec: StrategySpec,
     *,
-    revision: str,
+    kb_hash: str,
     facts: str | None = None,
     timeout: float | None = None,
     locate: Locator | None = None,
@@ -98,7 +98,7 @@ def compile_table(
         kb: The knowledge base.
         rules: The checked rules folder.
         spec: The strategy (and its argument).
-        revision: The knowledge-base revision the decisions carry.
+        kb_hash: The content hash of the knowledge base, carried by every decision.
         facts: ``kb_facts(kb)`` if the caller already has it.
         timeout: Wall-clock budget for clingo (default :data:`asp.DEFAULT_TIMEOUT`).
         locate: Finds the file and line of an individual, to locate ``consistency.lp``'s
@@ -121,7 +121,7 @@ def compile_table(
         arguments=spec.clingo_arguments(),
         **kwargs,
     )
-    table, problems = _read(kb, spec, revision, scen, result.symbols, locate)
+    table, problems = _read(kb, spec, kb_hash, scen, result.symbols, locate)
     return CompileResult(table, problems, time.perf_counter() - started, result.seconds)
 
 
@@ -137,7 +137,7 @@ class _Answer:
 def _read(
     kb: KnowledgeBase,
     spec: StrategySpec,
-    revision: str,
+    kb_hash: str,
     scen: list[Scenario],
     symbols: tuple[object, ...],
     locate: Locator | None,
@@ -180,10 +180,10 @@ def _read(
     decisions: dict[DecisionKey, Decision] = {}
     for s in scen:
         decisions[(s.motion, s.task, s.sensors)] = _decision(
-            spec, revision, s, answers[s.id], outputs, inputs
+            spec, kb_hash, s, answers[s.id], outputs, inputs
         )
     table = DecisionTable(
-        spec.name, revision, frozenset(detector_sensors(kb)), MappingProxyType(decisions)
+        spec.name, kb_hash, frozenset(detector_sensors(kb)), MappingProxyType(decisions)
     )
     return table, problems
 
@@ -200,7 +200,7 @@ def _located(problem: Problem, hints: tuple[str, ...], locate: Locator | None) -
 
 def _decision(
     spec: StrategySpec,
-    revision: str,
+    kb_hash: str,
     s: Scenario,
     answer: _Answer,
     outputs: Mapping[str, str],
@@ -256,5 +256,5 @@ def _decision(
         controller=answer.controller,
         explanation=Explanation(tuple(candidates), summary),
         strategy=spec.name,
-        revision=revision,
+        kb_hash=kb_hash,
     )

@@ -29,7 +29,7 @@ class Snapshot:
 
     Attributes:
         kb: What the ontology says.
-        revision: Content hash of the ontology and rules files (12 hex characters).
+        kb_hash: Content hash of the ontology and rules files (12 hex characters).
         strategies: The registered strategy names, each compiled.
         default_strategy: The strategy :meth:`decide` uses when given none (``ranked``).
         tables: The compiled decision table of each registered strategy.
@@ -38,7 +38,7 @@ class Snapshot:
     """
 
     kb: KnowledgeBase
-    revision: str
+    kb_hash: str
     strategies: tuple[str, ...]
     default_strategy: str
     tables: Mapping[str, DecisionTable]
@@ -74,7 +74,7 @@ class Snapshot:
         with self._lock:
             if spec.name not in self._extra:
                 result = compile_table(
-                    self.kb, self.rules, spec, revision=self.revision, facts=self.facts
+                    self.kb, self.rules, spec, kb_hash=self.kb_hash, facts=self.facts
                 )
                 self._extra[spec.name] = result.table
             return self._extra[spec.name]
@@ -141,7 +141,7 @@ def load_snapshot(kb_dir: Path | str | None = None, *, reasoner: bool = False) -
     tables = {name: result.table for name, result in report.compiled.items()}
     return Snapshot(
         kb=report.kb,
-        revision=report.revision,
+        kb_hash=report.kb_hash,
         strategies=tuple(STRATEGIES),
         default_strategy=DEFAULT_STRATEGY,
         tables=MappingProxyType(tables),

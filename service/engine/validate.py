@@ -43,14 +43,14 @@ class CheckReport:
     kb: KnowledgeBase | None = None
     rules: RuleSet | None = None
     facts: str | None = None
-    revision: str = ""
+    kb_hash: str = ""
     compiled: Mapping[str, CompileResult] = field(default_factory=lambda: MappingProxyType({}))
     timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     reasoner: Any = None  # slipkb.service.kb.reasoner.ReasonerResult when the reasoner ran
     loaded: Any = None  # slipkb.service.kb.loader.LoadedGraph when the Turtle files parsed
 
 
-def revision_of(paths: KbPaths) -> str:
+def content_hash(paths: KbPaths) -> str:
     """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars."""
     digest = hashlib.sha256()
     for label, root, pattern in (
@@ -126,7 +126,7 @@ def check_kb(
         problems.extend(syntax)
         rules_ok = not syntax
 
-    revision = revision_of(paths)
+    kb_hash = content_hash(paths)
     compiled: dict[str, CompileResult] = {}
     specs = strategies or {name: StrategySpec(s) for name, s in STRATEGIES.items()}
     if rules is not None:
@@ -151,7 +151,7 @@ def check_kb(
                 kb,
                 rules,
                 spec,
-                revision,
+                kb_hash,
                 facts,
                 loaded,
             )
@@ -171,7 +171,7 @@ def check_kb(
         kb=kb,
         rules=rules,
         facts=facts,
-        revision=revision,
+        kb_hash=kb_hash,
         compiled=MappingProxyType(compiled),
         timings=MappingProxyType(timings),
         reasoner=reasoner_result,
@@ -218,10 +218,10 @@ def _classify(loaded: Any) -> Any:
 
 
 def _compile(
-    kb: KnowledgeBase, rules: RuleSet, spec: StrategySpec, revision: str, facts: str, loaded: Any
+    kb: KnowledgeBase, rules: RuleSet, spec: StrategySpec, kb_hash: str, facts: str, loaded: Any
 ) -> CompileResult:
     return compile_table(
-        kb, rules, spec, revision=revision, facts=facts, locate=_locator(loaded)
+        kb, rules, spec, kb_hash=kb_hash, facts=facts, locate=_locator(loaded)
     )
 
 

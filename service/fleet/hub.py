@@ -2,8 +2,8 @@
 
 The hub is domain code (no web framework). It holds, for every robot it has heard of, the task
 context the planner set, the motion context and sensors its worker reported, the current
-:class:`~slipkb.ontology.model.Decision`, the robot's decision revision counter and what the
-worker acknowledged as active. Every change goes through one method (``set_task``,
+:class:`~slipkb.ontology.model.Decision`, the robot's decision counter (``decision_seq``) and
+what the worker acknowledged as active. Every change goes through one method (``set_task``,
 ``on_motion``, ``on_sensors``, ``on_ack``, ``set_strategy``, ``swap_snapshot``); when a robot's
 decision changes the hub builds a :class:`~slipkb.ontology.protocol.DecisionMessage` and puts it
 in the outbox of that robot's worker session, and publishes an :class:`Event` to the robot's
@@ -36,12 +36,12 @@ from slipkb.ontology.protocol import (
     MotionChange,
     Selected,
     SensorsChange,
-    SlipEvent,
+    SlipMessage,
 )
 
 log = logging.getLogger(__name__)
 
-#: How many sent-but-unacknowledged revisions a session remembers (older acks are refused).
+#: How many sent-but-unacknowledged decisions a session remembers (older acks are refused).
 MAX_PENDING = 4096
 #: Outbox size of one worker session; overflowing means the worker stopped reading.
 OUTBOX_SIZE = 1024
@@ -53,7 +53,7 @@ class Snapshot(Protocol):
     @property
     def kb(self) -> KnowledgeBase: ...
     @property
-    def revision(self) -> str: ...
+    def kb_hash(self) -> str: ...
     @property
     def strategies(self) -> Iterable[str]: ...
     @property
@@ -97,7 +97,7 @@ class RobotState:
     confidence: float | None
     sensors: tuple[str, ...] | None
     decision: Decision | None
-    revision: int
+    decision_seq: int
     acknowledged: ActiveState | None
     worker_connected: bool
     strategy: str
@@ -110,7 +110,7 @@ class RobotState:
             "confidence": self.confidence,
             "sensors": list(self.sensors) if self.sensors is not None else None,
             "strategy": self.strategy,
-            "revision": self.revision,
+            "decision_seq": self.decision_seq,
             "decision": self.decision.to_json() if self.decision else None,
             "acknowledged": self.acknowledged.model_dump() if self.acknowledged else None,
             "worker_connected": self.worker_connected,
@@ -144,7 +144,7 @@ class WorkerSession:
         self.id = session_id
         self.outbox: asyncio.Queue[Outgoing] = asyncio.Queue(OUTBOX_SIZE + 1)
         self.closed = False
-        #: revision -> (detector, controller) of every decision sent and not acknowledged yet.
+        #: decision_seq -> (detector, controller) of every decision sent and not acknowledged yet.
         self.pending: dict[int, tuple[str | None, str | None]] = {}
 
     def put(self, item: Outgoing) -> None:
@@ -224,7 +224,7 @@ class _Robot:
     confidence: float | None = None
     sensors: tuple[str, ...] | None = None
     decision: Decision | None = None
-    revision: int = 0
+    decision_seq: int = 0
     acked: ActiveState | None = None
     session: WorkerSession | None = None
     subscribers: list[Subscription] = field(default_factory=list)
@@ -403,8 +403,8 @@ class Hub:
         """A worker said hello: it replaces any previous worker and gets the full decision.
 
         The robot is created if it is new. The worker's ``active`` state becomes what it has
-        acknowledged, and the robot's revision counter jumps past the worker's revision (the
-        service may have restarted), so revisions only ever grow for the worker.
+        acknowledged, and the robot's ``decision_seq`` jumps past the worker's (the service may
+        have restarted), so the numbers only ever grow for the worker.
         Raises :class:`UnknownNameError` for an unknown motion context or sensor.
         """
         if self._closed:
@@ -430,7 +430,7 @@ class Hub:
         state.motion, state.confidence, state.sensors = motion, hello.confidence, sensors
         state.acked = hello.active
         if hello.active is not None:
-            state.revision = max(state.revision, hello.active.revision)
+            state.decision_seq = max(state.decision_seq, hello.active.decision_seq)
         self._publish(
             state, "worker", {"connected": True, "replaced": old is not None, "session": session.id}
         )
@@ -474,32 +474,32 @@ class Hub:
         return self._apply(state, decision, origin=origin)
 
     def on_ack(self, session: WorkerSession, ack: Ack) -> None:
-        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad revision."""
+        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number."""
         state = self._session_state(session)
-        acked = state.acked.revision if state.acked is not None else None
-        if ack.revision not in session.pending:
-            if acked is not None and ack.revision == acked:
+        acked = state.acked.decision_seq if state.acked is not None else None
+        if ack.decision_seq not in session.pending:
+            if acked is not None and ack.decision_seq == acked:
                 state.acked = ActiveState(
-                    revision=ack.revision, detector=ack.detector, controller=ack.controller
+                    decision_seq=ack.decision_seq, detector=ack.detector, controller=ack.controller
                 )
                 return
-            if acked is not None and ack.revision < acked:
+            if acked is not None and ack.decision_seq < acked:
                 raise ProtocolViolation(
-                    f"ack of revision {ack.revision} is out of order: revision {acked} "
+                    f"ack of decision {ack.decision_seq} is out of order: decision {acked} "
                     "was already acknowledged"
                 )
             sent = sorted(session.pending)
             raise ProtocolViolation(
-                f"ack of revision {ack.revision}, which was never sent on this connection "
+                f"ack of decision {ack.decision_seq}, which was never sent on this connection "
                 f"(unacknowledged: {sent[-5:] or 'none'})"
             )
-        for revision in [r for r in session.pending if r <= ack.revision]:
-            del session.pending[revision]
+        for seq in [s for s in session.pending if s <= ack.decision_seq]:
+            del session.pending[seq]
         state.acked = ActiveState(
-            revision=ack.revision, detector=ack.detector, controller=ack.controller
+            decision_seq=ack.decision_seq, detector=ack.detector, controller=ack.controller
         )
 
-    def on_slip(self, session: WorkerSession, event: SlipEvent) -> None:
+    def on_slip(self, session: WorkerSession, event: SlipMessage) -> None:
         self._publish(self._session_state(session), "slip", event.model_dump())
 
     def on_action(self, session: WorkerSession, action: ControllerAction) -> None:
@@ -607,11 +607,11 @@ class Hub:
         if decision is None:
             return False
         self.stats.decisions += 1
-        state.revision += 1
+        state.decision_seq += 1
         message = self._message(state, decision)
         session = state.session
         if session is not None and not session.closed:
-            session.pending[message.revision] = (decision.detector, decision.controller)
+            session.pending[message.decision_seq] = (decision.detector, decision.controller)
             if len(session.pending) > MAX_PENDING:
                 del session.pending[min(session.pending)]
             session.put(Outgoing("decision", message, message.model_dump_json(), origin))
@@ -626,7 +626,7 @@ class Hub:
         wanted = [n for n in (decision.detector, decision.controller) if n]
         active = self._expected_active(state)
         return DecisionMessage(
-            revision=state.revision,
+            decision_seq=state.decision_seq,
             motion=decision.motion,
             task=decision.task,
             sensors=sorted(decision.sensors),
@@ -635,7 +635,7 @@ class Hub:
             activate=[n for n in wanted if n not in active],
             deactivate=sorted(active - set(wanted)),
             strategy=decision.strategy,
-            kb_revision=decision.revision,
+            kb_hash=decision.kb_hash,
             reason=decision.explanation.summary,
         )
 
@@ -647,10 +647,10 @@ class Hub:
         activates what the worker acknowledged as active.
         """
         session = state.session
-        acked_rev = state.acked.revision if state.acked is not None else -1
+        acked_seq = state.acked.decision_seq if state.acked is not None else -1
         if session is not None and session.pending:
             last = max(session.pending)
-            if last > acked_rev:
+            if last > acked_seq:
                 return {n for n in session.pending[last] if n}
         if state.acked is None:
             return set()
@@ -672,7 +672,7 @@ class Hub:
             confidence=state.confidence,
             sensors=state.sensors,
             decision=state.decision,
-            revision=state.revision,
+            decision_seq=state.decision_seq,
             acknowledged=state.acked,
             worker_connected=state.session is not None,
             strategy=self._strategy,

@@ -71,7 +71,7 @@ def create_app(
         # again and again (a full collection would stall every push for milliseconds).
         gc.collect()
         gc.freeze()
-        log.info("knowledge base %s loaded, strategy %s", snapshot.revision, runtime.hub.strategy)
+        log.info("knowledge base %s loaded, strategy %s", snapshot.kb_hash, runtime.hub.strategy)
         try:
             yield
         finally:

@@ -27,7 +27,7 @@ class Runtime:
     hub: Hub | None = None
     #: Loads a knowledge base (start-up and ``POST /v1/kb/reload``).
     loader: Callable[[Path | None], Snapshot] | None = None
-    #: (motion, task, sensors, strategy, kb revision) -> the JSON bytes of the decision.
+    #: (motion, task, sensors, strategy, kb_hash) -> the JSON bytes of the decision.
     decide_cache: dict[tuple[object, ...], bytes] = field(default_factory=dict)
 
 

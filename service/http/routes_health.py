@@ -21,7 +21,7 @@ async def health() -> dict[str, str]:
 async def ready(hub: HubDep, runtime: RuntimeDep) -> dict[str, object]:
     return {
         "status": "ready",
-        "kb_revision": hub.snapshot.revision,
+        "kb_hash": hub.snapshot.kb_hash,
         "strategy": hub.strategy,
         "strategies": sorted(hub.snapshot.strategies),
         "robots": len(hub.robot_names()),

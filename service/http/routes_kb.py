@@ -60,7 +60,7 @@ _DECISION_EXAMPLE = {
     "detector": "combined_slip_detector",
     "controller": "tighten_on_slip_controller",
     "strategy": "ranked",
-    "revision": "3f2a9c...",
+    "kb_hash": "3f2a9c0d1e2b",
     "explanation": {
         "summary": "combined_slip_detector has rank 1 for move_base",
         "candidates": [
@@ -188,7 +188,7 @@ async def strategies(hub: HubDep) -> dict[str, Any]:
         "strategies": sorted(snap.strategies),
         "current": hub.strategy,
         "default": snap.default_strategy,
-        "kb_revision": snap.revision,
+        "kb_hash": snap.kb_hash,
     }
 
 
@@ -234,7 +234,7 @@ async def decide(request: Request) -> Response:
         raise ProblemError(503, "not-ready", "Not ready", "the knowledge base is not loaded")
     body = await request.body()
     cache = runtime.decide_cache
-    key = (body, hub.strategy, hub.snapshot.revision)
+    key = (body, hub.strategy, hub.snapshot.kb_hash)
     answer = cache.get(key)
     if answer is None:
         answer = _answer(hub, cache, body)
@@ -255,7 +255,7 @@ def _answer(hub: Hub, cache: dict[tuple[object, ...], bytes], body: bytes) -> by
         ) from exc
     strategy = question.strategy or hub.strategy
     sensors = tuple(question.sensors) if question.sensors is not None else None
-    key = (question.motion, question.task, sensors, strategy, hub.snapshot.revision)
+    key = (question.motion, question.task, sensors, strategy, hub.snapshot.kb_hash)
     answer = cache.get(key)
     if answer is None:
         answer = _compute(hub, question.motion, question.task, sensors, strategy)
@@ -298,7 +298,7 @@ def _compute(
 )
 async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
     assert runtime.loader is not None  # set by create_app
-    previous = hub.snapshot.revision
+    previous = hub.snapshot.kb_hash
     # Loading checks and compiles everything (clingo): off the event loop, so pushes go on.
     snapshot = await asyncio.to_thread(runtime.loader, runtime.settings.kb_dir)
     try:
@@ -306,7 +306,7 @@ async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
     except UnknownNameError as exc:
         raise unknown_name(exc) from exc
     runtime.decide_cache.clear()
-    return {"kb_revision": snapshot.revision, "previous": previous, "changed": changed}
+    return {"kb_hash": snapshot.kb_hash, "previous_kb_hash": previous, "changed": changed}
 
 
 @router.put(

@@ -36,10 +36,10 @@ _STATE_EXAMPLE = {
     "confidence": 0.93,
     "sensors": ["tactile_sensor", "wrench_sensor"],
     "strategy": "ranked",
-    "revision": 4,
+    "decision_seq": 4,
     "decision": {"detector": "combined_slip_detector", "controller": "tighten_on_slip_controller"},
     "acknowledged": {
-        "revision": 4,
+        "decision_seq": 4,
         "detector": "combined_slip_detector",
         "controller": "tighten_on_slip_controller",
     },

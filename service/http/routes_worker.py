@@ -16,7 +16,7 @@ from slipkb.ontology.protocol import (
     Hello,
     MotionChange,
     SensorsChange,
-    SlipEvent,
+    SlipMessage,
     parse_worker_message,
 )
 from slipkb.service.fleet.hub import Hub, Outgoing, WorkerSession
@@ -102,7 +102,7 @@ async def _receive_loop(websocket: WebSocket, session: WorkerSession, hub: Hub) 
                 hub.on_sensors(session, parsed, origin=origin)
             elif isinstance(parsed, Ack):
                 hub.on_ack(session, parsed)
-            elif isinstance(parsed, SlipEvent):
+            elif isinstance(parsed, SlipMessage):
                 hub.on_slip(session, parsed)
             elif isinstance(parsed, ControllerAction):
                 hub.on_action(session, parsed)
