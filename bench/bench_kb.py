@@ -1,6 +1,6 @@
 """Knowledge-base benchmark: compile time, lookup latency vs. a fresh clingo solve, scaling.
 
-Run: ``/work/venv/bin/python bench/bench_kb.py [--quick]``. Prints the figures and writes
+Run: ``python bench/bench_kb.py [--quick]``. Prints the figures and writes
 ``bench/results/bench_kb.json``. Targets (issue 2): compile of the paper's knowledge base
 (load, SHACL, ASP, tables; HermiT excluded and reported separately) within 1 s; decision lookup
 p99 within 20 us, reported beside the same query answered by a fresh clingo solve.
@@ -20,7 +20,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from genkb import generate
 from slipkb.service.engine.asp import read_rules, solve
 from slipkb.service.engine.compile import compile_table
 from slipkb.service.engine.facts import Scenario, kb_facts, scenario_facts
@@ -28,6 +27,7 @@ from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.engine.validate import check_kb
 from slipkb.service.kb.paths import kb_paths
+from slipkb.service.kb.synthetic import generate
 
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_kb.json"
 

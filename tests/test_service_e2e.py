@@ -60,16 +60,16 @@ class Service:
             text=True,
             env=env,
         )
-        client = PlannerClient(self.url, timeout=1.0)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # bounded wait for readiness
-            if self.proc.poll() is not None:
-                raise AssertionError(f"slipkb serve exited: {self.proc.stdout.read()}")  # type: ignore[union-attr]
-            try:
-                client.ready()
-                return
-            except ServiceUnavailable:
-                time.sleep(0.1)
+        with PlannerClient(self.url, timeout=1.0) as client:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:  # bounded wait for readiness
+                if self.proc.poll() is not None:
+                    raise AssertionError(f"slipkb serve exited: {self.proc.stdout.read()}")  # type: ignore[union-attr]
+                try:
+                    client.ready()
+                    return
+                except ServiceUnavailable:
+                    time.sleep(0.1)
         raise AssertionError("slipkb serve did not become ready within 60 s")
 
     def stop(self) -> tuple[int, str]:
@@ -91,9 +91,10 @@ def service(tmp_path: Path) -> Iterator[Service]:
     try:
         yield svc
     finally:
-        if svc.proc is not None and svc.proc.poll() is None:
-            svc.proc.kill()
-            svc.proc.wait(timeout=10)
+        if svc.proc is not None:
+            if svc.proc.poll() is None:
+                svc.proc.kill()
+            svc.proc.communicate(timeout=10)  # reaps it and closes the pipe
 
 
 def hello(motion: str, active: Any = None) -> str:

@@ -76,16 +76,16 @@ class Service(Process):
 
     def start(self) -> None:
         super().start()
-        client = PlannerClient(self.url, timeout=1.0)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if not self.alive():
-                raise AssertionError(f"slipkb serve exited:\n{self.output()}")
-            try:
-                client.ready()
-                return
-            except ClientError:
-                time.sleep(0.1)
+        with PlannerClient(self.url, timeout=1.0) as client:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                if not self.alive():
+                    raise AssertionError(f"slipkb serve exited:\n{self.output()}")
+                try:
+                    client.ready()
+                    return
+                except ClientError:
+                    time.sleep(0.1)
         raise AssertionError("slipkb serve did not become ready within 60 s")
 
 
@@ -151,10 +151,11 @@ class Proxy:
             s.close()
 
     def close(self) -> None:
+        # Stop accepting first, so no connection is added after the sockets are closed.
         self._stop.set()
+        self._thread.join(timeout=2)
         self.cut()
         self.server.close()
-        self._thread.join(timeout=2)
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,277 @@
+"""Knowledge bases built directly as values, without Turtle: the paper's and generated ones.
+
+* :func:`paper_kb` is the paper's robot, detectors, controllers, contexts and rankings (Tables
+  1-2), written out by hand, so the rules and the engine can be tested apart from the Turtle
+  files (and a test checks that both say the same);
+* :func:`generate` builds a knowledge base of any size for benchmarks and property tests.
+  Detectors use the paper's two detector sensors (wrench, tactile) alone or together, one
+  processing component each, and output one of the paper's slip signal types; every detector
+  is ranked in every motion context (a random permutation with random FP/TP counts);
+  controllers consume continuous or directional signals and each task ranks three of them.
+  Seeded, so the same arguments build the same knowledge base.
+
+Both share the paper's data types and sensors (:data:`DATA_TYPES`, :data:`SENSOR_PORTS`).
+"""
+
+from __future__ import annotations
+
+import random
+
+from slipkb.ontology.model import (
+    Component,
+    Connection,
+    Controller,
+    DataType,
+    Detector,
+    KnowledgeBase,
+    MotionContext,
+    Port,
+    Ranking,
+    Robot,
+    Sensor,
+    TaskContext,
+)
+
+#: The port data types of the vocabulary (``ontology/slipkb.ttl``), with their super types.
+DATA_TYPES = (
+    DataType("wrench"),
+    DataType("pressure_matrix"),
+    DataType("joint_state"),
+    DataType("slip_signal"),
+    DataType("continuous_slip_signal", ("slip_signal",)),
+    DataType("directional_slip_signal", ("slip_signal",), directional=True),
+    DataType(
+        "signed_slip_signal",
+        ("continuous_slip_signal", "directional_slip_signal"),
+        directional=True,
+    ),
+    DataType("unsigned_slip_signal", ("continuous_slip_signal",)),
+    DataType("directional_slip_event", ("directional_slip_signal",), directional=True),
+)
+#: The detector sensors: name -> (out port, data type).
+SENSOR_PORTS = {
+    "wrench_sensor": ("wrench_out", "wrench"),
+    "tactile_sensor": ("pressure_out", "pressure_matrix"),
+}
+#: What a detector may output and what a controller may consume.
+DETECTOR_OUTPUTS = ("signed_slip_signal", "unsigned_slip_signal", "directional_slip_event")
+CONTROLLER_INPUTS = ("continuous_slip_signal", "directional_slip_signal")
+
+#: Table 1 of the paper: false positives out of 60 non-slip trials, per action.
+PAPER_FP = {
+    "grasp": {"tactile_slip_detector": 60, "force_slip_detector": 10, "combined_slip_detector": 0},
+    "move_base": {
+        "tactile_slip_detector": 1,
+        "force_slip_detector": 51,
+        "combined_slip_detector": 0,
+    },
+    "release": {"tactile_slip_detector": 50, "force_slip_detector": 1, "combined_slip_detector": 1},
+}
+#: Table 2 of the paper: true positives out of 120 slip trials.
+PAPER_TP = {"tactile_slip_detector": 103, "force_slip_detector": 120, "combined_slip_detector": 96}
+#: The detector rankings per motion context, best first (as ``ontology/care_o_bot3.ttl``).
+PAPER_RANKS = {
+    "grasp": ["combined_slip_detector", "force_slip_detector", "tactile_slip_detector"],
+    "move_base": ["combined_slip_detector", "tactile_slip_detector", "force_slip_detector"],
+    "release": ["force_slip_detector", "combined_slip_detector", "tactile_slip_detector"],
+    "move_arm": ["combined_slip_detector", "tactile_slip_detector", "force_slip_detector"],
+    "hold": ["combined_slip_detector", "tactile_slip_detector", "force_slip_detector"],
+}
+
+
+def _sensor_components() -> list[Component]:
+    return [
+        Component(name, "sensor", (Port(port, "out", dtype),))
+        for name, (port, dtype) in SENSOR_PORTS.items()
+    ]
+
+
+def paper_kb() -> KnowledgeBase:
+    """The paper's detectors, controllers, contexts and rankings, built by hand."""
+    components = (
+        *_sensor_components(),
+        Component(
+            "force_slip",
+            "processing",
+            (Port("wrench_in", "in", "wrench"), Port("slip_out", "out", "signed_slip_signal")),
+        ),
+        Component(
+            "tactile_slip",
+            "processing",
+            (
+                Port("pressure_in", "in", "pressure_matrix"),
+                Port("slip_out", "out", "unsigned_slip_signal"),
+            ),
+        ),
+        Component(
+            "combined_slip",
+            "processing",
+            (
+                Port("force_in", "in", "signed_slip_signal"),
+                Port("tactile_in", "in", "unsigned_slip_signal"),
+                Port("event_out", "out", "directional_slip_event"),
+            ),
+        ),
+    )
+    sensors = (
+        Sensor("wrench_sensor", "wrench", 50.0),
+        Sensor("tactile_sensor", "pressure_matrix", 30.0),
+        Sensor("joint_state_sensor", "joint_state", 100.0),
+    )
+    force_edge = Connection("wrench_sensor", "wrench_out", "force_slip", "wrench_in")
+    tactile_edge = Connection("tactile_sensor", "pressure_out", "tactile_slip", "pressure_in")
+    detectors = (
+        Detector(
+            "force_slip_detector",
+            ("wrench_sensor", "force_slip"),
+            (force_edge,),
+            "force_slip",
+            "slip_out",
+            "signed_slip_signal",
+            frozenset({"wrench_sensor"}),
+        ),
+        Detector(
+            "tactile_slip_detector",
+            ("tactile_sensor", "tactile_slip"),
+            (tactile_edge,),
+            "tactile_slip",
+            "slip_out",
+            "unsigned_slip_signal",
+            frozenset({"tactile_sensor"}),
+        ),
+        Detector(
+            "combined_slip_detector",
+            ("wrench_sensor", "tactile_sensor", "force_slip", "tactile_slip", "combined_slip"),
+            (
+                force_edge,
+                tactile_edge,
+                Connection("force_slip", "slip_out", "combined_slip", "force_in"),
+                Connection("tactile_slip", "slip_out", "combined_slip", "tactile_in"),
+            ),
+            "combined_slip",
+            "event_out",
+            "directional_slip_event",
+            frozenset({"wrench_sensor", "tactile_sensor"}),
+        ),
+    )
+    controllers = (
+        Controller("tighten_on_slip_controller", "slip_in", "continuous_slip_signal"),
+        Controller("hand_over_controller", "slip_in", "directional_slip_signal"),
+        Controller("place_controller", "slip_in", "directional_slip_signal"),
+        Controller("force_minimising_controller", "slip_in", "continuous_slip_signal"),
+    )
+    rankings = []
+    for motion, order in PAPER_RANKS.items():
+        for rank, name in enumerate(order, start=1):
+            fp = PAPER_FP.get(motion, {}).get(name)
+            measured = fp is not None
+            rankings.append(
+                Ranking(
+                    name,
+                    motion,
+                    rank,
+                    false_positives=fp,
+                    negative_trials=60 if measured else None,
+                    true_positives=PAPER_TP[name] if measured else None,
+                    positive_trials=120 if measured else None,
+                    source="paper",
+                )
+            )
+    controller_rankings = (
+        Ranking("tighten_on_slip_controller", "pick", 1),
+        Ranking("force_minimising_controller", "pick", 2),
+        Ranking("tighten_on_slip_controller", "carry", 1),
+        Ranking("force_minimising_controller", "carry", 2),
+        Ranking("hand_over_controller", "hand_over", 1),
+        Ranking("place_controller", "place", 1),
+    )
+    return KnowledgeBase(
+        data_types=DATA_TYPES,
+        components=components,
+        sensors=sensors,
+        detectors=detectors,
+        controllers=controllers,
+        motion_contexts=tuple(MotionContext(m) for m in PAPER_RANKS),
+        task_contexts=(
+            TaskContext("pick", 10, 1),
+            TaskContext("place", 5, 2),
+            TaskContext("carry", 10, 1),
+            TaskContext("hand_over", 3, 5),
+        ),
+        detector_rankings=tuple(rankings),
+        controller_rankings=controller_rankings,
+        conceptual_space=None,
+        robots=(Robot("care_o_bot_3", ("wrench_sensor", "tactile_sensor", "joint_state_sensor")),),
+    )
+
+
+def generate(
+    detectors: int = 200, motions: int = 40, tasks: int = 20, controllers: int = 10, seed: int = 7
+) -> KnowledgeBase:
+    """A knowledge base with the given numbers of detectors, contexts and controllers.
+
+    Args:
+        detectors: detectors, each ranked in every motion context.
+        motions: motion contexts (``motion_0``, ...).
+        tasks: task contexts (``task_0``, ...), each ranking three controllers.
+        controllers: controllers (at least 3).
+        seed: the random generator's seed.
+    """
+    rng = random.Random(seed)
+    components = _sensor_components()
+    dets = []
+    for i in range(detectors):
+        used = rng.choice(
+            (("wrench_sensor",), ("tactile_sensor",), ("wrench_sensor", "tactile_sensor"))
+        )
+        proc = f"proc_{i}"
+        out_type = rng.choice(DETECTOR_OUTPUTS)
+        ports = [Port(f"in_{s}", "in", SENSOR_PORTS[s][1]) for s in used]
+        components.append(Component(proc, "processing", (*ports, Port("out", "out", out_type))))
+        edges = tuple(Connection(s, SENSOR_PORTS[s][0], proc, f"in_{s}") for s in used)
+        dets.append(
+            Detector(f"detector_{i}", (*used, proc), edges, proc, "out", out_type, frozenset(used))
+        )
+    ctls = [
+        Controller(f"controller_{i}", "slip_in", CONTROLLER_INPUTS[i % 2])
+        for i in range(controllers)
+    ]
+    motion_names = [f"motion_{i}" for i in range(motions)]
+    task_names = [f"task_{i}" for i in range(tasks)]
+    rankings = []
+    for motion in motion_names:
+        order = list(range(detectors))
+        rng.shuffle(order)
+        for rank, index in enumerate(order, start=1):
+            rankings.append(
+                Ranking(
+                    f"detector_{index}",
+                    motion,
+                    rank,
+                    false_positives=rng.randint(0, 60),
+                    negative_trials=60,
+                    true_positives=rng.randint(30, 120),
+                    positive_trials=120,
+                )
+            )
+    controller_rankings = []
+    for task in task_names:
+        chosen = rng.sample(range(controllers), 3)
+        controller_rankings.extend(
+            Ranking(f"controller_{c}", task, r) for r, c in enumerate(chosen, start=1)
+        )
+    return KnowledgeBase(
+        data_types=tuple(t for t in DATA_TYPES if t.name != "joint_state"),
+        components=tuple(components),
+        sensors=tuple(Sensor(name, dtype, 50.0) for name, (_port, dtype) in SENSOR_PORTS.items()),
+        detectors=tuple(dets),
+        controllers=tuple(ctls),
+        motion_contexts=tuple(MotionContext(m) for m in motion_names),
+        task_contexts=tuple(
+            TaskContext(t, rng.randint(1, 10), rng.randint(1, 10)) for t in task_names
+        ),
+        detector_rankings=tuple(rankings),
+        controller_rankings=tuple(controller_rankings),
+        conceptual_space=None,
+        robots=(Robot("generated_robot", tuple(SENSOR_PORTS)),),
+    )
