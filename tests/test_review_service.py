@@ -149,13 +149,13 @@ def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(tmp_path: Pat
 
 def test_one_node_display_serves_extraction_and_shacl_messages() -> None:
     from rdflib import BNode, Literal, URIRef
-    from slipkb.service.kb import extract, shacl
+    from slipkb.service.kb import extract_reader, shacl
     from slipkb.service.kb.loader import show_node
 
     assert show_node(URIRef("https://slipkb.org/cob3#wrench_sensor")) == "wrench_sensor"
     assert show_node(Literal("abc")) == "'abc'"
     assert show_node(BNode()) == "a blank node"
-    assert extract.show_node is show_node and shacl.show_node is show_node
+    assert extract_reader.show_node is show_node and shacl.show_node is show_node
 
 
 @pytest.mark.e2e
