@@ -6,6 +6,7 @@
     ├── KnowledgeBaseError          one or more located Problems (file and line, or subject IRI)
     │   └── RuleError               an ASP program clingo refused, unsafe, or over its budget
     ├── UnknownNameError            a name the knowledge base does not have (lists the valid ones)
+    │   └── UnknownNamesError       every unknown name of one query, located (motion, sensors.2)
     ├── SignalError                 an array of the wrong shape, or with NaN/infinite readings
     ├── ParameterError              a detector or motion-monitor parameter (names it)
     ├── ControllerError             a grasp controller's parameter or input (names it)
@@ -82,6 +83,47 @@ class UnknownNameError(SlipkbError, LookupError):
 
     def __str__(self) -> str:  # LookupError would quote the message
         return str(self.args[0])
+
+
+@dataclass(frozen=True)
+class BadName:
+    """One name of a query that the knowledge base does not have, located by the query's field.
+
+    ``field`` is the field as a request spells it (``motion``, ``task``, ``sensors.2``: the
+    index in the sensors as given), ``kind`` what the name should be (``motion context``,
+    ``task context``, ``sensor``), ``valid`` the names the knowledge base has, sorted.
+    """
+
+    field: str
+    kind: str
+    name: str
+    valid: tuple[str, ...]
+
+    @property
+    def message(self) -> str:
+        return f"unknown {self.kind} {self.name!r}"
+
+    def __str__(self) -> str:
+        return f"{self.message}; valid: {', '.join(self.valid) or '(none)'}"
+
+
+class UnknownNamesError(UnknownNameError):
+    """Every unknown name of one query (motion, task, sensors) at once, in ``names``.
+
+    Raised by the snapshot's one name check, so a planner, a worker and ``POST /v1/decide``
+    hear the same thing about the same query. ``kind``, ``name`` and ``valid`` are those of the
+    first bad name, and the message of a single bad name is exactly that of
+    :class:`UnknownNameError`, so code that handles one unknown name needs no change.
+    """
+
+    def __init__(self, names: Iterable[BadName]) -> None:
+        self.names = tuple(names)
+        if not self.names:
+            raise ValueError("UnknownNamesError needs at least one bad name")
+        first = self.names[0]
+        super().__init__(first.kind, first.name, first.valid)
+        # One line per bad name, like KnowledgeBaseError's problems.
+        self.args = ("\n".join(str(n) for n in self.names),)
 
 
 class SignalError(SlipkbError, ValueError):

@@ -5,7 +5,8 @@ This is the contract between the parts of slipkb:
 * ``service.extract`` reads the Turtle files into a :class:`KnowledgeBase`;
 * ``service.facts`` turns a :class:`KnowledgeBase` into clingo facts;
 * ``service.compile`` turns the strategy's answer into a :class:`DecisionTable`;
-* the HTTP layer, the CLI and the detector workers only read these values.
+* the HTTP layer, the CLI and the detector workers only read these values;
+* :class:`Decider` is what each of them reads a compiled knowledge base through.
 
 Every name here is the local name of the ontology individual (``force_slip_detector``,
 ``move_base``, ``wrench_sensor``, ...), so one thing has one name in the ontology, the rules,
@@ -15,10 +16,10 @@ later live edits replace as a whole, never change in place.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 #: A parameter value as the ontology states it (``slip:value`` literal or a list of them).
 ParameterValue = float | int | str | bool | tuple[float, ...] | tuple[tuple[float, ...], ...]
@@ -338,3 +339,64 @@ class Decision:
                 ],
             },
         }
+
+
+# --- reading a compiled knowledge base ---------------------------------------------------------
+
+
+class Decider(Protocol):
+    """What every reader of a compiled knowledge base needs: its names, strategies, decisions.
+
+    The fleet hub, the HTTP layer and the detectors' evaluation read a knowledge base through
+    this; ``slipkb.service.engine.snapshot.Snapshot`` implements it. It lives here, not beside
+    the snapshot, because the detectors may not import the service and this is the one module
+    both sides share.
+
+    Attributes:
+        kb: What the ontology says.
+        kb_hash: Content hash of the ontology and rules files.
+        strategies: The registered strategy names.
+        default_strategy: The strategy :meth:`decide` uses when given none.
+    """
+
+    @property
+    def kb(self) -> KnowledgeBase: ...
+    @property
+    def kb_hash(self) -> str: ...
+    @property
+    def strategies(self) -> Sequence[str]: ...
+    @property
+    def default_strategy(self) -> str: ...
+
+    def decide(
+        self,
+        motion: str,
+        task: str,
+        sensors: Iterable[str] | None = None,
+        strategy: str | None = None,
+    ) -> Decision:
+        """The decision for a context; ``sensors`` None means all of the robot's.
+
+        Raises:
+            UnknownNamesError: unknown motion, task or sensors, every one located (as
+                :meth:`check_names` does); reported before a bad strategy.
+            UnknownNameError: unknown strategy (lists the valid ones).
+        """
+        ...
+
+    def check_names(
+        self,
+        motion: str | None = None,
+        task: str | None = None,
+        sensors: Iterable[str] | None = None,
+    ) -> None:
+        """Check the names of a query that cannot be decided yet (a context still unknown).
+
+        The one name check: :meth:`decide` makes the same one, so use this only where there is
+        nothing to decide. None skips a field.
+
+        Raises:
+            UnknownNamesError: every name the knowledge base does not have, located by field
+                (``motion``, ``task``, ``sensors.N``) with the valid names.
+        """
+        ...

@@ -9,12 +9,17 @@ and swap it in whole. Answering a query is a dict lookup in a compiled :class:`D
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
-from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError
+from slipkb.ontology.errors import (
+    BadName,
+    KnowledgeBaseError,
+    UnknownNameError,
+    UnknownNamesError,
+)
 from slipkb.ontology.model import Decision, KnowledgeBase
 from slipkb.service.engine.asp import RuleSet
 from slipkb.service.engine.compile import DecisionTable, compile_table
@@ -26,6 +31,9 @@ from slipkb.service.kb.paths import KbPaths
 @dataclass(frozen=True, eq=False)
 class Snapshot:
     """One knowledge base, checked and compiled (compared and hashed by identity).
+
+    The implementation of :class:`~slipkb.ontology.model.Decider`, and the one owner of the
+    check of a query's names (:meth:`check_names`).
 
     Attributes:
         kb: What the ontology says.
@@ -88,6 +96,9 @@ class Snapshot:
     ) -> Decision:
         """The decision for a context: a dict lookup in the compiled table.
 
+        A valid query costs the lookup and nothing more: the names are checked only when the
+        lookup misses (and for sensors, one subset test), through :meth:`check_names`.
+
         Args:
             motion: Motion context name.
             task: Task context name.
@@ -96,31 +107,65 @@ class Snapshot:
             strategy: Strategy spec; None for :attr:`default_strategy`.
 
         Raises:
-            UnknownNameError: unknown motion, task, sensor or strategy (lists the valid ones).
+            UnknownNamesError: unknown motion, task or sensors, every one located by field;
+                reported before a bad strategy, as ``POST /v1/decide`` always did.
+            UnknownNameError: unknown strategy or detector of a spec (lists the valid ones).
         """
-        table = self.table(strategy)
+        try:
+            table = self.table(strategy)
+        except UnknownNameError:
+            self.check_names(motion, task, sensors)  # the query's own names come first
+            raise
         if sensors is None:
             available = table.sensors
         else:
             given = frozenset(sensors)
-            unknown = given - self._sensors
-            if unknown:
-                raise UnknownNameError("sensor", sorted(unknown)[0], self._sensors)
+            if not given <= self._sensors:
+                self.check_names(motion, task, _listed(sensors, given))
             available = given & table.sensors
         decision = table.decisions.get((motion, task, available))
         if decision is not None:
             return decision
-        if motion not in self._motions:
-            raise UnknownNameError("motion context", motion, self._motions)
-        if task not in self._tasks:
-            raise UnknownNameError("task context", task, self._tasks)
+        self.check_names(motion, task)  # the sensors passed the test above
         raise KeyError((motion, task, sorted(available)))  # a table always covers every key
+
+    def check_names(
+        self,
+        motion: str | None = None,
+        task: str | None = None,
+        sensors: Iterable[str] | None = None,
+    ) -> None:
+        """Check a query's names against the knowledge base; None skips a field.
+
+        The one name check of slipkb: :meth:`decide` makes it on a miss, the hub where there
+        is nothing to decide yet (a robot whose task or motion is not known).
+
+        Raises:
+            UnknownNamesError: every name the knowledge base does not have, located by field
+                (``motion``, ``task``, ``sensors.N`` with N the index as given) with the
+                valid names.
+        """
+        bad: list[BadName] = []
+        if motion is not None and motion not in self._motions:
+            bad.append(BadName("motion", "motion context", motion, tuple(sorted(self._motions))))
+        if task is not None and task not in self._tasks:
+            bad.append(BadName("task", "task context", task, tuple(sorted(self._tasks))))
+        for i, name in enumerate(sensors or ()):
+            if name not in self._sensors:
+                bad.append(BadName(f"sensors.{i}", "sensor", name, tuple(sorted(self._sensors))))
+        if bad:
+            raise UnknownNamesError(bad)
 
     def motions(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.kb.motion_contexts)
 
     def tasks(self) -> tuple[str, ...]:
         return tuple(t.name for t in self.kb.task_contexts)
+
+
+def _listed(sensors: Iterable[str], given: frozenset[str]) -> Iterable[str]:
+    """The sensors as given, for indices in errors (sorted when the caller gave no order)."""
+    return sensors if isinstance(sensors, Sequence) else sorted(given)
 
 
 def load_snapshot(kb_dir: Path | str | None = None, *, reasoner: bool = False) -> Snapshot:
