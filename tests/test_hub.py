@@ -8,10 +8,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError
-from slipkb.ontology.protocol import DecisionMessage, Hello, MotionChange
+from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
+from slipkb.ontology.protocol import DecisionMessage, Hello, MotionChange, SensorsChange
 from slipkb.service.engine.snapshot import load_snapshot
-from slipkb.service.fleet.hub import Hub, WorkerSession
+from slipkb.service.fleet.fanout import WorkerSession
+from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 
 SENSORS = ["tactile_sensor", "wrench_sensor"]
@@ -142,6 +143,28 @@ def test_unknown_robot_and_names_raise_listing_valid_values(snapshot: Any) -> No
         hub.attach_worker("r", Hello(motion="hold", sensors=["sonar"]))
     assert "wrench_sensor" in caught.value.valid
     assert hub.robot_names() == []  # nothing was created by the failed hello
+
+
+def test_every_change_is_checked_by_the_snapshot_and_located(snapshot: Any) -> None:
+    def located(caught: pytest.ExceptionInfo[UnknownNamesError]) -> list[tuple[str, str]]:
+        return [(bad.field, bad.name) for bad in caught.value.names]
+
+    hub = Hub(snapshot)
+    session = hub.attach_worker("r", Hello(motion="hold", sensors=SENSORS))
+    with pytest.raises(UnknownNamesError) as caught:
+        hub.set_task("r", "dance")
+    assert located(caught) == [("task", "dance")]
+    hub.set_task("r", "pick")
+    drain(session)
+    before = hub.robot("r")
+    with pytest.raises(UnknownNamesError) as caught:
+        hub.on_motion(session, MotionChange(motion="fly", confidence=1))
+    assert located(caught) == [("motion", "fly")]
+    with pytest.raises(UnknownNamesError) as caught:  # located in the worker's own list
+        hub.on_sensors(session, SensorsChange(sensors=["wrench_sensor", "sonar", "z"]))
+    assert located(caught) == [("sensors.1", "sonar"), ("sensors.2", "z")]
+    assert hub.robot("r") == before
+    assert drain(session) == []  # nothing changed, nothing pushed
 
 
 def test_tasks_survive_a_restart_through_the_state_file(snapshot: Any, tmp_path: Path) -> None:

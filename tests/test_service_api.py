@@ -9,7 +9,10 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from slipkb.ontology.errors import UnknownNamesError
+from slipkb.ontology.protocol import Hello
 from slipkb.service.engine.snapshot import load_snapshot
+from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
 
@@ -126,6 +129,66 @@ def test_decide_unknown_name_lists_the_valid_ones(
     (error,) = problem["errors"]
     assert error["field"] == field
     assert error["valid"] == names(getattr(snapshot.kb, valid_attr))
+
+
+def test_decide_reports_every_bad_field_of_one_request_at_once(
+    client: TestClient, snapshot: Any
+) -> None:
+    body = {"motion": "fly", "task": "juggle", "sensors": ["sonar", "wrench_sensor", "x", "sonar"]}
+    problem = assert_problem(client.post("/v1/decide", json=body), 422)
+    motions, tasks = names(snapshot.kb.motion_contexts), names(snapshot.kb.task_contexts)
+    sensors = names(snapshot.kb.sensors)
+    assert problem == {
+        "type": "https://slipkb.org/problems/unknown-name",
+        "title": "Unknown name",
+        "status": 422,
+        "detail": "unknown motion context 'fly'; unknown task context 'juggle'; "
+        "unknown sensor 'sonar'; unknown sensor 'x'; unknown sensor 'sonar'",
+        "instance": "/v1/decide",
+        "errors": [
+            {"field": "motion", "message": "unknown motion context 'fly'", "valid": motions},
+            {"field": "task", "message": "unknown task context 'juggle'", "valid": tasks},
+            {"field": "sensors.0", "message": "unknown sensor 'sonar'", "valid": sensors},
+            {"field": "sensors.2", "message": "unknown sensor 'x'", "valid": sensors},
+            {"field": "sensors.3", "message": "unknown sensor 'sonar'", "valid": sensors},
+        ],
+    }
+    # The request's own names are reported before a bad strategy.
+    body = {"motion": "fly", "task": "pick", "strategy": "coin_flip"}
+    problem = assert_problem(client.post("/v1/decide", json=body), 422)
+    assert [e["field"] for e in problem["errors"]] == ["motion"]
+
+
+@pytest.mark.parametrize("task_known", [True, False], ids=["decided", "not-yet-decidable"])
+def test_hub_route_and_snapshot_locate_the_same_bad_names(
+    client: TestClient, snapshot: Any, task_known: bool
+) -> None:
+    # One name check, the snapshot's: a planner's what-if, a worker's hello and a direct
+    # decide hear the same about the same names (an unknown motion and an unknown sensor).
+    sensors = ["wrench_sensor", "sonar"]
+    with pytest.raises(UnknownNamesError) as direct:
+        snapshot.decide("fly", "pick", sensors)
+    hub = Hub(snapshot)
+    if task_known:
+        hub.set_task("cob3", "pick")  # the hello is decided; else its names are only checked
+    with pytest.raises(UnknownNamesError) as hello:
+        hub.attach_worker("cob3", Hello(motion="fly", sensors=sensors))
+    body = {"motion": "fly", "task": "pick", "sensors": sensors}
+    problem = assert_problem(client.post("/v1/decide", json=body), 422)
+
+    def located(exc: UnknownNamesError) -> list[dict[str, Any]]:
+        return [{"field": b.field, "message": b.message, "valid": list(b.valid)} for b in exc.names]
+
+    motions, known_sensors = names(snapshot.kb.motion_contexts), names(snapshot.kb.sensors)
+    expected = [
+        {"field": "motion", "message": "unknown motion context 'fly'", "valid": motions},
+        {"field": "sensors.1", "message": "unknown sensor 'sonar'", "valid": known_sensors},
+    ]
+    assert located(direct.value) == located(hello.value) == problem["errors"] == expected
+    assert str(hello.value) == str(direct.value)
+    # The failed hello changed nothing: no worker attached, no robot created.
+    assert hub.connected_workers() == 0
+    assert hub.robot_names() == (["cob3"] if task_known else [])
 
 
 def test_decide_unknown_strategy_lists_the_strategies(client: TestClient, snapshot: Any) -> None:

@@ -102,8 +102,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
-    from slipkb.service.engine.snapshot import load_snapshot
-    from slipkb.service.fleet.hub import Hub, Snapshot
+    from slipkb.service.engine.snapshot import Snapshot, load_snapshot
+    from slipkb.service.fleet.hub import Hub
     from slipkb.service.fleet.robot_store import load_tasks
     from slipkb.service.http.app import create_app
     from slipkb.service.http.settings import Settings

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from slipkb.detectors.algorithms.combined import combined_trace
@@ -49,7 +49,7 @@ from slipkb.detectors.algorithms.streams import Recording, TactileStream, Wrench
 from slipkb.detectors.algorithms.tactile import tactile_trace
 from slipkb.detectors.sim.simulator import ACTIONS, HOLD, SLIP_ACTIONS, action_segment
 from slipkb.ontology.errors import SignalError, SlipkbError
-from slipkb.ontology.model import KnowledgeBase
+from slipkb.ontology.model import Decider, KnowledgeBase
 
 #: The three detectors of the paper (registry names) and the columns of the tables.
 DETECTORS: tuple[str, ...] = (
@@ -83,21 +83,6 @@ TRUE_CONTEXT = {
     "slip_up": "hold",
 }
 DEFAULT_TASK = "carry"
-
-
-class Selector(Protocol):
-    """What the harness needs of a knowledge-base snapshot (``slipkb.service.engine.snapshot``)."""
-
-    @property
-    def kb(self) -> KnowledgeBase: ...
-
-    def decide(
-        self,
-        motion: str,
-        task: str,
-        sensors: Iterable[str] | None = None,
-        strategy: str | None = None,
-    ) -> Any: ...
 
 
 @dataclass(frozen=True)
@@ -287,7 +272,7 @@ class Harness:
 
     def __init__(
         self,
-        snapshot: Selector,
+        snapshot: Decider,
         *,
         task: str = DEFAULT_TASK,
         strategy: str | None = None,
@@ -299,7 +284,7 @@ class Harness:
         self.detectors = DetectorSet.from_kb(kb)
         self.monitor = MotionMonitor(motion_space(kb.conceptual_space), min_dwell=min_dwell)
         self.task = task
-        self.strategy = strategy or str(getattr(snapshot, "default_strategy", "ranked"))
+        self.strategy = strategy or snapshot.default_strategy
         contexts = [m.name for m in kb.motion_contexts]
         for concept in self.monitor.concepts:
             if concept not in contexts:
@@ -311,7 +296,7 @@ class Harness:
         for motion in self.contexts:
             decision = snapshot.decide(motion, task, None, self.strategy)
             self.selected[motion] = decision.detector
-            kb_hash = str(decision.kb_hash)
+            kb_hash = decision.kb_hash
         self.kb_hash = kb_hash
 
     def new_evaluation(self) -> Evaluation:

@@ -16,7 +16,8 @@ from pathlib import Path
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
-from slipkb.service.fleet.hub import Hub, Snapshot
+from slipkb.ontology.model import Decider as Snapshot
+from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 from slipkb.service.http import problems, routes_health, routes_kb, routes_robots, routes_worker
 from slipkb.service.http.deps import Runtime

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Annotated
 
 from fastapi import Depends
-from slipkb.service.fleet.hub import Hub, Snapshot
+from slipkb.ontology.model import Decider
+from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.problems import ProblemError
 from slipkb.service.http.settings import Settings
@@ -26,7 +27,7 @@ class Runtime:
     metrics: Metrics = field(default_factory=Metrics)
     hub: Hub | None = None
     #: Loads a knowledge base (start-up and ``POST /v1/kb/reload``).
-    loader: Callable[[Path | None], Snapshot] | None = None
+    loader: Callable[[Path | None], Decider] | None = None
     #: (motion, task, sensors, strategy, kb_hash) -> the JSON bytes of the decision.
     decide_cache: dict[tuple[object, ...], bytes] = field(default_factory=dict)
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError
+from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -61,6 +61,13 @@ def unknown_name(
     slug = "unknown-robot" if exc.kind == "robot" else "unknown-name"
     title = "Unknown robot" if exc.kind == "robot" else f"Unknown {exc.kind}"
     return ProblemError(status, slug, title, str(exc), [field_error(where, str(exc), exc.valid)])
+
+
+def unknown_names(exc: UnknownNamesError) -> ProblemError:
+    """Every unknown name of one query as one 422 problem, each error located by its field."""
+    errors = [field_error(bad.field, bad.message, bad.valid) for bad in exc.names]
+    detail = "; ".join(bad.message for bad in exc.names)
+    return ProblemError(422, "unknown-name", "Unknown name", detail, errors)
 
 
 def problem_response(

@@ -10,11 +10,11 @@ from fastapi import APIRouter, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
-from slipkb.ontology.errors import UnknownNameError
+from slipkb.ontology.errors import UnknownNameError, UnknownNamesError
 from slipkb.ontology.model import KnowledgeBase, Ranking
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
-from slipkb.service.http.problems import ProblemError, field_error, unknown_name
+from slipkb.service.http.problems import ProblemError, unknown_name, unknown_names
 
 router = APIRouter(prefix="/v1", tags=["knowledge base"])
 
@@ -266,26 +266,12 @@ def _answer(hub: Hub, cache: dict[tuple[object, ...], bytes], body: bytes) -> by
 def _compute(
     hub: Hub, motion: str, task: str, sensors: tuple[str, ...] | None, strategy: str
 ) -> bytes:
-    kb = hub.snapshot.kb
-    errors = []
-    for field, name, valid in (
-        ("motion", motion, [m.name for m in kb.motion_contexts]),
-        ("task", task, [t.name for t in kb.task_contexts]),
-    ):
-        if name not in valid:
-            errors.append(field_error(field, f"unknown {field} context {name!r}", sorted(valid)))
-    known_sensors = sorted(s.name for s in kb.sensors)
-    for i, name in enumerate(sensors or ()):
-        if name not in known_sensors:
-            errors.append(field_error(f"sensors.{i}", f"unknown sensor {name!r}", known_sensors))
-    if errors:
-        raise ProblemError(
-            422, "unknown-name", "Unknown name", "; ".join(e["message"] for e in errors), errors
-        )
     try:
         decision = hub.snapshot.decide(motion, task, sensors, strategy)
+    except UnknownNamesError as exc:  # the snapshot's one check: every bad field at once
+        raise unknown_names(exc) from exc
     except UnknownNameError as exc:
-        raise unknown_name(exc, field="strategy" if exc.kind != "sensor" else "sensors") from exc
+        raise unknown_name(exc, field="strategy") from exc
     return json.dumps(decision.to_json(), separators=(",", ":")).encode()
 
 

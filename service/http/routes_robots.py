@@ -10,7 +10,7 @@ from fastapi import APIRouter, Path, Query
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 from slipkb.ontology.errors import UnknownNameError
-from slipkb.service.fleet.hub import Event, Subscription
+from slipkb.service.fleet.fanout import Event, Subscription
 from slipkb.service.http.deps import HubDep, RuntimeDep
 from slipkb.service.http.problems import unknown_name
 

@@ -19,7 +19,8 @@ from slipkb.ontology.protocol import (
     SlipMessage,
     parse_worker_message,
 )
-from slipkb.service.fleet.hub import Hub, Outgoing, WorkerSession
+from slipkb.service.fleet.fanout import Outgoing, WorkerSession
+from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.deps import RuntimeDep
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.routes_robots import ROBOT_PATTERN

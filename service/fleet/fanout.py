@@ -1,0 +1,250 @@
+"""The fan-out: each worker session's outbox, and each robot's event subscriptions.
+
+The hub puts things in these queues and never waits on them. Queues are bounded: a slow event
+subscriber loses its oldest events (counted in ``Subscription.dropped``) and never blocks the
+hub; a worker whose outbox overflows is told to close, and converges on reconnect because the
+channel is level-triggered.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from slipkb.ontology.errors import ProtocolViolation
+from slipkb.ontology.protocol import Ack, ActiveState, DecisionMessage
+
+#: How many sent-but-unacknowledged decisions a session remembers (older acks are refused).
+MAX_PENDING = 4096
+#: Outbox size of one worker session; overflowing means the worker stopped reading.
+OUTBOX_SIZE = 1024
+#: Close code a replaced worker connection gets (application range of RFC 6455).
+CLOSE_REPLACED = 4000
+#: Close code when the service shuts down.
+CLOSE_GOING_AWAY = 1001
+
+
+@dataclass
+class HubStats:
+    """Plain counters (exported by the HTTP layer as Prometheus metrics)."""
+
+    decisions: int = 0  # decisions computed for robots
+    pushes: int = 0  # decision messages put in a worker's outbox
+    events: int = 0
+    events_dropped: int = 0
+
+
+# --- to a robot's worker -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """One item of a worker's outbox: a decision (encoded once) or an order to close."""
+
+    kind: Literal["decision", "close"]
+    message: DecisionMessage | None = None
+    text: str = ""
+    #: ``time.perf_counter()`` when the worker message that caused it arrived (push latency).
+    origin: float | None = None
+    close_code: int = 1000
+    close_reason: str = ""
+
+
+class WorkerSession:
+    """The hub's side of one worker connection: an outbox the connection's sender drains."""
+
+    def __init__(self, robot: str, session_id: int) -> None:
+        self.robot = robot
+        self.id = session_id
+        self.outbox: asyncio.Queue[Outgoing] = asyncio.Queue(OUTBOX_SIZE + 1)
+        self.closed = False
+        #: decision_seq -> (detector, controller) of every decision sent and not acknowledged yet.
+        self.pending: dict[int, tuple[str | None, str | None]] = {}
+
+    def put(self, item: Outgoing) -> None:
+        if self.closed:
+            return
+        if item.kind == "close":
+            self.closed = True
+        elif self.outbox.qsize() >= OUTBOX_SIZE:
+            # The worker stopped reading. Close it; it resynchronises on reconnect.
+            item = Outgoing("close", close_code=1008, close_reason="worker is not reading")
+            self.closed = True
+        self.outbox.put_nowait(item)
+
+    def close(self, code: int, reason: str) -> None:
+        """Order the connection closed once what is queued before it was sent."""
+        self.put(Outgoing("close", close_code=code, close_reason=reason))
+
+    def send(self, message: DecisionMessage, origin: float | None) -> bool:
+        """Queue a decision and remember it until acknowledged; False when the session closed."""
+        if self.closed:
+            return False
+        detector = message.detector.name if message.detector is not None else None
+        controller = message.controller.name if message.controller is not None else None
+        self.pending[message.decision_seq] = (detector, controller)
+        if len(self.pending) > MAX_PENDING:
+            del self.pending[min(self.pending)]
+        self.put(Outgoing("decision", message, message.model_dump_json(), origin))
+        return True
+
+    def acknowledge(self, ack: Ack, acked: ActiveState | None) -> ActiveState:
+        """What the worker runs after ``ack``, given what it ``acked`` before.
+
+        Raises:
+            ProtocolViolation: an ack older than the last acknowledged one, or of a decision
+                never sent on this connection.
+        """
+        last = acked.decision_seq if acked is not None else None
+        active = ActiveState(
+            decision_seq=ack.decision_seq, detector=ack.detector, controller=ack.controller
+        )
+        if ack.decision_seq not in self.pending:
+            if last is not None and ack.decision_seq == last:
+                return active
+            if last is not None and ack.decision_seq < last:
+                raise ProtocolViolation(
+                    f"ack of decision {ack.decision_seq} is out of order: decision {last} "
+                    "was already acknowledged"
+                )
+            sent = sorted(self.pending)
+            raise ProtocolViolation(
+                f"ack of decision {ack.decision_seq}, which was never sent on this connection "
+                f"(unacknowledged: {sent[-5:] or 'none'})"
+            )
+        for seq in [s for s in self.pending if s <= ack.decision_seq]:
+            del self.pending[seq]
+        return active
+
+
+# --- to planners and dashboards ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Event:
+    """One thing that happened to a robot, for planners and dashboards.
+
+    ``type`` is ``decision``, ``slip``, ``action``, ``task`` or ``worker``; ``data`` is JSON-ready.
+    ``seq`` grows across the whole hub, so a subscriber can tell the order of events.
+    """
+
+    seq: int
+    robot: str
+    type: str
+    data: Mapping[str, Any]
+    t: float
+
+
+class Subscription:
+    """A bounded queue of one robot's events; the oldest event goes when it is full.
+
+    Args:
+        robot: the robot followed.
+        maxsize: capacity of the queue.
+        stats: counts the events dropped here too.
+        on_close: called once :meth:`close` is called (the feed forgets it).
+    """
+
+    def __init__(
+        self,
+        robot: str,
+        maxsize: int,
+        stats: HubStats,
+        on_close: Callable[[Subscription], None],
+    ) -> None:
+        self.robot = robot
+        self.queue: asyncio.Queue[Event | None] = asyncio.Queue(maxsize=max(1, maxsize))
+        #: Events this subscriber lost because it did not keep up.
+        self.dropped = 0
+        self.closed = False
+        self._stats = stats
+        self._on_close = on_close
+
+    def offer(self, event: Event | None) -> None:
+        """Add an event without ever blocking (drops the oldest when full)."""
+        if self.closed:
+            return
+        if self.queue.full():
+            self.queue.get_nowait()
+            self.dropped += 1
+            self._stats.events_dropped += 1
+        self.queue.put_nowait(event)
+
+    async def get(self, timeout: float | None = None) -> Event | None:
+        """The next event; ``None`` when ``timeout`` passed. Raises ``EOFError`` once closed."""
+        if self.closed and self.queue.empty():
+            raise EOFError("subscription closed")
+        try:
+            event = await asyncio.wait_for(self.queue.get(), timeout)
+        except TimeoutError:
+            return None
+        if event is None:
+            self.closed = True
+            raise EOFError("subscription closed")
+        return event
+
+    def close(self) -> None:
+        """Stop the subscription (idempotent); a waiting ``get`` raises ``EOFError``."""
+        self._on_close(self)
+        if not self.closed:
+            if self.queue.full():
+                self.queue.get_nowait()
+            self.queue.put_nowait(None)
+            self.closed = True
+
+
+class EventFeed:
+    """Every robot's event subscriptions, and the publishing of events to them.
+
+    Args:
+        stats: where published and dropped events are counted.
+        queue_size: capacity of each subscriber's queue.
+    """
+
+    def __init__(self, stats: HubStats, queue_size: int) -> None:
+        self._stats = stats
+        self._queue_size = queue_size
+        self._subscribers: dict[str, list[Subscription]] = {}
+        self._seq = itertools.count(1)
+
+    def subscribe(self, robot: str, *, closed: bool = False) -> Subscription:
+        """A new subscription to ``robot``'s events (ended at once when ``closed``)."""
+        sub = Subscription(robot, self._queue_size, self._stats, self._forget)
+        if closed:
+            sub.close()
+        self._subscribers.setdefault(robot, []).append(sub)
+        return sub
+
+    def count(self, robot: str | None = None) -> int:
+        """How many subscriptions follow ``robot`` (all robots when None)."""
+        if robot is None:
+            return sum(len(subs) for subs in self._subscribers.values())
+        return len(self._subscribers.get(robot, ()))
+
+    def listened(self, robot: str) -> bool:
+        """Whether anyone follows ``robot`` (so an event need not even be built)."""
+        return bool(self._subscribers.get(robot))
+
+    def publish(self, robot: str, kind: str, data: Mapping[str, Any]) -> None:
+        self._stats.events += 1
+        subs = self._subscribers.get(robot)
+        if not subs:
+            return
+        event = Event(next(self._seq), robot, kind, data, time.time())
+        for sub in subs:
+            sub.offer(event)
+
+    def close(self) -> None:
+        """End every subscription (their readers see ``EOFError``)."""
+        for subs in list(self._subscribers.values()):
+            for sub in list(subs):
+                sub.close()
+
+    def _forget(self, sub: Subscription) -> None:
+        subs = self._subscribers.get(sub.robot)
+        if subs is not None and sub in subs:
+            subs.remove(sub)
