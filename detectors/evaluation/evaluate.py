@@ -34,9 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from slipkb.detectors.algorithms.combined import combined_trace
 from slipkb.detectors.algorithms.events import NONE, SLIP_DOWN, SLIP_UP
-from slipkb.detectors.algorithms.force import force_trace
 from slipkb.detectors.algorithms.frames import SlipTrace
 from slipkb.detectors.algorithms.motion import MotionMonitor
 from slipkb.detectors.algorithms.params import (
@@ -45,20 +43,20 @@ from slipkb.detectors.algorithms.params import (
     TactileParameters,
     motion_space,
 )
+from slipkb.detectors.algorithms.registry import DETECTORS, Parameters
 from slipkb.detectors.algorithms.streams import Recording, TactileStream, WrenchStream
-from slipkb.detectors.algorithms.tactile import tactile_trace
 from slipkb.detectors.sim.simulator import ACTIONS, HOLD, SLIP_ACTIONS, action_segment
 from slipkb.ontology.errors import SignalError, SlipkbError
 from slipkb.ontology.model import Decider, KnowledgeBase
 
-#: The three detectors of the paper (registry names) and the columns of the tables.
-DETECTORS: tuple[str, ...] = (
+#: The paper's three detectors (registry names), in the order of the tables' columns.
+PAPER_DETECTORS: tuple[str, ...] = (
     "tactile_slip_detector",
     "force_slip_detector",
     "combined_slip_detector",
 )
 COLUMNS: tuple[str, ...] = ("Tactile", "Force", "Combined", "Adaptive")
-COLUMN_OF = dict(zip(DETECTORS, COLUMNS[:3], strict=True))
+COLUMN_OF = dict(zip(PAPER_DETECTORS, COLUMNS[:3], strict=True))
 #: Table 1 rows (non-slip actions) and Table 2 rows (slip actions), in the paper's order.
 TABLE1_ACTIONS: tuple[str, ...] = tuple(a for a in ACTIONS if a not in SLIP_ACTIONS)
 TABLE2_ACTIONS: tuple[str, ...] = SLIP_ACTIONS
@@ -87,34 +85,41 @@ DEFAULT_TASK = "carry"
 
 @dataclass(frozen=True)
 class DetectorSet:
-    """The detectors' parameters as the knowledge base states them."""
+    """The paper's detectors with their parameters as the knowledge base states them.
 
-    force: ForceParameters
-    tactile: TactileParameters
-    combined: CombinedParameters
+    Run through the detector registry (:mod:`slipkb.detectors.algorithms.registry`), so the
+    evaluation runs exactly what a worker would.
+    """
+
+    parameters: Mapping[str, Parameters]
 
     @classmethod
     def from_kb(cls, kb: KnowledgeBase) -> DetectorSet:
         return cls(
-            force=ForceParameters.from_detector(kb.detector("force_slip_detector"), kb),
-            tactile=TactileParameters.from_detector(kb.detector("tactile_slip_detector"), kb),
-            combined=CombinedParameters.from_detector(kb.detector("combined_slip_detector"), kb),
+            {name: DETECTORS[name].parameters(kb.detector(name), kb) for name in PAPER_DETECTORS}
         )
+
+    @property
+    def force(self) -> ForceParameters:
+        params = self.parameters["force_slip_detector"]
+        assert isinstance(params, ForceParameters)  # the registry reads these types
+        return params
+
+    @property
+    def tactile(self) -> TactileParameters:
+        params = self.parameters["tactile_slip_detector"]
+        assert isinstance(params, TactileParameters)
+        return params
+
+    @property
+    def combined(self) -> CombinedParameters:
+        params = self.parameters["combined_slip_detector"]
+        assert isinstance(params, CombinedParameters)
+        return params
 
     def run(self, name: str, recording: Recording) -> SlipTrace:
         """Run detector ``name`` (activated at the first sample of the streams given)."""
-        tactile, wrench = recording.tactile, recording.wrench
-        if name == "force_slip_detector":
-            return force_trace(_need(wrench, "wrench", recording), self.force)
-        if name == "tactile_slip_detector":
-            return tactile_trace(_need(tactile, "tactile", recording), self.tactile)
-        if name == "combined_slip_detector":
-            return combined_trace(
-                _need(tactile, "tactile", recording),
-                _need(wrench, "wrench", recording),
-                self.combined,
-            )
-        raise SignalError(f"no detector {name!r} in the evaluation; valid: {', '.join(DETECTORS)}")
+        return DETECTORS[name].trace(recording, self.parameters[name])
 
 
 def _need(stream: Any, what: str, recording: Recording) -> Any:
@@ -337,7 +342,7 @@ class Harness:
             start, end = action_segment(recording)
             fired: dict[str, bool] = {}
             direction: dict[str, str] = {}
-            for name in DETECTORS:
+            for name in PAPER_DETECTORS:
                 trace = self.detectors.run(name, recording)
                 inside = (trace.t >= start) & (trace.t < end)
                 fired[COLUMN_OF[name]], direction[COLUMN_OF[name]] = _outcome(trace.states[inside])
