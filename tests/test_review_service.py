@@ -149,7 +149,8 @@ def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(tmp_path: Pat
 
 def test_one_node_display_serves_extraction_and_shacl_messages() -> None:
     from rdflib import BNode, Literal, URIRef
-    from slipkb.service.kb import extract_reader, shacl
+    from slipkb.service.kb import shacl
+    from slipkb.service.kb.extract import reader as extract_reader
     from slipkb.service.kb.loader import show_node
 
     assert show_node(URIRef("https://slipkb.org/cob3#wrench_sensor")) == "wrench_sensor"

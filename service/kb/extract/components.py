@@ -3,14 +3,14 @@
 What is checked here is what building the values needs: a port has exactly one direction and
 one known data type, a component is either a sensor or a processing component, a sensor has a
 positive rate and gap-free pad indices. How ports are wired together is the perception graphs'
-business (:mod:`slipkb.service.kb.extract_graphs`) and, beyond that, the ASP consistency rules'.
+business (:mod:`slipkb.service.kb.extract.graphs`) and, beyond that, the ASP consistency rules'.
 """
 
 from __future__ import annotations
 
 from rdflib.term import Node, URIRef
 from slipkb.ontology.model import Component, ComponentKind, Pad, Port, PortDirection, Sensor
-from slipkb.service.kb.extract_reader import Reader
+from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 

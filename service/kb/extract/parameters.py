@@ -13,7 +13,7 @@ from rdflib.collection import Collection
 from rdflib.namespace import RDF
 from rdflib.term import BNode, Literal, Node, URIRef
 from slipkb.ontology.model import ParameterValue
-from slipkb.service.kb.extract_reader import MISSING, Reader, as_number
+from slipkb.service.kb.extract.reader import MISSING, Reader, as_number
 from slipkb.service.kb.loader import local_name, show_node
 from slipkb.service.kb.vocab import SLIP
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from rdflib.namespace import DCTERMS
 from rdflib.term import Node
 from slipkb.ontology.model import MotionContext, Ranking, TaskContext
-from slipkb.service.kb.extract_reader import Reader
+from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 

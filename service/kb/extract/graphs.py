@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from rdflib.term import Node, URIRef
 from slipkb.ontology.model import Component, Connection, Detector, Port, frozen_mapping
-from slipkb.service.kb.extract_parameters import parameters
-from slipkb.service.kb.extract_reader import MISSING, Reader
+from slipkb.service.kb.extract.parameters import parameters
+from slipkb.service.kb.extract.reader import MISSING, Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 

@@ -12,7 +12,7 @@ from types import MappingProxyType
 
 from rdflib.term import URIRef
 from slipkb.ontology.model import ConceptualSpace, Domain, Prototype
-from slipkb.service.kb.extract_reader import Reader
+from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 

@@ -11,7 +11,7 @@ rankings naming known contexts, duplicate ranks, coverage) are checked later by 
 consistency rules.
 
 This module only composes the parts, each in its own module and all sharing one
-:class:`~slipkb.service.kb.extract_reader.Reader`: data types (``extract_types``), ports,
+:class:`~slipkb.service.kb.extract.reader.Reader`: data types (``extract_types``), ports,
 components and sensors (``extract_components``), detectors (``extract_graphs``), their and the
 controllers' parameters (``extract_parameters``), controllers (``extract_controllers``),
 contexts and rankings (``extract_contexts``), the conceptual space (``extract_space``), robots
@@ -22,18 +22,18 @@ from __future__ import annotations
 
 from slipkb.ontology.errors import KnowledgeBaseError
 from slipkb.ontology.model import KnowledgeBase
-from slipkb.service.kb.extract_components import components as read_components
-from slipkb.service.kb.extract_components import sensors as read_sensors
-from slipkb.service.kb.extract_contexts import motion_contexts as read_motion_contexts
-from slipkb.service.kb.extract_contexts import rankings as read_rankings
-from slipkb.service.kb.extract_contexts import task_contexts as read_task_contexts
-from slipkb.service.kb.extract_controllers import controllers as read_controllers
-from slipkb.service.kb.extract_graphs import detectors as read_detectors
-from slipkb.service.kb.extract_reader import Reader
-from slipkb.service.kb.extract_robots import robots as read_robots
-from slipkb.service.kb.extract_robots import unique_across, unique_names
-from slipkb.service.kb.extract_space import conceptual_space
-from slipkb.service.kb.extract_types import data_types as read_data_types
+from slipkb.service.kb.extract.components import components as read_components
+from slipkb.service.kb.extract.components import sensors as read_sensors
+from slipkb.service.kb.extract.contexts import motion_contexts as read_motion_contexts
+from slipkb.service.kb.extract.contexts import rankings as read_rankings
+from slipkb.service.kb.extract.contexts import task_contexts as read_task_contexts
+from slipkb.service.kb.extract.controllers import controllers as read_controllers
+from slipkb.service.kb.extract.data_types import data_types as read_data_types
+from slipkb.service.kb.extract.graphs import detectors as read_detectors
+from slipkb.service.kb.extract.reader import Reader
+from slipkb.service.kb.extract.robots import robots as read_robots
+from slipkb.service.kb.extract.robots import unique_across, unique_names
+from slipkb.service.kb.extract.space import conceptual_space
 from slipkb.service.kb.loader import LoadedGraph
 
 

@@ -7,9 +7,9 @@ between values, checked later by the ASP consistency rules.
 from __future__ import annotations
 
 from slipkb.ontology.model import Controller, frozen_mapping
-from slipkb.service.kb.extract_components import ports
-from slipkb.service.kb.extract_parameters import parameters
-from slipkb.service.kb.extract_reader import Reader
+from slipkb.service.kb.extract.components import ports
+from slipkb.service.kb.extract.parameters import parameters
+from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 

@@ -12,7 +12,7 @@ from typing import Any
 
 from slipkb.ontology.errors import Problem
 from slipkb.ontology.model import Robot
-from slipkb.service.kb.extract_reader import Reader
+from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 

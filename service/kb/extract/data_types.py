@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from rdflib.term import Literal, URIRef
 from slipkb.ontology.model import DataType
-from slipkb.service.kb.extract_reader import MISSING, Reader
+from slipkb.service.kb.extract.reader import MISSING, Reader
 from slipkb.service.kb.loader import local_name, show_node
 from slipkb.service.kb.vocab import SLIP
 
