@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.render import slip_events
 from slipkb.detectors.algorithms import batch
 from slipkb.detectors.algorithms.events import SlipEvent
 from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters
@@ -279,13 +280,8 @@ def _detect(args: argparse.Namespace) -> int:
 
 
 def _print_events(events: list[SlipEvent] | tuple[SlipEvent, ...]) -> None:
-    if not events:
-        print("no slip events")
-        return
-    print(f"{len(events)} slip event{'s' if len(events) != 1 else ''}:")
-    print(f"{'t (s)':>10}  {'kind':<9}  value")
-    for e in events:
-        print(f"{e.t:10.3f}  {e.kind:<9}  {e.value:.6g}")
+    for line in slip_events(events):
+        print(line)
 
 
 # --- calibrate ----------------------------------------------------------------------------------

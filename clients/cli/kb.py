@@ -10,11 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from slipkb.ontology.model import Decision
+from slipkb.clients.cli.options import parse_sensors
+from slipkb.clients.cli.render import decision_table, render_decision
 
 
 def register(sub: Any) -> None:
@@ -113,28 +113,12 @@ def cmd_test(args: argparse.Namespace) -> int:
 # --- decide --------------------------------------------------------------------------------------
 
 
-def parse_sensors(text: str | None) -> list[str] | None:
-    """``--sensors`` value: None (all), ``''``/``none`` (no sensor), or a comma list."""
-    if text is None:
-        return None
-    if text.strip().lower() in ("", "none"):
-        return []
-    return [s.strip() for s in text.split(",") if s.strip()]
-
-
 def cmd_decide(args: argparse.Namespace) -> int:
     if args.url:
+        # The service's client verbs live in one module; `decide --url` is one of them.
         from slipkb.clients.cli import service
-        from slipkb.ontology.errors import SlipkbError
 
-        if args.kb is not None:
-            # The service answers from the knowledge base it loaded; --kb would be ignored.
-            raise SlipkbError(
-                "--kb and --url exclude each other: a service answers from its own knowledge "
-                "base (start it with `slipkb serve --kb DIR`)"
-            )
-
-        return int(service.remote_decide(args))
+        return service.remote_decide(args)
     from slipkb.service.engine.snapshot import load_snapshot
 
     _check_strategy_name(args.strategy)
@@ -143,7 +127,19 @@ def cmd_decide(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(decision.to_json(), indent=2))
     else:
-        print(render_decision(decision))
+        print(
+            render_decision(
+                motion=decision.motion,
+                task=decision.task,
+                sensors=decision.sensors,
+                detector=decision.detector,
+                controller=decision.controller,
+                summary=decision.explanation.summary,
+                candidates=decision.explanation.candidates,
+                strategy=decision.strategy,
+                kb_hash=decision.kb_hash,
+            )
+        )
     return 0
 
 
@@ -159,34 +155,6 @@ def _check_strategy_name(spec: str | None) -> None:
         get_strategy(spec.strip().partition(":")[0])
 
 
-def render_decision(decision: Decision) -> str:
-    """A decision for a terminal: the answer, the reason, and a table of candidates."""
-    lines = [
-        f"detector:   {decision.detector or '(none)'}",
-        f"controller: {decision.controller or '(none)'}",
-        f"reason:     {decision.explanation.summary}",
-        f"context:    motion {decision.motion}, task {decision.task}, sensors "
-        f"{', '.join(sorted(decision.sensors)) or '(none)'}",
-        f"strategy:   {decision.strategy} (knowledge base {decision.kb_hash})",
-        "",
-    ]
-    rows = [("kind", "candidate", "score", "outcome")]
-    for c in decision.explanation.candidates:
-        rows.append((c.kind, c.name, "-" if c.score is None else str(c.score),
-                     "selected" if c.selected else c.reason))
-    lines.extend(_format_rows(rows))
-    return "\n".join(lines)
-
-
-def _format_rows(rows: Sequence[Sequence[str]]) -> list[str]:
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
-    out = []
-    for row in rows:
-        cells = [cell.ljust(w) for cell, w in zip(row[:-1], widths, strict=True)]
-        out.append("  ".join([*cells, row[-1]]).rstrip())
-    return out
-
-
 # --- table, strategies ---------------------------------------------------------------------------
 
 
@@ -196,12 +164,7 @@ def cmd_table(args: argparse.Namespace) -> int:
     _check_strategy_name(args.strategy)
     snapshot = load_snapshot(args.kb)
     table = snapshot.table(args.strategy)
-    print(f"strategy {table.strategy}, knowledge base {table.kb_hash}, {len(table)} decisions")
-    rows = [("motion", "task", "sensors", "detector", "controller")]
-    for d in table:
-        rows.append((d.motion, d.task, ",".join(sorted(d.sensors)) or "(none)",
-                     d.detector or "-", d.controller or "-"))
-    for line in _format_rows(rows):
+    for line in decision_table(table.strategy, table.kb_hash, list(table)):
         print(line)
     return 0
 

@@ -24,6 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.render import TIMELINE_HEADER, timeline_row, worker_row
+
 DEFAULT_OUT = Path("slipkb-out")
 
 
@@ -119,7 +121,7 @@ def _worker(args: argparse.Namespace) -> int:
 
     def show(entry: Any) -> None:
         if not args.quiet:
-            print(f"{entry.t:8.2f}  {entry.kind:<8} {entry.text}", flush=True)
+            print(worker_row(entry.t, entry.kind, entry.text), flush=True)
 
     print(
         f"slipkb worker: robot {args.robot}, source {args.source}, service {url}"
@@ -177,7 +179,7 @@ class _Printer:
     def __call__(self, who: str, text: str, t: float | None = None) -> None:
         stamp = self._clock() if t is None else t
         with self._lock:
-            print(f"{stamp:7.2f}  {who:<10} {text}", flush=True)
+            print(timeline_row(stamp, who, text), flush=True)
 
 
 class _ServiceThread:
@@ -325,7 +327,7 @@ def _demo(args: argparse.Namespace) -> int:
         "controller;\n     sim world = what really happens in the simulation (ground truth)\n",
         flush=True,
     )
-    print(f"{'t (s)':>7}  {'who':<10} what", flush=True)
+    print(TIMELINE_HEADER, flush=True)
     done = threading.Event()
     result: dict[str, Any] = {"tasks": [], "planner_slips": [], "planner_saw_release": False}
     planner = threading.Thread(target=_planner, args=(service.url, say, done, result), daemon=True)

@@ -7,25 +7,13 @@ import argparse
 import asyncio
 import contextlib
 import json
-import os
 import signal
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-DEFAULT_URL = "http://127.0.0.1:8000"
-
-
-def _default_url() -> str:
-    return os.environ.get("SLIPKB_URL", DEFAULT_URL)
-
-
-def _add_url(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--url",
-        default=_default_url(),
-        help=f"the service (default: $SLIPKB_URL or {DEFAULT_URL})",
-    )
+from slipkb.clients.cli.options import add_url, default_url, parse_sensors
+from slipkb.clients.cli.render import describe_robot, event_line, render_decision, robot_list
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -66,7 +54,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     task_set.add_argument("--robot", required=True, help="robot id")
     task_set.add_argument("--task", required=True, help="pick, place, carry, hand_over, ...")
     task_set.add_argument("--json", action="store_true", help="print the robot state as JSON")
-    _add_url(task_set)
+    add_url(task_set)
     task_set.set_defaults(func=_task_set)
 
     robot = sub.add_parser("robot", help="show one robot")
@@ -74,26 +62,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     show = robot_sub.add_parser("show", help="contexts, sensors, decision, acknowledged state")
     show.add_argument("robot", help="robot id")
     show.add_argument("--json", action="store_true", help="print the state as JSON")
-    _add_url(show)
+    add_url(show)
     show.set_defaults(func=_robot_show)
 
     robots = sub.add_parser("robots", help="list the robots the service knows")
     robots.add_argument("--json", action="store_true", help="print JSON")
-    _add_url(robots)
+    add_url(robots)
     robots.set_defaults(func=_robots)
 
     events = sub.add_parser("events", help="follow a robot's events (decisions, slips, actions)")
     events.add_argument("robot", help="robot id")
     events.add_argument("--count", type=int, default=None, help="stop after N events")
     events.add_argument("--json", action="store_true", help="one JSON object per line")
-    _add_url(events)
+    add_url(events)
     events.set_defaults(func=_events)
 
     strategy = sub.add_parser("strategy", help="swap the running service's selection strategy")
     strategy_sub = strategy.add_subparsers(dest="strategy_command", metavar="ACTION", required=True)
     strategy_set = strategy_sub.add_parser("set", help="use another strategy from now on")
     strategy_set.add_argument("name", help="ranked, expected_cost, fixed, fixed:DETECTOR")
-    _add_url(strategy_set)
+    add_url(strategy_set)
     strategy_set.set_defaults(func=_strategy_set)
 
 
@@ -239,42 +227,11 @@ def _dump(data: Any) -> None:
     print(json.dumps(data, indent=2, sort_keys=True))
 
 
-def _describe_robot(state: Any) -> list[str]:
-    conf = f" ({state.confidence:.2f})" if state.confidence is not None else ""
-    sensors = ", ".join(state.sensors) if state.sensors is not None else "(not reported)"
-    lines = [
-        f"robot {state.robot}: task {state.task or '(not set)'}, "
-        f"motion {state.motion or '(not reported)'}{conf}",
-        f"  sensors:  {sensors}",
-    ]
-    d = state.decision
-    if d is None:
-        lines.append("  decision: none yet (needs a task and a motion context)")
-    else:
-        lines.append(
-            f"  decision: #{state.decision_seq}, detector {d.detector or '(none)'}, "
-            f"controller {d.controller or '(none)'} [strategy {d.strategy}]"
-        )
-        lines.append(f"  because:  {d.summary}")
-        for c in d.candidates:
-            if not c.selected and c.reason:
-                lines.append(f"    {c.kind} {c.name}: {c.reason}")
-    worker = "connected" if state.worker_connected else "not connected"
-    ack = state.acknowledged
-    if ack is not None:
-        worker += (
-            f", acknowledged #{ack.decision_seq}: detector {ack.detector or '(none)'}, "
-            f"controller {ack.controller or '(none)'}"
-        )
-    lines.append(f"  worker:   {worker}")
-    return lines
-
-
 def _print_robot(args: argparse.Namespace, state: Any) -> int:
     if args.json:
         _dump(dict(state.raw))
     else:
-        print("\n".join(_describe_robot(state)))
+        print("\n".join(describe_robot(state)))
     return 0
 
 
@@ -294,40 +251,9 @@ def _robots(args: argparse.Namespace) -> int:
     if args.json:
         _dump([dict(s.raw) for s in states])
         return 0
-    if not states:
-        print("no robots yet (a robot appears with its worker's hello or its first task)")
-    for s in states:
-        d = s.decision
-        running = f"{d.detector} + {d.controller}" if d else "no decision"
-        worker = "worker connected" if s.worker_connected else "no worker"
-        print(
-            f"{s.robot}: task {s.task or '(not set)'}, motion {s.motion or '(not reported)'}, "
-            f"{running} (decision #{s.decision_seq}, {worker})"
-        )
+    for line in robot_list(states):
+        print(line)
     return 0
-
-
-def _event_line(event: Any) -> str:
-    data = dict(event.data)
-    kind = event.type
-    if kind == "state":
-        return (
-            f"state     task {data.get('task')}, motion {data.get('motion')}, "
-            f"decision #{data.get('decision_seq')}"
-        )
-    if kind == "decision":
-        det = (data.get("detector") or {}).get("name")
-        ctl = (data.get("controller") or {}).get("name")
-        return (
-            f"decision  #{data.get('decision_seq')}: {data.get('motion')}/{data.get('task')} -> "
-            f"{det} + {ctl} [{data.get('strategy')}] {data.get('reason', '')}"
-        )
-    if kind == "slip":
-        return f"slip      {data.get('kind')} value {data.get('value')} from {data.get('detector')}"
-    if kind == "action":
-        return f"action    {data.get('controller')}: {data.get('action')} grip {data.get('grip')}"
-    rest = {k: v for k, v in data.items() if k not in {"robot", "t"}}
-    return f"{kind:<9} {json.dumps(rest, sort_keys=True)}"
 
 
 def _events(args: argparse.Namespace) -> int:
@@ -336,7 +262,7 @@ def _events(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps({"id": event.id, "type": event.type, **event.data}), flush=True)
             else:
-                print(_event_line(event), flush=True)
+                print(event_line(event), flush=True)
     return 0
 
 
@@ -352,14 +278,20 @@ def remote_decide(args: argparse.Namespace) -> int:
     """``slipkb decide --url U``: ask a running service instead of the local knowledge base.
 
     ``args`` has ``motion``, ``task``, ``sensors`` (comma-separated, ``none``, or None),
-    ``strategy``, ``json`` and ``url``; the answer is printed as the local ``decide`` prints it.
+    ``strategy``, ``json``, ``url`` and ``kb`` (which must be None); the answer is printed as
+    the local ``decide`` prints it.
     """
-    from slipkb.clients.cli.kb import parse_sensors, render_decision
     from slipkb.clients.planner import PlannerClient
-    from slipkb.ontology.model import Candidate, Decision, Explanation
+    from slipkb.ontology.errors import SlipkbError
 
+    if getattr(args, "kb", None) is not None:
+        # The service answers from the knowledge base it loaded; --kb would be ignored.
+        raise SlipkbError(
+            "--kb and --url exclude each other: a service answers from its own knowledge "
+            "base (start it with `slipkb serve --kb DIR`)"
+        )
     sensors = parse_sensors(getattr(args, "sensors", None))
-    url = getattr(args, "url", None) or _default_url()
+    url = getattr(args, "url", None) or default_url()
     with PlannerClient(url) as client:
         result = client.decide(
             args.motion, args.task, sensors=sensors, strategy=getattr(args, "strategy", None)
@@ -367,28 +299,18 @@ def remote_decide(args: argparse.Namespace) -> int:
     if getattr(args, "json", False):
         print(json.dumps(dict(result.raw), indent=2))
         return 0
-    decision = Decision(
-        motion=result.motion,
-        task=result.task,
-        sensors=frozenset(result.sensors),
-        detector=result.detector,
-        controller=result.controller,
-        explanation=Explanation(
-            candidates=tuple(
-                Candidate(
-                    kind="controller" if c.kind == "controller" else "detector",
-                    name=c.name,
-                    score=c.score,
-                    selected=c.selected,
-                    reason=c.reason,
-                )
-                for c in result.candidates
-            ),
+    print(
+        render_decision(
+            motion=result.motion,
+            task=result.task,
+            sensors=result.sensors,
+            detector=result.detector,
+            controller=result.controller,
             summary=result.summary,
-        ),
-        strategy=result.strategy,
-        kb_hash=result.kb_hash,
+            candidates=result.candidates,
+            strategy=result.strategy,
+            kb_hash=result.kb_hash,
+        )
     )
-    print(render_decision(decision))
     print(f"(answered by {url})")
     return 0

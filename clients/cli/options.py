@@ -1,0 +1,34 @@
+"""Options that several command modules take: the service's URL and ``--sensors``.
+
+Kept apart from the commands so that none of them imports another one for an option.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+
+
+def default_url() -> str:
+    """The service the client verbs talk to: ``$SLIPKB_URL`` or :data:`DEFAULT_URL`."""
+    return os.environ.get("SLIPKB_URL", DEFAULT_URL)
+
+
+def add_url(parser: argparse.ArgumentParser) -> None:
+    """Add ``--url`` (default: :func:`default_url`, read when the parser is built)."""
+    parser.add_argument(
+        "--url",
+        default=default_url(),
+        help=f"the service (default: $SLIPKB_URL or {DEFAULT_URL})",
+    )
+
+
+def parse_sensors(text: str | None) -> list[str] | None:
+    """``--sensors`` value: None (all), ``''``/``none`` (no sensor), or a comma list."""
+    if text is None:
+        return None
+    if text.strip().lower() in ("", "none"):
+        return []
+    return [s.strip() for s in text.split(",") if s.strip()]
