@@ -182,56 +182,6 @@ class _Printer:
             print(timeline_row(stamp, who, text), flush=True)
 
 
-class _ServiceThread:
-    """The real uvicorn server on a pre-bound free loopback port, in a daemon thread."""
-
-    def __init__(self, snapshot: Any) -> None:
-        import socket
-
-        import uvicorn
-        from slipkb.service.http.app import create_app
-        from slipkb.service.http.settings import Settings
-
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = self.sock.getsockname()[1]
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.app = create_app(Settings(host="127.0.0.1", port=self.port), loader=lambda _: snapshot)
-        config = uvicorn.Config(
-            self.app, log_level="error", lifespan="on", timeout_graceful_shutdown=2
-        )
-        owner = self
-
-        class Server(uvicorn.Server):
-            async def serve(self, sockets: Any = None) -> None:
-                owner.loop = asyncio.get_running_loop()
-                await super().serve(sockets)
-
-        self.loop: asyncio.AbstractEventLoop | None = None
-        self.server = Server(config)
-        self.thread = threading.Thread(
-            target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True
-        )
-
-    def start(self, timeout: float = 10.0) -> None:
-        self.thread.start()
-        deadline = time.monotonic() + timeout
-        while not self.server.started:
-            if not self.thread.is_alive() or time.monotonic() > deadline:
-                raise RuntimeError("the demo's service did not start")
-            time.sleep(0.02)
-
-    def stop(self) -> None:
-        # End the event streams first, so the graceful shutdown has nobody to wait for.
-        hub = getattr(self.app.state.runtime, "hub", None)
-        if hub is not None and self.loop is not None and self.loop.is_running():
-            self.loop.call_soon_threadsafe(hub.close)
-        self.server.should_exit = True
-        self.thread.join(timeout=5.0)
-        self.sock.close()
-
-
 def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, Any]) -> None:
     """The scripted task planner: only the public HTTP client, reacting to the robot's events."""
     from slipkb.clients.errors import ClientError
@@ -283,6 +233,8 @@ def _demo(args: argparse.Namespace) -> int:
     from slipkb.detectors.sources import open_source
     from slipkb.detectors.sources.sim import SimSource
     from slipkb.service.engine.snapshot import load_snapshot
+    from slipkb.service.http.server import ServerOptions, ServiceThread
+    from slipkb.service.http.settings import Settings
 
     wall0 = time.monotonic()
     snapshot = load_snapshot(args.kb)
@@ -298,7 +250,13 @@ def _demo(args: argparse.Namespace) -> int:
         "base, the slip detectors, the grasp controllers and the planner client.",
         flush=True,
     )
-    service = _ServiceThread(snapshot)
+    # The service as `slipkb serve` runs it, but in a thread of this process on a free
+    # loopback port, and quieter: its log lines would break up the timeline.
+    service = ServiceThread(
+        Settings(host="127.0.0.1", port=0),
+        loader=lambda _: snapshot,
+        options=ServerOptions(log_level="error", timeout_graceful_shutdown=2),
+    )
     service.start()
     print(
         f"service: {service.url} (uvicorn in a thread of this process; kb "

@@ -4,11 +4,7 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
-import contextlib
 import json
-import signal
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -89,11 +85,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    import uvicorn
     from slipkb.service.engine.snapshot import load_snapshot
-    from slipkb.service.fleet.hub import Hub, Snapshot
+    from slipkb.service.fleet.hub import Hub
     from slipkb.service.fleet.robot_store import load_tasks
-    from slipkb.service.http.app import create_app
+    from slipkb.service.http.server import Server, ServerOptions
     from slipkb.service.http.settings import Settings
 
     given = {
@@ -113,32 +108,19 @@ def _serve(args: argparse.Namespace) -> int:
     if settings.state_file is not None:
         load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
 
-    preloaded = [snapshot]
+    def listening(host: str, port: int) -> None:
+        hub = server.hub
+        assert hub is not None  # the server listens only after start-up made the hub
+        print(
+            f"slipkb service listening on http://{host}:{port} "
+            f"(kb {hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}); Ctrl-C stops it",
+            flush=True,
+        )
 
-    def loader(kb_dir: Path | None) -> Snapshot:
-        # Only start-up takes the snapshot checked above; POST /v1/kb/reload must read the
-        # edited files from disk again.
-        if preloaded:
-            return preloaded.pop()
-        return load_snapshot(kb_dir)
-
-    app = create_app(settings, loader=loader)
-    config = uvicorn.Config(
-        app,
-        host=settings.host,
-        port=settings.port,
-        http=args.http,
-        loop=args.loop,
-        ws=args.ws,
-        ws_max_size=settings.max_body_bytes,  # a worker's message is small; refuse floods
-        log_level=args.log_level,
-        lifespan="on",
-        timeout_graceful_shutdown=5,
-        ws_ping_interval=20.0,
-    )
-    server = _Server(config, app)
+    options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level)
+    server = Server(settings, snapshot=snapshot, options=options, on_ready=listening)
     server.run()
-    why = f" ({signal.Signals(server.received[0]).name})" if server.received else ""
+    why = f" ({server.received[0].name})" if server.received else ""
     print(f"slipkb serve: stopped{why}", flush=True)
     return 0 if server.started else 1
 
@@ -158,60 +140,6 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
-
-
-class _Server:
-    """uvicorn's server, printing the URL once listening and ending streams on SIGINT/SIGTERM.
-
-    Signals are taken with the event loop's ``add_signal_handler`` (run as loop callbacks, not
-    at an arbitrary point of the main thread), and are not re-raised after the shutdown, so
-    both end with exit code 0.
-    """
-
-    def __new__(cls, config: Any, app: Any) -> Any:
-        import uvicorn
-
-        class Server(uvicorn.Server):
-            received: list[int]
-
-            async def startup(self, sockets: Any = None) -> None:
-                await super().startup(sockets)
-                if self.started:
-                    host, port = self.servers[0].sockets[0].getsockname()[:2]
-                    hub = app.state.runtime.hub
-                    print(
-                        f"slipkb service listening on http://{host}:{port} "
-                        f"(kb {hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}); "
-                        "Ctrl-C stops it",
-                        flush=True,
-                    )
-
-            @contextlib.contextmanager
-            def capture_signals(self) -> Iterator[None]:
-                loop = asyncio.get_running_loop()
-                signals = (signal.SIGINT, signal.SIGTERM)
-                for sig in signals:
-                    loop.add_signal_handler(sig, self.handle_exit, sig, None)
-                try:
-                    yield
-                finally:
-                    for sig in signals:
-                        loop.remove_signal_handler(sig)
-
-            def handle_exit(self, sig: int, frame: Any) -> None:
-                self.received.append(sig)
-                # End event streams and worker connections first, so the graceful shutdown
-                # does not wait for clients that would never leave on their own.
-                hub = app.state.runtime.hub
-                if hub is not None:
-                    hub.close()
-                if self.should_exit and sig == signal.SIGINT:
-                    self.force_exit = True  # a second Ctrl-C: stop waiting for anyone
-                self.should_exit = True
-
-        server = Server(config)
-        server.received = []
-        return server
 
 
 # --- planner verbs -----------------------------------------------------------------------------
