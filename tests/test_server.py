@@ -119,36 +119,36 @@ def test_serve_says_where_it_listens_and_a_signal_stops_it_with_exit_0(
     sig: signal.Signals,
 ) -> None:
     # Port 0: the printed address comes from the socket (the ready callback), not the option.
-    proc = subprocess.Popen(
+    lines: queue.Queue[str] = queue.Queue()
+    with subprocess.Popen(
         [sys.executable, "-m", "slipkb.clients", "serve", "--port", "0"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    lines: queue.Queue[str] = queue.Queue()
-    reader = threading.Thread(target=_read_lines, args=(proc, lines), daemon=True)
-    reader.start()
-    try:
-        first = lines.get(timeout=60)
-        match = LISTENING.fullmatch(first)
-        assert match, first
-        url = f"http://127.0.0.1:{match.group(1)}"
-        assert httpx.get(f"{url}/v1/ready", timeout=5.0).status_code == 200
-        # An open event stream must not hold up the shutdown: the signal closes the hub.
-        started, seen = threading.Event(), list[str]()
-        follower = threading.Thread(
-            target=_follow, args=(url, "cob3", started, seen), daemon=True
-        )
-        follower.start()
-        assert started.wait(10.0), "the event stream did not start"
-        proc.send_signal(sig)
-        assert proc.wait(timeout=20) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    reader.join(timeout=5.0)
+    ) as proc:
+        reader = threading.Thread(target=_read_lines, args=(proc, lines), daemon=True)
+        reader.start()
+        try:
+            first = lines.get(timeout=60)
+            match = LISTENING.fullmatch(first)
+            assert match, first
+            url = f"http://127.0.0.1:{match.group(1)}"
+            assert httpx.get(f"{url}/v1/ready", timeout=5.0).status_code == 200
+            # An open event stream must not hold up the shutdown: the signal closes the hub.
+            started, seen = threading.Event(), list[str]()
+            follower = threading.Thread(
+                target=_follow, args=(url, "cob3", started, seen), daemon=True
+            )
+            follower.start()
+            assert started.wait(10.0), "the event stream did not start"
+            proc.send_signal(sig)
+            assert proc.wait(timeout=20) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            reader.join(timeout=5.0)  # the output ends with the process
     rest = []
     while not lines.empty():
         rest.append(lines.get())

@@ -24,8 +24,10 @@ from pathlib import Path
 from types import FrameType, TracebackType
 
 import uvicorn
-from slipkb.service.fleet.hub import Hub, Snapshot
-from slipkb.service.http.app import SnapshotLoader, create_app
+from slipkb.service.fleet.hub import Hub
+
+# Snapshot: the knowledge-base type as create_app's loader returns it, so the two agree.
+from slipkb.service.http.app import Snapshot, SnapshotLoader, create_app
 from slipkb.service.http.settings import Settings
 
 #: Called once the server listens, with the address it is bound to (the real port for port 0).
