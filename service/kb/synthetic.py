@@ -160,7 +160,7 @@ def paper_kb() -> KnowledgeBase:
         Controller("place_controller", "slip_in", "directional_slip_signal"),
         Controller("force_minimising_controller", "slip_in", "continuous_slip_signal"),
     )
-    rankings = []
+    rankings: list[Ranking] = []
     for motion, order in PAPER_RANKS.items():
         for rank, name in enumerate(order, start=1):
             fp = PAPER_FP.get(motion, {}).get(name)
@@ -238,7 +238,7 @@ def generate(
     ]
     motion_names = [f"motion_{i}" for i in range(motions)]
     task_names = [f"task_{i}" for i in range(tasks)]
-    rankings = []
+    rankings: list[Ranking] = []
     for motion in motion_names:
         order = list(range(detectors))
         rng.shuffle(order)
@@ -254,7 +254,7 @@ def generate(
                     positive_trials=120,
                 )
             )
-    controller_rankings = []
+    controller_rankings: list[Ranking] = []
     for task in task_names:
         chosen = rng.sample(range(controllers), 3)
         controller_rankings.extend(
