@@ -16,7 +16,7 @@ from pathlib import Path
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
-from slipkb.ontology.model import Decider as Snapshot
+from slipkb.ontology.model import Decider
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 from slipkb.service.http import problems, routes_health, routes_kb, routes_robots, routes_worker
@@ -25,7 +25,8 @@ from slipkb.service.http.settings import Settings
 
 log = logging.getLogger(__name__)
 
-SnapshotLoader = Callable[[Path | None], Snapshot]
+#: Loads a knowledge base from a directory (None: the packaged one) into a Decider.
+SnapshotLoader = Callable[[Path | None], Decider]
 
 DESCRIPTION = """\
 Selects the in-hand slip detector and grasp controller that fit a robot's motion and task
@@ -35,10 +36,10 @@ Errors are RFC 9457 problem details that name the bad field and list the valid v
 """
 
 
-def _default_loader(kb_dir: Path | None) -> Snapshot:
+def _default_loader(kb_dir: Path | None) -> Decider:
     from slipkb.service.engine.snapshot import load_snapshot
 
-    snapshot: Snapshot = load_snapshot(kb_dir)
+    snapshot: Decider = load_snapshot(kb_dir)
     return snapshot
 
 

@@ -24,10 +24,9 @@ from pathlib import Path
 from types import FrameType, TracebackType
 
 import uvicorn
+from slipkb.ontology.model import Decider
 from slipkb.service.fleet.hub import Hub
-
-# Snapshot: the knowledge-base type as create_app's loader returns it, so the two agree.
-from slipkb.service.http.app import Snapshot, SnapshotLoader, create_app
+from slipkb.service.http.app import SnapshotLoader, create_app
 from slipkb.service.http.settings import Settings
 
 #: Called once the server listens, with the address it is bound to (the real port for port 0).
@@ -73,7 +72,7 @@ class Server(uvicorn.Server):
         settings: Settings,
         *,
         loader: SnapshotLoader | None = None,
-        snapshot: Snapshot | None = None,
+        snapshot: Decider | None = None,
         options: ServerOptions | None = None,
         on_ready: ReadyCallback | None = None,
     ) -> None:
@@ -183,7 +182,7 @@ class ServiceThread:
         settings: Settings,
         *,
         loader: SnapshotLoader | None = None,
-        snapshot: Snapshot | None = None,
+        snapshot: Decider | None = None,
         options: ServerOptions | None = None,
         on_ready: ReadyCallback | None = None,
     ) -> None:
@@ -256,11 +255,11 @@ def bind_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
-def _first_then(snapshot: Snapshot, loader: SnapshotLoader | None) -> SnapshotLoader:
+def _first_then(snapshot: Decider, loader: SnapshotLoader | None) -> SnapshotLoader:
     """A loader that returns ``snapshot`` once (start-up), then loads from disk each time."""
     pending = [snapshot]
 
-    def load(kb_dir: Path | None) -> Snapshot:
+    def load(kb_dir: Path | None) -> Decider:
         # Only start-up takes the snapshot given; POST /v1/kb/reload must read the edited
         # files from disk again.
         if pending:
@@ -269,7 +268,7 @@ def _first_then(snapshot: Snapshot, loader: SnapshotLoader | None) -> SnapshotLo
             return loader(kb_dir)
         from slipkb.service.engine.snapshot import load_snapshot
 
-        fresh: Snapshot = load_snapshot(kb_dir)
+        fresh: Decider = load_snapshot(kb_dir)
         return fresh
 
     return load
