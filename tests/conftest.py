@@ -1,15 +1,22 @@
 """Fixtures shared by every test module.
 
-Area-specific fixtures live in the test modules themselves (or in ``tests/fixtures/``), so
-that this file stays small and nobody's change collides with anybody else's.
+Area-specific fixtures live in the test modules themselves, and shared helpers in plain
+modules beside them (``kb_fixtures.py``: knowledge-base copies; ``processes.py``: real slipkb
+processes; ``cli_runner.py``: the command in-process), so that this file stays small and
+nobody's change collides with anybody else's.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    from slipkb.detectors.algorithms.streams import Recording
+    from slipkb.service.engine.snapshot import Snapshot
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -22,6 +29,23 @@ def shared_data_dir() -> Path:
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def snapshot() -> Snapshot:
+    """The shipped knowledge base, loaded and compiled once per test process (a snapshot is
+    frozen: tests only read it)."""
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    return load_snapshot()
+
+
+@pytest.fixture(scope="session")
+def sim_trial() -> Recording:
+    """One simulated trial of the paper's experiment (the first of seed 0); read-only."""
+    from slipkb.detectors.sim.simulator import simulate_trial, trial_specs
+
+    return simulate_trial(trial_specs(1, 0)[0])
 
 
 @pytest.fixture(scope="session")

@@ -155,13 +155,6 @@ def test_calibrate_counts_alarms_at_the_shipped_threshold(
     assert "alarms at the shipped threshold: 2; at the recommended: 0" in text
 
 
-@pytest.mark.parametrize("value", [0.42, 1.0, 1.2, 9.83e-5, 123.4, 0.001])
-def test_round_up_never_rounds_down(value: float) -> None:
-    rounded = round_up(value)
-    assert rounded >= value
-    assert rounded <= value * 1.1 + 1e-12
-
-
 def test_unknown_detector_lists_the_valid_names(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -10,15 +10,14 @@ from slipkb.detectors.algorithms.controllers import (
     make_controller,
 )
 from slipkb.ontology.errors import UnknownNameError
-from slipkb.service.engine.snapshot import load_snapshot
 
 ACTIONS = {"keep", "tighten", "relax", "release"}
 THRESHOLD = 1.5  # the force detector's, in N
 
 
 @pytest.fixture(scope="module")
-def kb():
-    return load_snapshot().kb
+def kb(snapshot):
+    return snapshot.kb
 
 
 def run(ctl, values, dt=0.02, t0=0.0):

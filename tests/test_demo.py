@@ -1,4 +1,5 @@
-"""``slipkb demo`` as a user runs it: exit 0, the figure, a summary that says handed over."""
+"""``slipkb demo`` as a user runs it (a process): exit 0, the figure, a summary that says
+handed over; and without the figure (in this process)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_runner import slipkb
 
 pytestmark = pytest.mark.e2e
 
@@ -45,14 +47,10 @@ def test_demo_hands_the_object_over_and_writes_the_figure(tmp_path: Path) -> Non
     assert png.stat().st_size > 20_000
 
 
-def test_demo_without_figure_writes_nothing(tmp_path: Path) -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "slipkb.clients", "demo", "--no-figure"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=tmp_path,
-        check=False,
-    )
+def test_demo_without_figure_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)  # where the figure would go by default (slipkb-out/)
+    result = slipkb(capsys, "demo", "--no-figure")
     assert result.returncode == 0, result.stdout + result.stderr
     assert not (tmp_path / "slipkb-out").exists()

@@ -13,13 +13,15 @@ from slipkb.detectors.algorithms.params import (
     TactileParameters,
     defaults,
 )
+from slipkb.detectors.io import bagtypes
+from slipkb.detectors.sim import simulator
 from slipkb.ontology.model import KnowledgeBase
-from slipkb.service.engine.snapshot import load_snapshot
+from slipkb.service.engine.snapshot import Snapshot
 
 
 @pytest.fixture(scope="module")
-def kb() -> KnowledgeBase:
-    return load_snapshot().kb
+def kb(snapshot: Snapshot) -> KnowledgeBase:
+    return snapshot.kb
 
 
 def test_defaults_are_the_paper_values() -> None:
@@ -68,3 +70,9 @@ def test_optional_stale_after_and_hold_off_are_read(kb: KnowledgeBase) -> None:
     )
     params = ForceParameters.from_detector(extended)
     assert (params.stale_after, params.hold_off) == (0.5, 1.0)
+
+
+def test_the_sdh2_pad_layout_has_one_source() -> None:
+    layout = TactileParameters().pads
+    assert bagtypes.SDH2_PAD_NAMES == tuple(p.name for p in layout) == simulator.PAD_NAMES
+    assert tuple(p.shape for p in layout) == simulator.PAD_SHAPES

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from slipkb.detectors.algorithms import batch, registry
 from slipkb.detectors.algorithms.frames import SlipOutput, TactileFrame, WrenchSample
+from slipkb.detectors.algorithms.params import CombinedParameters
 from slipkb.detectors.algorithms.registry import (
     DETECTORS,
     SlipDetector,
@@ -15,14 +17,14 @@ from slipkb.detectors.algorithms.registry import (
 from slipkb.detectors.algorithms.streams import Recording, TactileStream, WrenchStream
 from slipkb.ontology.errors import ParameterError, RecordingError, UnknownNameError
 from slipkb.ontology.model import KnowledgeBase
-from slipkb.service.engine.snapshot import load_snapshot
+from slipkb.service.engine.snapshot import Snapshot
 
 SHAPES = [(14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6)]
 
 
 @pytest.fixture(scope="module")
-def kb() -> KnowledgeBase:
-    return load_snapshot().kb
+def kb(snapshot: Snapshot) -> KnowledgeBase:
+    return snapshot.kb
 
 
 def recording(seed: int = 0) -> Recording:
@@ -140,3 +142,21 @@ def test_threshold_override(kb: KnowledgeBase) -> None:
     assert len(low.events) > len(high.events) == 0
     combined = run_detector("combined", rec, threshold=1e3)
     assert combined.events == []
+
+
+def test_thresholds_are_replaced_by_one_function() -> None:
+    assert batch.with_thresholds is registry.with_thresholds
+    base = CombinedParameters()
+    forced = registry.with_thresholds(base, force=2.5)
+    assert forced.force.threshold == 2.5 and forced.tactile == base.tactile
+    tactile = registry.with_thresholds(base, tactile=0.02)
+    assert tactile.tactile.threshold == 0.02 and tactile.force == base.force
+
+
+def test_run_detector_threshold_of_the_combined_detector_is_the_tactile_one(
+    sim_trial: Recording,
+) -> None:
+    silent = registry.run_detector("combined", sim_trial, threshold=1e3)
+    assert not silent.events
+    default = registry.run_detector("combined", sim_trial)
+    np.testing.assert_array_equal(silent.signals["force"], default.signals["force"])

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
 import pytest
+from slipkb.clients.cli.detect import load_kb
+from slipkb.detectors.algorithms import batch
 from slipkb.detectors.algorithms.force import ForceSlipDetector, force_signal, tared_force_signal
 from slipkb.detectors.algorithms.motion import MotionMonitor
 from slipkb.detectors.algorithms.params import (
@@ -15,9 +19,10 @@ from slipkb.detectors.algorithms.params import (
     TactileParameters,
     motion_space,
 )
-from slipkb.detectors.algorithms.streams import JointStream, TactileStream
+from slipkb.detectors.algorithms.streams import JointStream, Recording, TactileStream
 from slipkb.detectors.algorithms.tactile import TactileSlipDetector, slip_tactile, tactile_trace
-from slipkb.ontology.errors import SignalError, SlipkbError
+from slipkb.detectors.io.recordings import TACTILE_TOPIC, read_recording, write_bag
+from slipkb.ontology.errors import RecordingError, SignalError, SlipkbError
 from slipkb.ontology.model import ConceptualSpace, Detector, Domain, Prototype
 
 SHAPES = [(14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6)]
@@ -215,3 +220,17 @@ def test_empty_streams_give_empty_results_not_errors() -> None:
     some = TactileStream(np.arange(3) / 30, np.arange(3), tuple(frames(3)), ("p",) * 6)
     trace = combined_trace(some, no_wrench)
     assert not trace.available.any() and trace.events == []
+
+
+def test_a_pad_layout_mismatch_names_the_bag_and_topic(
+    tmp_path: Path, sim_trial: Recording
+) -> None:
+    tac = sim_trial.tactile
+    assert tac is not None
+    four = replace(tac, pads=tac.pads[:4], pad_names=tac.pad_names[:4])
+    path = write_bag(tmp_path / "four_pads.bag", replace(sim_trial, tactile=four))
+    recording = read_recording(path, require=("tactile",), streams=("tactile",))
+    params = batch.parameters("tactile", load_kb(None))
+    with pytest.raises(RecordingError, match=rf"four_pads.bag, topic {TACTILE_TOPIC}: tactile "
+                       r"stream has 4 pads .* the tactile sensor has 6"):
+        batch.run("tactile", recording, params)

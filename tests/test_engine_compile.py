@@ -19,11 +19,6 @@ from slipkb.service.kb.paths import kb_paths
 FULL = frozenset({"wrench_sensor", "tactile_sensor"})
 
 
-@pytest.fixture(scope="module")
-def snapshot() -> Snapshot:
-    return load_snapshot()
-
-
 def test_every_context_of_the_robot_is_compiled(snapshot: Snapshot) -> None:
     kb = snapshot.kb
     subsets = {frozenset(c) for n in range(3) for c in combinations(sorted(FULL), n)}

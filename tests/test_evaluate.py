@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import matplotlib.image
 import pytest
+from cli_runner import slipkb
 from slipkb.detectors.evaluation.evaluate import (
     COLUMNS,
     TABLE1_ACTIONS,
@@ -20,12 +19,7 @@ from slipkb.detectors.evaluation.evaluate import (
     format_tables,
 )
 from slipkb.detectors.sim.simulator import simulate_trial, trial_specs
-from slipkb.service.engine.snapshot import Snapshot, load_snapshot
-
-
-@pytest.fixture(scope="module")
-def snapshot() -> Snapshot:
-    return load_snapshot(None)
+from slipkb.service.engine.snapshot import Snapshot
 
 
 def _run(snapshot: Snapshot, trials: int = 1, actions: tuple[str, ...] | None = None,
@@ -35,13 +29,6 @@ def _run(snapshot: Snapshot, trials: int = 1, actions: tuple[str, ...] | None = 
     return h.evaluate(
         (TrialInfo(s.action, s.object, s.grasp, s.trial, s.name), simulate_trial(s))
         for s in specs
-    )
-
-
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "slipkb.clients", *args],
-        capture_output=True, text=True, timeout=240, check=False,
     )
 
 
@@ -98,9 +85,11 @@ def test_motion_monitor_recognises_the_base_moving(snapshot: Snapshot) -> None:
 
 
 @pytest.mark.e2e
-def test_simulate_then_evaluate_bags_equals_in_memory(tmp_path: Path) -> None:
+def test_simulate_then_evaluate_bags_equals_in_memory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bags, mem_out, bag_out = tmp_path / "bags", tmp_path / "mem", tmp_path / "fromBags"
-    done = _cli("simulate", "--out", str(bags), "--trials", "1", "--seed", "4")
+    done = slipkb(capsys, "simulate", "--out", str(bags), "--trials", "1", "--seed", "4")
     assert done.returncode == 0, done.stderr
     manifest = json.loads((bags / "manifest.json").read_text())
     assert len(manifest["files"]) == 42 and manifest["simulated"] is True
@@ -108,10 +97,12 @@ def test_simulate_then_evaluate_bags_equals_in_memory(tmp_path: Path) -> None:
     assert {"file", "action", "object", "grasp", "trial", "seed"} <= set(entry)
     assert (bags / entry["file"]).is_file()
 
-    mem = _cli("evaluate", "--trials", "1", "--seed", "4", "--out", str(mem_out), "--no-progress")
+    mem = slipkb(capsys, "evaluate", "--trials", "1", "--seed", "4", "--out", str(mem_out),
+                 "--no-progress")
     assert mem.returncode == 0, mem.stderr
     assert "Table 1" in mem.stdout and "Adaptive" in mem.stdout and "SIMULATED" in mem.stdout
-    rec = _cli("evaluate", "--recordings", str(bags), "--out", str(bag_out), "--no-progress")
+    rec = slipkb(capsys, "evaluate", "--recordings", str(bags), "--out", str(bag_out),
+                 "--no-progress")
     assert rec.returncode == 0, rec.stderr
 
     a = json.loads((mem_out / "evaluation.json").read_text())
@@ -132,15 +123,20 @@ def test_simulate_then_evaluate_bags_equals_in_memory(tmp_path: Path) -> None:
             assert image.shape[0] > 100 and image.shape[1] > 100
 
 
-def test_evaluate_reports_a_missing_folder_clearly(tmp_path: Path) -> None:
-    done = _cli("evaluate", "--recordings", str(tmp_path / "nothing"), "--out", str(tmp_path))
+def test_evaluate_reports_a_missing_folder_clearly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    done = slipkb(capsys, "evaluate", "--recordings", str(tmp_path / "nothing"), "--out",
+                  str(tmp_path))
     assert done.returncode == 2
     assert "nothing" in done.stderr and "no such folder" in done.stderr
     assert "Traceback" not in done.stderr
 
 
-def test_evaluate_reports_an_unknown_task_with_the_valid_ones(tmp_path: Path) -> None:
-    done = _cli("evaluate", "--trials", "1", "--task", "juggle", "--out", str(tmp_path))
+def test_evaluate_reports_an_unknown_task_with_the_valid_ones(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    done = slipkb(capsys, "evaluate", "--trials", "1", "--task", "juggle", "--out", str(tmp_path))
     assert done.returncode == 2
     assert "juggle" in done.stderr and "carry" in done.stderr
     assert "Traceback" not in done.stderr

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import asyncio
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import pytest
+from kb_fixtures import copy_kb
 from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
 from slipkb.ontology.protocol import DecisionMessage, Hello, MotionChange, SensorsChange
 from slipkb.service.engine.snapshot import load_snapshot
@@ -20,19 +20,9 @@ FORCE_THRESHOLD = '[ a slip:Parameter ; slip:parameterName "threshold" ; slip:va
 
 
 @pytest.fixture(scope="module")
-def snapshot() -> Any:
-    return load_snapshot()
-
-
-@pytest.fixture(scope="module")
 def edited_snapshot(tmp_path_factory: pytest.TempPathFactory) -> Any:
     """The packaged knowledge base with the force detector's threshold raised to 2.5."""
-    root = tmp_path_factory.mktemp("kb")
-    for package, folder in (("slipkb.ontology", "ontology"), ("slipkb.rules", "rules")):
-        (root / folder).mkdir()
-        for item in resources.files(package).iterdir():
-            if item.name.endswith((".ttl", ".lp", ".toml", ".rq")):
-                (root / folder / item.name).write_bytes(item.read_bytes())
+    root = copy_kb(tmp_path_factory.mktemp("edited"))
     robot_ttl = root / "ontology" / "care_o_bot3.ttl"
     text = robot_ttl.read_text()
     assert text.count(FORCE_THRESHOLD) == 1, "the force threshold is stated differently now"

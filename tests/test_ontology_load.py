@@ -189,3 +189,15 @@ def test_relative_folder_loads_and_locates(shipped: Path, monkeypatch: pytest.Mo
         str(Path(shipped.name) / "motion_space.ttl"),
         _line_of(shipped / "motion_space.ttl", "ms:hold a slip:Prototype"),
     )
+
+
+def test_one_node_display_serves_extraction_and_shacl_messages() -> None:
+    from rdflib import BNode, Literal, URIRef
+    from slipkb.service.kb import shacl
+    from slipkb.service.kb.extract import reader as extract_reader
+    from slipkb.service.kb.loader import show_node
+
+    assert show_node(URIRef("https://slipkb.org/cob3#wrench_sensor")) == "wrench_sensor"
+    assert show_node(Literal("abc")) == "'abc'"
+    assert show_node(BNode()) == "a blank node"
+    assert extract_reader.show_node is show_node and shacl.show_node is show_node

@@ -21,16 +21,10 @@ from slipkb.clients import (
     ServiceUnavailable,
 )
 from slipkb.ontology.protocol import ControllerAction, Hello, SlipMessage
-from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
 
 BASE = "http://slipkb.test"
-
-
-@pytest.fixture(scope="session")
-def snapshot() -> Any:
-    return load_snapshot()
 
 
 @pytest.fixture

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import shutil
+import functools
 from pathlib import Path
 
 import numpy as np
 import pytest
+from kb_fixtures import copy_kb
 from rdflib import Graph, Namespace
 from rdflib.namespace import RDF
 from slipkb.clients.cli import main
@@ -34,7 +35,9 @@ SCRIPT: tuple[tuple[str, float, dict[str, float]], ...] = (
 )
 
 
+@functools.cache
 def _dimensions() -> tuple[str, ...]:
+    """The shipped conceptual space's dimensions (read once)."""
     kb = extract(load_graph(DIMS.ontology_dir))
     assert kb.conceptual_space is not None
     return kb.conceptual_space.dimensions
@@ -93,11 +96,7 @@ def test_learned_prototypes_parse_and_have_the_mean_velocities(tmp_path: Path) -
 def test_learned_file_replaces_the_shipped_motion_space(tmp_path: Path) -> None:
     """The output is in the ontology's form: the knowledge base loads it in place of
     motion_space.ttl, with the same domains and the learned prototypes."""
-    kb_dir = tmp_path / "kb"
-    shutil.copytree(DIMS.ontology_dir, kb_dir / "ontology",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.py"))
-    shutil.copytree(DIMS.rules_dir, kb_dir / "rules",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.py"))
+    kb_dir = copy_kb(tmp_path)
     bag = labelled_bag(tmp_path / "labelled.bag")
     target = kb_dir / "ontology" / "motion_space.ttl"
     assert main(["prototypes", "learn", "--bag", str(bag), "--kb", str(kb_dir),

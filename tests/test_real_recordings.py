@@ -6,14 +6,13 @@ Skipped with a message when the data folder is absent (fixtures ``sdh2_bag``, ``
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from cli_runner import slipkb
 from rdflib import Graph, Namespace
 from rdflib.namespace import RDF
 from rosbags.rosbag1 import Reader, Writer
@@ -32,16 +31,6 @@ from slipkb.ontology.errors import LabelError
 pytestmark = pytest.mark.real_data
 
 SDH2_SHAPES = ((14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6))
-
-
-def slipkb(*argv: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "slipkb.clients", *argv],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
 
 
 # --- SDH-2 tactile bag (static grasp, no slip) ----------------------------------------------------
@@ -79,18 +68,20 @@ def test_tactile_detector_raises_no_alarm_at_the_shipped_threshold(sdh2_bag: Pat
     assert len(result.alarms_shipped) == 0
 
 
-def test_sdh2_detect_and_calibrate_commands(sdh2_bag: Path) -> None:
-    done = slipkb("detect", "--bag", str(sdh2_bag), "--detector", "tactile", "--json")
+def test_sdh2_detect_and_calibrate_commands(
+    sdh2_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    done = slipkb(capsys, "detect", "--bag", str(sdh2_bag), "--detector", "tactile", "--json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert out["events"] == [] and out["frames"] == 286 and out["dropped_frames"] == 0
     assert out["detector"] == "tactile_slip_detector"
-    done = slipkb("calibrate", "--bag", str(sdh2_bag), "--detector", "tactile")
+    done = slipkb(capsys, "calibrate", "--bag", str(sdh2_bag), "--detector", "tactile")
     assert done.returncode == 0, done.stderr
     assert "alarms at the shipped threshold: 0" in done.stdout
     assert "noise floor (largest)" in done.stdout
     # The force detector needs a wrench topic this bag does not have: a clear error.
-    done = slipkb("detect", "--bag", str(sdh2_bag), "--detector", "force")
+    done = slipkb(capsys, "detect", "--bag", str(sdh2_bag), "--detector", "force")
     assert done.returncode == 2
     assert "/wrench" in done.stderr and "/dsa_controller/tactile_data" in done.stderr
     assert "Traceback" not in done.stderr
@@ -136,13 +127,15 @@ def test_force_detector_tares_the_carried_weight(baxter_bag: Path) -> None:
     assert abs(np.median(carried.value[carried.available])) < 0.5  # tared at activation
 
 
-def test_baxter_detect_and_calibrate_commands(baxter_bag: Path) -> None:
-    done = slipkb("detect", "--bag", str(baxter_bag), "--detector", "force", "--json")
+def test_baxter_detect_and_calibrate_commands(
+    baxter_bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    done = slipkb(capsys, "detect", "--bag", str(baxter_bag), "--detector", "force", "--json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert out["detector"] == "force_slip_detector" and out["frames"] > 2500
     assert all(e["kind"] in ("slip_up", "slip_down") for e in out["events"])
-    done = slipkb("calibrate", "--bag", str(baxter_bag), "--detector", "force",
+    done = slipkb(capsys, "calibrate", "--bag", str(baxter_bag), "--detector", "force",
                   "--direction", "0,0,1", "--during", "move_to_place_hover", "--json")
     assert done.returncode == 0, done.stderr
     cal = json.loads(done.stdout)
@@ -151,17 +144,19 @@ def test_baxter_detect_and_calibrate_commands(baxter_bag: Path) -> None:
     assert cal["alarms_at_recommended"] == 0
     assert cal["window"]["start"] == pytest.approx(16.2, abs=0.1)
     # No tactile topic in this bag: a clear error, not a traceback.
-    done = slipkb("detect", "--bag", str(baxter_bag), "--detector", "tactile")
+    done = slipkb(capsys, "detect", "--bag", str(baxter_bag), "--detector", "tactile")
     assert done.returncode == 2 and "/tag_multimodal" in done.stderr
     assert "Traceback" not in done.stderr
 
 
-def test_baxter_prototypes_learn(baxter_bag: Path, tmp_path: Path) -> None:
+def test_baxter_prototypes_learn(
+    baxter_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "baxter.ttl"
     maps = [f"--map={phase}=move_arm" for phase in
             ("move_to_pick_hover", "move_to_pick", "lift", "move_to_place_hover",
              "move_to_place")]
-    done = slipkb("prototypes", "learn", "--bag", str(baxter_bag), "--label-topic",
+    done = slipkb(capsys, "prototypes", "learn", "--bag", str(baxter_bag), "--label-topic",
                   "/tag_multimodal", "--map", "idle=hold", *maps, "--out", str(out))
     assert done.returncode == 0, done.stderr
     slip = Namespace("https://slipkb.org/ns#")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +23,9 @@ from slipkb.detectors.io.recordings import (
     LABEL_TYPE,
     SDH2_PAD_NAMES,
     TACTILE_MATRIX_TYPE,
+    TACTILE_TOPIC,
     TACTILE_TYPE,
+    WRENCH_TOPIC,
     WRENCH_TYPE,
     read_recording,
     typestore,
@@ -444,3 +448,21 @@ def test_streams_option_reads_only_those_and_ignores_other_topics(tmp_path: Path
         read_recording(path)
     read = read_recording(path, streams=("wrench",))
     assert read.wrench is not None and len(read.wrench) == 10 and read.joints is None
+
+
+@pytest.mark.parametrize("stream, topic, bad", [("tactile", TACTILE_TOPIC, np.nan),
+                                                ("wrench", WRENCH_TOPIC, np.inf)])
+def test_write_bag_names_a_non_finite_time(
+    tmp_path: Path, sim_trial: Recording, stream: str, topic: str, bad: float
+) -> None:
+    s = getattr(sim_trial, stream)
+    t = s.t.copy()
+    t[5] = bad
+    broken = replace(sim_trial, **{stream: replace(s, t=t)})
+    target = tmp_path / "broken.bag"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no numpy "invalid value in cast"
+        with pytest.raises(RecordingError, match=rf"topic {topic}, message 5: sample time t = "
+                           rf"{bad} is not a finite"):
+            write_bag(target, broken)
+    assert not target.exists() and list(tmp_path.iterdir()) == []

@@ -3,25 +3,19 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from kb_fixtures import copy_kb
 from slipkb.ontology.errors import UnknownNamesError
 from slipkb.ontology.protocol import Hello
-from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
 
 PROBLEM = "application/problem+json"
-
-
-@pytest.fixture(scope="session")
-def snapshot() -> Any:
-    return load_snapshot()
 
 
 @pytest.fixture
@@ -337,17 +331,8 @@ def test_openapi_documents_the_routes_with_examples(client: TestClient) -> None:
 FORCE_THRESHOLD = '[ a slip:Parameter ; slip:parameterName "threshold" ; slip:value 1.5 ]'
 
 
-def copy_packaged_kb(root: Path) -> Path:
-    for package, folder in (("slipkb.ontology", "ontology"), ("slipkb.rules", "rules")):
-        (root / folder).mkdir(parents=True)
-        for item in resources.files(package).iterdir():
-            if item.name.endswith((".ttl", ".lp", ".toml", ".rq")):
-                (root / folder / item.name).write_bytes(item.read_bytes())
-    return root
-
-
 def test_kb_reload_swaps_an_edited_kb_and_refuses_a_broken_one(tmp_path: Path) -> None:
-    kb_dir = copy_packaged_kb(tmp_path / "kb")
+    kb_dir = copy_kb(tmp_path)
     robot_ttl = kb_dir / "ontology" / "care_o_bot3.ttl"
     with TestClient(create_app(Settings(kb_dir=kb_dir))) as c:
         before = c.get("/v1/ready").json()["kb_hash"]

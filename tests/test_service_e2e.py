@@ -1,23 +1,20 @@
 """End to end over real loopback sockets: ``slipkb serve`` as a subprocess, the planner client,
-a real WebSocket worker (``websockets``), a service restart that the worker converges across."""
+a real WebSocket worker (``websockets``), a service restart that the worker converges across,
+and ``POST /v1/kb/reload`` reading a knowledge base edited on disk."""
 
 from __future__ import annotations
 
 import asyncio
 import json
-import os
-import signal
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-from slipkb.clients import AsyncPlannerClient, PlannerClient, ServiceUnavailable
+from kb_fixtures import copy_kb
+from processes import Service, serving
+from slipkb.clients import AsyncPlannerClient, PlannerClient
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
@@ -26,75 +23,16 @@ pytestmark = pytest.mark.e2e
 SENSORS = ["tactile_sensor", "wrench_sensor"]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Service:
-    """A ``slipkb serve`` process on a loopback port."""
-
-    def __init__(self, port: int, state: Path) -> None:
-        self.port = port
-        self.state = state
-        self.url = f"http://127.0.0.1:{port}"
-        self.ws_url = f"ws://127.0.0.1:{port}"
-        self.proc: subprocess.Popen[str] | None = None
-
-    def start(self) -> None:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "slipkb.clients",
-                "serve",
-                "--port",
-                str(self.port),
-                "--state",
-                str(self.state),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
-        with PlannerClient(self.url, timeout=1.0) as client:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:  # bounded wait for readiness
-                if self.proc.poll() is not None:
-                    raise AssertionError(f"slipkb serve exited: {self.proc.stdout.read()}")  # type: ignore[union-attr]
-                try:
-                    client.ready()
-                    return
-                except ServiceUnavailable:
-                    time.sleep(0.1)
-        raise AssertionError("slipkb serve did not become ready within 60 s")
-
-    def stop(self) -> tuple[int, str]:
-        assert self.proc is not None
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            out, _ = self.proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, _ = self.proc.communicate()
-        return self.proc.returncode, out
+@pytest.fixture
+def service(tmp_path: Path) -> Iterator[Service]:
+    with serving(tmp_path / "serve.log", "--state", str(tmp_path / "robots.json")) as svc:
+        yield svc
 
 
 @pytest.fixture
-def service(tmp_path: Path) -> Iterator[Service]:
-    svc = Service(free_port(), tmp_path / "robots.json")
-    svc.start()
-    try:
-        yield svc
-    finally:
-        if svc.proc is not None:
-            if svc.proc.poll() is None:
-                svc.proc.kill()
-            svc.proc.communicate(timeout=10)  # reaps it and closes the pipe
+def planner(service: Service) -> Iterator[PlannerClient]:
+    with PlannerClient(service.url) as client:
+        yield client
 
 
 def hello(motion: str, active: Any = None) -> str:
@@ -127,8 +65,9 @@ def ack(message: dict[str, Any]) -> str:
     )
 
 
-def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) -> None:
-    planner = PlannerClient(service.url)
+def test_planner_and_worker_over_real_sockets_and_a_restart(
+    service: Service, planner: PlannerClient
+) -> None:
     assert planner.health() == {"status": "ok"}
     planner.set_task("cob3", "carry")
     expected = planner.decide("move_base", "carry", sensors=SENSORS)
@@ -204,7 +143,7 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) ->
 
             follower = asyncio.create_task(follow_forever())
             assert await subscribers_become(service, 1)
-            code, out = await asyncio.to_thread(service.stop)
+            code, out = await asyncio.to_thread(service.stop), service.output()
             streamed = await asyncio.wait_for(follower, timeout=10)
             assert [e.type for e in streamed] == ["state"]
             assert code == 0, out
@@ -232,5 +171,30 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(service: Service) ->
     assert resync["decision_seq"] > last["decision_seq"]  # the numbers only grow for the worker
     assert resync["detector"]["name"] == expected.detector
     assert resync["activate"] == []  # already running: not activated again (§3.3)
-    code, out = service.stop()
+    code, out = service.stop(), service.output()
     assert code == 0, out
+
+
+def test_serve_reload_reads_the_edited_knowledge_base_from_disk(tmp_path: Path) -> None:
+    kb = copy_kb(tmp_path)
+    with (
+        serving(tmp_path / "serve.log", "--kb", str(kb)) as service,
+        httpx.Client(base_url=service.url) as http,
+    ):
+        before = http.get("/v1/ready", timeout=1.0).json()["kb_hash"]
+        assert before is not None
+
+        with (kb / "rules" / "ranked.lp").open("a", encoding="utf-8") as f:
+            f.write("% an edit that changes the content hash, not a decision\n")
+        reloaded = http.post("/v1/kb/reload", timeout=30.0)
+        assert reloaded.status_code == 200, reloaded.text
+        assert reloaded.json()["previous_kb_hash"] == before
+        assert reloaded.json()["kb_hash"] != before
+
+        with (kb / "rules" / "ranked.lp").open("a", encoding="utf-8") as f:
+            f.write("bad(X) :- .\n")
+        refused = http.post("/v1/kb/reload", timeout=30.0)
+        assert refused.status_code == 422
+        assert "ranked.lp" in refused.text
+        live = http.get("/v1/ready", timeout=5.0).json()["kb_hash"]
+        assert live == reloaded.json()["kb_hash"]  # the broken edit left the old one live

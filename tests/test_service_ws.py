@@ -8,17 +8,11 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
 from starlette.websockets import WebSocketDisconnect
 
 ALL_SENSORS = ["tactile_sensor", "wrench_sensor"]
-
-
-@pytest.fixture(scope="session")
-def snapshot() -> Any:
-    return load_snapshot()
 
 
 @pytest.fixture

@@ -17,12 +17,6 @@ from slipkb.ontology.protocol import (
     SensorsChange,
     SlipMessage,
 )
-from slipkb.service.engine.snapshot import load_snapshot
-
-
-@pytest.fixture(scope="module")
-def snapshot():
-    return load_snapshot()
 
 
 def decision(snapshot, seq, motion, task, sensors=None) -> DecisionMessage:

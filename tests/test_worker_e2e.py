@@ -6,11 +6,7 @@ a proxy, the service is restarted, a sensor stream stops; each converges to the 
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -18,75 +14,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from slipkb.clients.errors import ClientError
+from processes import Service, SlipkbProcess, serving, wait_for
 from slipkb.clients.planner import PlannerClient
-from slipkb.service.engine.snapshot import load_snapshot
 
 pytestmark = pytest.mark.e2e
 
 ROBOT = "e2e_robot"
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Process:
-    """A ``slipkb`` sub-command as a process; its output goes to a file (never blocks)."""
-
-    def __init__(self, args: list[str], log: Path) -> None:
-        self.args = args
-        self.log = log
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        with self.log.open("ab") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "slipkb.clients", *self.args],
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                env=env,
-            )
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def stop(self) -> None:
-        if self.proc is None:
-            return
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-
-    def output(self) -> str:
-        return self.log.read_text(errors="replace")
-
-
-class Service(Process):
-    def __init__(self, port: int, log: Path) -> None:
-        super().__init__(["serve", "--port", str(port)], log)
-        self.url = f"http://127.0.0.1:{port}"
-
-    def start(self) -> None:
-        super().start()
-        with PlannerClient(self.url, timeout=1.0) as client:
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:
-                if not self.alive():
-                    raise AssertionError(f"slipkb serve exited:\n{self.output()}")
-                try:
-                    client.ready()
-                    return
-                except ClientError:
-                    time.sleep(0.1)
-        raise AssertionError("slipkb serve did not become ready within 60 s")
+StartWorker = Callable[..., SlipkbProcess]  # (service url, source spec, log name) -> worker
 
 
 class Proxy:
@@ -158,39 +93,48 @@ class Proxy:
         self.server.close()
 
 
-@pytest.fixture(scope="module")
-def snapshot() -> Any:
-    return load_snapshot()
+@pytest.fixture
+def service(tmp_path: Path) -> Iterator[Service]:
+    with serving(tmp_path / "serve.log") as svc:
+        yield svc
 
 
 @pytest.fixture
-def service(tmp_path: Path) -> Iterator[Service]:
-    svc = Service(free_port(), tmp_path / "serve.log")
-    svc.start()
-    yield svc
-    svc.stop()
+def client(service: Service) -> Iterator[PlannerClient]:
+    with PlannerClient(service.url, timeout=5.0) as planner:
+        yield planner
 
 
-def start_worker(url: str, source: str, log: Path) -> Process:
-    worker = Process(
-        ["worker", "--robot", ROBOT, "--source", source, "--service", url, "--realtime",
-         "--duration", "90"],
-        log,
-    )
-    worker.start()
-    return worker
+@pytest.fixture
+def proxy(service: Service) -> Iterator[Proxy]:
+    """A proxy in front of the service; closed after the workers are stopped (a test asks for
+    it before ``start_worker``, so it is torn down after)."""
+    through = Proxy(service.port)
+    try:
+        yield through
+    finally:
+        through.close()
 
 
-def wait_for(what: str, check: Callable[[], bool], timeout: float = 45.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if check():
-                return
-        except ClientError:
-            pass  # the service is restarting
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+@pytest.fixture
+def start_worker(tmp_path: Path) -> Iterator[StartWorker]:
+    """Starts ``slipkb worker`` processes (output in ``tmp_path/NAME.log``); all are stopped
+    and reaped when the test ends, before the service is."""
+    started: list[SlipkbProcess] = []
+
+    def start(url: str, source: str, name: str = "worker") -> SlipkbProcess:
+        worker = SlipkbProcess(
+            ["worker", "--robot", ROBOT, "--source", source, "--service", url, "--realtime",
+             "--duration", "90"],
+            tmp_path / f"{name}.log",
+        )
+        started.append(worker)
+        worker.start()
+        return worker
+
+    yield start
+    for worker in started:
+        worker.stop()
 
 
 def settled(client: PlannerClient, motion: str, task: str, detector: str | None,
@@ -217,98 +161,79 @@ def settled(client: PlannerClient, motion: str, task: str, detector: str | None,
 
 
 def test_worker_converges_across_a_cut_connection_and_a_service_restart(
-    service: Service, snapshot: Any, tmp_path: Path
+    service: Service, snapshot: Any, client: PlannerClient, proxy: Proxy,
+    start_worker: StartWorker,
 ) -> None:
-    proxy = Proxy(int(service.url.rsplit(":", 1)[1]))
-    worker = start_worker(proxy.url, "sim:hold", tmp_path / "worker.log")
-    client = PlannerClient(service.url, timeout=5.0)
-    try:
-        client.set_task(ROBOT, "carry")
-        carry = snapshot.decide("hold", "carry").detector
-        wait_for("hold/carry to be acknowledged", settled(client, "hold", "carry", carry))
-        before = client.robot(ROBOT).decision_seq
+    worker = start_worker(proxy.url, "sim:hold")
+    client.set_task(ROBOT, "carry")
+    carry = snapshot.decide("hold", "carry").detector
+    wait_for("hold/carry to be acknowledged", settled(client, "hold", "carry", carry))
+    before = client.robot(ROBOT).decision_seq
 
-        # 1. The connection is cut; the planner changes the task while the worker is away.
-        proxy.cut()
-        wait_for("the service to see the worker gone",
-                 lambda: not client.robot(ROBOT).worker_connected, timeout=20)
-        client.set_task(ROBOT, "hand_over")
-        hand_over = snapshot.decide("hold", "hand_over").detector
-        assert hand_over != carry
-        wait_for("hold/hand_over after the reconnect",
-                 settled(client, "hold", "hand_over", hand_over, after_seq=before))
-        assert proxy.accepted >= 2
-        middle = client.robot(ROBOT).decision_seq
+    # 1. The connection is cut; the planner changes the task while the worker is away.
+    proxy.cut()
+    wait_for("the service to see the worker gone",
+             lambda: not client.robot(ROBOT).worker_connected, timeout=20)
+    client.set_task(ROBOT, "hand_over")
+    hand_over = snapshot.decide("hold", "hand_over").detector
+    assert hand_over != carry
+    wait_for("hold/hand_over after the reconnect",
+             settled(client, "hold", "hand_over", hand_over, after_seq=before))
+    assert proxy.accepted >= 2
+    middle = client.robot(ROBOT).decision_seq
 
-        # 2. The service restarts (and forgets the task); the planner sets it again.
-        port = service.url.rsplit(":", 1)[1]
-        service.stop()
-        service.start()
-        assert service.url.endswith(port)
-        wait_for("the worker to reconnect after the restart",
-                 lambda: client.robot(ROBOT).worker_connected)
-        client.set_task(ROBOT, "hand_over")
-        wait_for("hold/hand_over after the restart",
-                 settled(client, "hold", "hand_over", hand_over, after_seq=middle))
-        assert worker.alive(), worker.output()
-        log = worker.output()
-        assert log.count("link: connected") >= 3
-        assert "reconnecting" in log
-    finally:
-        client.close()
-        worker.stop()
-        proxy.close()
+    # 2. The service restarts (and forgets the task); the planner sets it again.
+    port = service.url.rsplit(":", 1)[1]
+    service.stop()
+    service.start()
+    assert service.url.endswith(port)
+    wait_for("the worker to reconnect after the restart",
+             lambda: client.robot(ROBOT).worker_connected)
+    client.set_task(ROBOT, "hand_over")
+    wait_for("hold/hand_over after the restart",
+             settled(client, "hold", "hand_over", hand_over, after_seq=middle))
+    assert worker.alive(), worker.output()
+    log = worker.output()
+    assert log.count("link: connected") >= 3
+    assert "reconnecting" in log
 
 
 def test_a_stopped_sensor_stream_gets_a_decision_that_does_not_need_it(
-    service: Service, snapshot: Any, tmp_path: Path
+    service: Service, snapshot: Any, client: PlannerClient, start_worker: StartWorker
 ) -> None:
-    worker = start_worker(service.url, "sim:hold?stop=tactile_sensor@7", tmp_path / "worker.log")
-    client = PlannerClient(service.url, timeout=5.0)
-    try:
-        client.set_task(ROBOT, "hand_over")
-        both = snapshot.decide("hold", "hand_over")
-        assert "tactile_sensor" in snapshot.kb.detector(both.detector).sensors
-        wait_for("hold/hand_over with both sensors",
-                 settled(client, "hold", "hand_over", both.detector,
-                         sensors=["tactile_sensor", "wrench_sensor"]))
-        without = snapshot.decide("hold", "hand_over", ["wrench_sensor"])
-        assert without.detector is not None
-        assert "tactile_sensor" not in snapshot.kb.detector(without.detector).sensors
-        wait_for("a decision without the tactile sensor",
-                 settled(client, "hold", "hand_over", without.detector,
-                         sensors=["wrench_sensor"]))
-        state = client.robot(ROBOT)
-        assert state.decision is not None
-        assert state.decision.controller == without.controller
-        assert "tactile_sensor stopped" in worker.output()
-    finally:
-        client.close()
-        worker.stop()
+    worker = start_worker(service.url, "sim:hold?stop=tactile_sensor@7")
+    client.set_task(ROBOT, "hand_over")
+    both = snapshot.decide("hold", "hand_over")
+    assert "tactile_sensor" in snapshot.kb.detector(both.detector).sensors
+    wait_for("hold/hand_over with both sensors",
+             settled(client, "hold", "hand_over", both.detector,
+                     sensors=["tactile_sensor", "wrench_sensor"]))
+    without = snapshot.decide("hold", "hand_over", ["wrench_sensor"])
+    assert without.detector is not None
+    assert "tactile_sensor" not in snapshot.kb.detector(without.detector).sensors
+    wait_for("a decision without the tactile sensor",
+             settled(client, "hold", "hand_over", without.detector,
+                     sensors=["wrench_sensor"]))
+    state = client.robot(ROBOT)
+    assert state.decision is not None
+    assert state.decision.controller == without.controller
+    assert "tactile_sensor stopped" in worker.output()
 
 
 def test_a_replaced_worker_does_not_fight_the_new_one(
-    service: Service, snapshot: Any, tmp_path: Path
+    service: Service, snapshot: Any, client: PlannerClient, start_worker: StartWorker
 ) -> None:
-    first = start_worker(service.url, "sim:hold", tmp_path / "first.log")
-    client = PlannerClient(service.url, timeout=5.0)
-    second = None
-    try:
-        client.set_task(ROBOT, "carry")
-        detector = snapshot.decide("hold", "carry").detector
-        wait_for("the first worker to run hold/carry", settled(client, "hold", "carry", detector))
-        second = start_worker(service.url, "sim:hold", tmp_path / "second.log")
-        wait_for("the first worker to be told it was replaced",
-                 lambda: "replaced by a newer worker" in first.output())
-        wait_for("the second worker to run hold/carry",
-                 settled(client, "hold", "carry", detector))
-        time.sleep(1.0)  # a worker that reconnected would show up here
-        assert first.alive(), first.output()  # it goes on with its last decision
-        assert first.output().count("link: connected") == 1
-        assert second.output().count("link: connected") == 1
-        assert client.robot(ROBOT).worker_connected
-    finally:
-        client.close()
-        first.stop()
-        if second is not None:
-            second.stop()
+    first = start_worker(service.url, "sim:hold", "first")
+    client.set_task(ROBOT, "carry")
+    detector = snapshot.decide("hold", "carry").detector
+    wait_for("the first worker to run hold/carry", settled(client, "hold", "carry", detector))
+    second = start_worker(service.url, "sim:hold", "second")
+    wait_for("the first worker to be told it was replaced",
+             lambda: "replaced by a newer worker" in first.output())
+    wait_for("the second worker to run hold/carry",
+             settled(client, "hold", "carry", detector))
+    time.sleep(1.0)  # a worker that reconnected would show up here
+    assert first.alive(), first.output()  # it goes on with its last decision
+    assert first.output().count("link: connected") == 1
+    assert second.output().count("link: connected") == 1
+    assert client.robot(ROBOT).worker_connected

@@ -10,12 +10,11 @@ from slipkb.clients.errors import ClientError
 from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
 from slipkb.detectors.runtime.worker import Worker
 from slipkb.detectors.sources import open_source
-from slipkb.service.engine.snapshot import load_snapshot
 
 
 @pytest.fixture(scope="module")
-def kb():
-    return load_snapshot().kb
+def kb(snapshot):
+    return snapshot.kb
 
 
 @pytest.mark.parametrize(

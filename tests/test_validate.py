@@ -1,17 +1,18 @@
-"""``validate`` on broken copies of the shipped knowledge base: each mistake found and located."""
+"""``validate`` on the shipped knowledge base and on broken copies: each mistake found and
+located."""
 
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_runner import slipkb
 from kb_fixtures import append, copy_kb, edit
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.service.engine.snapshot import load_snapshot
-from slipkb.service.engine.validate import validate
+from slipkb.service.engine.validate import check_kb, content_hash, validate
+from slipkb.service.kb.paths import kb_paths
 
 ABOX = "care_o_bot3.ttl"
 
@@ -112,16 +113,16 @@ def test_cycle_in_a_graph(kb: Path) -> None:
     assert found[0].line == line_of(abox, "cob:combined_slip_detector a slip:SlipDetector")
 
 
-def test_asp_syntax_error_in_a_strategy_has_file_and_line(kb: Path) -> None:
+def test_asp_syntax_error_in_a_strategy_has_file_and_line(
+    kb: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     ranked = kb / "rules" / "ranked.lp"
     append(ranked, "broken(X :- tie(X).\n")
     found = problems_of(kb, "asp_syntax")
     assert len(found) == 1
     assert (found[0].file, found[0].line) == (str(ranked), line_of(ranked, "broken(X"))
     assert "syntax error" in found[0].message
-    run = subprocess.run([sys.executable, "-m", "slipkb.clients", "validate", "--no-reasoner",
-                          "--kb", str(kb)], capture_output=True, text=True, timeout=120,
-                         check=False)
+    run = slipkb(capsys, "validate", "--no-reasoner", "--kb", str(kb))
     assert run.returncode == 1
     assert f"{ranked}:{found[0].line}: [asp_syntax]" in run.stdout
     assert "Traceback" not in run.stderr
@@ -149,3 +150,13 @@ def test_missing_strategy_file_is_reported(kb: Path) -> None:
     found = problems_of(kb, "asp_missing")
     assert len(found) == 1
     assert "strategy fixed needs fixed.lp" in found[0].message
+
+
+def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(kb: Path) -> None:
+    before = content_hash(kb_paths(kb))
+    (kb / "ontology" / "drafts.ttl").mkdir()
+    (kb / "rules" / "old.lp").mkdir()
+    assert content_hash(kb_paths(kb)) == before  # folders are not part of the knowledge base
+    report = check_kb(kb)
+    assert [p.check for p in report.problems] == ["asp_read"]  # the rules loader names it
+    assert report.problems[0].file == str(kb / "rules" / "old.lp")

@@ -1,0 +1,149 @@
+"""Real ``slipkb`` processes for the end-to-end tests: start, wait until ready, stop, reap.
+
+* :func:`free_port` is a loopback TCP port nobody listens on;
+* :class:`SlipkbProcess` runs ``python -m slipkb.clients ARGS`` with its output in a log file
+  (a pipe nobody reads could fill up and block the process); :meth:`SlipkbProcess.stop` sends
+  SIGTERM, kills it if it does not end, and always reaps it;
+* :class:`Service` is ``slipkb serve`` on a free port: :meth:`Service.start` returns once
+  ``/v1/ready`` answers;
+* :func:`serving` starts a service and stops it at the end of the ``with`` block, whatever
+  happened inside.
+
+Every process started here is reaped and every file and HTTP client opened here is closed, so
+that no ``ResourceWarning`` (an error in this suite) is left for the garbage collector.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from types import TracebackType
+
+from slipkb.clients.errors import ClientError
+from slipkb.clients.planner import PlannerClient
+
+__all__ = ["STARTUP_SECONDS", "Service", "SlipkbProcess", "free_port", "serving", "wait_for"]
+
+STARTUP_SECONDS = 60.0  # loading and compiling the knowledge base on a busy 2-core machine
+
+
+def free_port() -> int:
+    """A loopback TCP port that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(what: str, check: Callable[[], bool], timeout: float = 45.0,
+             interval: float = 0.05) -> None:
+    """Poll ``check`` until it is true; a :class:`ClientError` counts as not yet (a service
+    that is restarting). Raises AssertionError naming ``what`` after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if check():
+                return
+        except ClientError:
+            pass
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+class SlipkbProcess:
+    """A ``slipkb`` sub-command as a process; its output goes to ``log`` (appended)."""
+
+    def __init__(self, args: list[str], log: Path) -> None:
+        self.args = list(args)
+        self.log = log
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        if self.alive():
+            raise AssertionError(f"slipkb {self.args[0]} is already running")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # The child writes to its own copy of the descriptor; ours is closed at once.
+        with self.log.open("ab") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "slipkb.clients", *self.args],
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=env,
+            )
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = 20.0) -> int | None:
+        """SIGTERM, then SIGKILL after ``timeout`` s; reaps the process. Its exit code (None
+        if it was never started)."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+    def output(self) -> str:
+        return self.log.read_text(errors="replace") if self.log.exists() else ""
+
+    def __enter__(self) -> SlipkbProcess:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+
+class Service(SlipkbProcess):
+    """``slipkb serve --port PORT OPTIONS`` on loopback (a free port unless one is given)."""
+
+    def __init__(self, log: Path, *options: str, port: int | None = None) -> None:
+        self.port = free_port() if port is None else port
+        super().__init__(["serve", "--port", str(self.port), *options], log)
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.ws_url = f"ws://127.0.0.1:{self.port}"
+
+    def start(self, timeout: float = STARTUP_SECONDS) -> None:
+        """Start the service and return once it answers ``/v1/ready`` (the knowledge base is
+        loaded); a service that exits or does not become ready is stopped and reported."""
+        super().start()
+        try:
+            with PlannerClient(self.url, timeout=1.0) as client:
+                deadline = time.monotonic() + timeout
+                while time.monotonic() < deadline:
+                    if not self.alive():
+                        raise AssertionError(f"slipkb serve exited:\n{self.output()}")
+                    try:
+                        client.ready()
+                        return
+                    except ClientError:
+                        time.sleep(0.05)
+            raise AssertionError(
+                f"slipkb serve did not become ready within {timeout:g} s:\n{self.output()}")
+        except BaseException:
+            self.stop()
+            raise
+
+    def __enter__(self) -> Service:
+        return self
+
+
+@contextmanager
+def serving(log: Path, *options: str) -> Iterator[Service]:
+    """A started :class:`Service`, stopped and reaped when the block ends."""
+    service = Service(log, *options)
+    with service:
+        service.start()
+        yield service
