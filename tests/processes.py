@@ -3,7 +3,7 @@
 * :func:`free_port` is a loopback TCP port nobody listens on;
 * :class:`SlipkbProcess` runs ``python -m slipkb.clients ARGS`` with its output in a log file
   (a pipe nobody reads could fill up and block the process); :meth:`SlipkbProcess.stop` sends
-  SIGTERM, kills it if it does not end, and always reaps it;
+  SIGTERM (or the signal given), kills it if it does not end, and always reaps it;
 * :class:`Service` is ``slipkb serve`` on a free port: :meth:`Service.start` returns once
   ``/v1/ready`` answers;
 * :func:`serving` starts a service and stops it at the end of the ``with`` block, whatever
@@ -81,13 +81,13 @@ class SlipkbProcess:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def stop(self, timeout: float = 20.0) -> int | None:
-        """SIGTERM, then SIGKILL after ``timeout`` s; reaps the process. Its exit code (None
-        if it was never started)."""
+    def stop(self, sig: signal.Signals = signal.SIGTERM, timeout: float = 20.0) -> int | None:
+        """``sig`` (SIGTERM), then SIGKILL after ``timeout`` s; reaps the process. Its exit
+        code (None if it was never started; -9 if it had to be killed)."""
         if self.proc is None:
             return None
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
+            self.proc.send_signal(sig)
             try:
                 self.proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
@@ -97,6 +97,21 @@ class SlipkbProcess:
 
     def output(self) -> str:
         return self.log.read_text(errors="replace") if self.log.exists() else ""
+
+    def wait_for_output(self, what: str, check: Callable[[str], bool],
+                        timeout: float = STARTUP_SECONDS) -> str:
+        """The output once ``check(output)`` is true; AssertionError naming ``what`` (with the
+        output) if the process exits or ``timeout`` s pass first."""
+        deadline = time.monotonic() + timeout
+        while True:
+            text = self.output()
+            if check(text):
+                return text
+            if not self.alive():
+                raise AssertionError(f"slipkb {self.args[0]} exited before {what}:\n{text}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout:g} s waiting for {what}:\n{text}")
+            time.sleep(0.05)
 
     def __enter__(self) -> SlipkbProcess:
         return self

@@ -4,20 +4,17 @@ local ``decide`` prints."""
 
 from __future__ import annotations
 
-import os
-import queue
 import re
 import signal
-import subprocess
-import sys
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
+from processes import SlipkbProcess
 from slipkb.clients.planner import PlannerClient
-from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.http.server import Server, ServerOptions, ServiceThread
 from slipkb.service.http.settings import Settings
 
@@ -25,11 +22,6 @@ LISTENING = re.compile(
     r"slipkb service listening on http://127\.0\.0\.1:(\d+) "
     r"\(kb [0-9a-f]{12}, strategy ranked\); Ctrl-C stops it"
 )
-
-
-@pytest.fixture(scope="module")
-def snapshot() -> Any:
-    return load_snapshot()
 
 
 @pytest.fixture(scope="module")
@@ -44,13 +36,6 @@ def _follow(url: str, robot: str, started: threading.Event, seen: list[str]) -> 
         for event in client.events(robot):
             seen.append(event.type)
             started.set()
-
-
-def _read_lines(proc: subprocess.Popen[str], into: queue.Queue[str]) -> None:
-    # A thread of its own, so the test can wait for the first line with a time limit.
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        into.put(line.rstrip("\n"))
 
 
 def test_the_ready_callback_gets_the_bound_port_and_stop_ends_open_streams(
@@ -116,42 +101,25 @@ def test_decide_with_url_prints_what_the_local_decide_prints(
 @pytest.mark.e2e
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_serve_says_where_it_listens_and_a_signal_stops_it_with_exit_0(
-    sig: signal.Signals,
+    sig: signal.Signals, tmp_path: Path
 ) -> None:
     # Port 0: the printed address comes from the socket (the ready callback), not the option.
-    lines: queue.Queue[str] = queue.Queue()
-    with subprocess.Popen(
-        [sys.executable, "-m", "slipkb.clients", "serve", "--port", "0"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    ) as proc:
-        reader = threading.Thread(target=_read_lines, args=(proc, lines), daemon=True)
-        reader.start()
-        try:
-            first = lines.get(timeout=60)
-            match = LISTENING.fullmatch(first)
-            assert match, first
-            url = f"http://127.0.0.1:{match.group(1)}"
-            assert httpx.get(f"{url}/v1/ready", timeout=5.0).status_code == 200
-            # An open event stream must not hold up the shutdown: the signal closes the hub.
-            started, seen = threading.Event(), list[str]()
-            follower = threading.Thread(
-                target=_follow, args=(url, "cob3", started, seen), daemon=True
-            )
-            follower.start()
-            assert started.wait(10.0), "the event stream did not start"
-            proc.send_signal(sig)
-            assert proc.wait(timeout=20) == 0
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            reader.join(timeout=5.0)  # the output ends with the process
-    rest = []
-    while not lines.empty():
-        rest.append(lines.get())
+    with SlipkbProcess(["serve", "--port", "0"], tmp_path / "serve.log") as proc:
+        proc.start()
+        first = proc.wait_for_output("the first line", lambda text: "\n" in text).split("\n")[0]
+        match = LISTENING.fullmatch(first)
+        assert match, first
+        url = f"http://127.0.0.1:{match.group(1)}"
+        assert httpx.get(f"{url}/v1/ready", timeout=5.0).status_code == 200
+        # An open event stream must not hold up the shutdown: the signal closes the hub.
+        started, seen = threading.Event(), list[str]()
+        follower = threading.Thread(
+            target=_follow, args=(url, "cob3", started, seen), daemon=True
+        )
+        follower.start()
+        assert started.wait(10.0), "the event stream did not start"
+        assert proc.stop(sig, timeout=20) == 0
+    rest = proc.output().splitlines()[1:]
     assert rest[-1:] == [f"slipkb serve: stopped ({sig.name})"], rest
     follower.join(timeout=10.0)
     assert not follower.is_alive() and seen == ["state"]
