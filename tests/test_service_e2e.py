@@ -15,6 +15,7 @@ import pytest
 from kb_fixtures import copy_kb
 from processes import Service, serving
 from slipkb.clients import AsyncPlannerClient, PlannerClient
+from slipkb.ontology.protocol import Ack, ActiveState, Hello, MotionChange, SlipMessage
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
@@ -35,10 +36,10 @@ def planner(service: Service) -> Iterator[PlannerClient]:
         yield client
 
 
-def hello(motion: str, active: Any = None) -> str:
-    return json.dumps(
-        {"type": "hello", "motion": motion, "confidence": 0.9, "sensors": SENSORS, "active": active}
-    )
+# Well-formed messages are built with the protocol's models, as a real worker builds them.
+def hello(motion: str, active: dict[str, Any] | None = None) -> str:
+    state = ActiveState.model_validate(active) if active is not None else None
+    return Hello(motion=motion, confidence=0.9, sensors=SENSORS, active=state).model_dump_json()
 
 
 async def receive(ws: Any) -> dict[str, Any]:
@@ -55,14 +56,11 @@ async def subscribers_become(service: Service, n: int) -> bool:
 
 
 def ack(message: dict[str, Any]) -> str:
-    return json.dumps(
-        {
-            "type": "ack",
-            "decision_seq": message["decision_seq"],
-            "detector": (message["detector"] or {}).get("name"),
-            "controller": (message["controller"] or {}).get("name"),
-        }
-    )
+    return Ack(
+        decision_seq=message["decision_seq"],
+        detector=(message["detector"] or {}).get("name"),
+        controller=(message["controller"] or {}).get("name"),
+    ).model_dump_json()
 
 
 def test_planner_and_worker_over_real_sockets_and_a_restart(
@@ -88,15 +86,9 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(
 
             follower = asyncio.create_task(follow())
             assert await subscribers_become(service, 1)  # the stream is open
-            slip = {
-                "type": "slip",
-                "detector": m1["detector"]["name"],
-                "kind": "slip_down",
-                "value": -2.5,
-                "t": 4.2,
-            }
-            await ws.send(json.dumps(slip))
-            await ws.send(json.dumps({"type": "motion", "motion": "hold", "confidence": 0.8}))
+            slip = SlipMessage(detector=m1["detector"]["name"], kind="slip_down", value=-2.5, t=4.2)
+            await ws.send(slip.model_dump_json())
+            await ws.send(MotionChange(motion="hold", confidence=0.8).model_dump_json())
             m2 = await receive(ws)
             assert m2["decision_seq"] == m1["decision_seq"] + 1
             assert m2["motion"] == "hold"
@@ -115,7 +107,7 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(
                     await receive(bad)
                 assert closed.value.rcvd is not None
                 assert closed.value.rcvd.code == 1008
-            await ws.send(json.dumps({"type": "motion", "motion": "move_base", "confidence": 1}))
+            await ws.send(MotionChange(motion="move_base", confidence=1.0).model_dump_json())
             m3 = await receive(ws)
             assert m3["decision_seq"] == m2["decision_seq"] + 1
             await ws.send(ack(m3))

@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from slipkb.ontology.protocol import Ack, ActiveState, Hello, MotionChange, SensorsChange
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
 from starlette.websockets import WebSocketDisconnect
@@ -21,25 +22,27 @@ def client(snapshot: Any) -> Iterator[TestClient]:
         yield c
 
 
+# Well-formed messages are built with the protocol's models, as a real worker builds them;
+# the malformed ones the tests send are written out by hand on purpose.
 def hello(
-    motion: str | None = "hold", sensors: list[str] | None = None, active: Any = None
+    motion: str | None = "hold",
+    sensors: list[str] | None = None,
+    active: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    return {
-        "type": "hello",
-        "motion": motion,
-        "confidence": 0.9,
-        "sensors": ALL_SENSORS if sensors is None else sensors,
-        "active": active,
-    }
+    return Hello(
+        motion=motion,
+        confidence=0.9,
+        sensors=ALL_SENSORS if sensors is None else sensors,
+        active=ActiveState.model_validate(active) if active is not None else None,
+    ).model_dump(mode="json")
 
 
 def ack(message: dict[str, Any]) -> dict[str, Any]:
-    return {
-        "type": "ack",
-        "decision_seq": message["decision_seq"],
-        "detector": message["detector"]["name"] if message["detector"] else None,
-        "controller": message["controller"]["name"] if message["controller"] else None,
-    }
+    return Ack(
+        decision_seq=message["decision_seq"],
+        detector=message["detector"]["name"] if message["detector"] else None,
+        controller=message["controller"]["name"] if message["controller"] else None,
+    ).model_dump(mode="json")
 
 
 def eventually(client: TestClient, robot: str, check: Any) -> dict[str, Any]:
@@ -104,9 +107,9 @@ def test_motion_change_pushes_decisions_with_increasing_numbers(
         ws.send_json(hello(first))
         m1 = ws.receive_json()
         ws.send_json(ack(m1))
-        ws.send_json({"type": "motion", "motion": second, "confidence": 0.7, "t": 1.0})
+        ws.send_json(MotionChange(motion=second, confidence=0.7, t=1.0).model_dump(mode="json"))
         m2 = ws.receive_json()
-        ws.send_json({"type": "motion", "motion": first, "confidence": 0.8, "t": 2.0})
+        ws.send_json(MotionChange(motion=first, confidence=0.8, t=2.0).model_dump(mode="json"))
         m3 = ws.receive_json()
         assert m1["decision_seq"] < m2["decision_seq"] < m3["decision_seq"]
         assert m2["motion"] == second
@@ -146,7 +149,7 @@ def test_sensor_loss_gets_a_decision_without_that_sensor(client: TestClient, sna
     with client.websocket_connect("/v1/robots/cob3/worker") as ws:
         ws.send_json(hello("move_base"))
         ws.receive_json()
-        ws.send_json({"type": "sensors", "sensors": ["tactile_sensor"], "t": 3.0})
+        ws.send_json(SensorsChange(sensors=["tactile_sensor"], t=3.0).model_dump(mode="json"))
         message = ws.receive_json()
     assert message["sensors"] == ["tactile_sensor"]
     if message["detector"] is not None:
@@ -171,7 +174,7 @@ def test_garbage_is_closed_with_a_reason_and_others_keep_working(
                 bad.receive_json()
         assert closed.value.code == 1008
         assert "bad message" in closed.value.reason
-        good.send_json({"type": "motion", "motion": second, "confidence": 1.0})
+        good.send_json(MotionChange(motion=second, confidence=1.0).model_dump(mode="json"))
         assert good.receive_json()["motion"] == second
     eventually(client, "bad", lambda s: not s["worker_connected"])
 
@@ -205,7 +208,7 @@ def test_out_of_order_ack_is_closed(client: TestClient, snapshot: Any) -> None:
     with client.websocket_connect("/v1/robots/cob3/worker") as ws:
         ws.send_json(hello(first))
         m1 = ws.receive_json()
-        ws.send_json({"type": "motion", "motion": second, "confidence": 1.0})
+        ws.send_json(MotionChange(motion=second, confidence=1.0).model_dump(mode="json"))
         m2 = ws.receive_json()
         ws.send_json(ack(m2))
         ws.send_json(ack(m1))  # older than what was acknowledged
@@ -219,7 +222,7 @@ def test_out_of_order_ack_is_closed(client: TestClient, snapshot: Any) -> None:
 
 def test_first_message_must_be_hello(client: TestClient) -> None:
     with client.websocket_connect("/v1/robots/cob3/worker") as ws:
-        ws.send_json({"type": "motion", "motion": "hold", "confidence": 1.0})
+        ws.send_json(MotionChange(motion="hold", confidence=1.0).model_dump(mode="json"))
         with pytest.raises(WebSocketDisconnect) as closed:
             ws.receive_json()
     assert closed.value.code == 1008
