@@ -16,8 +16,9 @@ later live edits replace as a whole, never change in place.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any, Literal, Protocol
 
@@ -305,16 +306,28 @@ class Explanation:
 
 @dataclass(frozen=True)
 class Decision:
-    """What to run in one context. ``detector``/``controller`` are None when nothing fits."""
+    """What to run in one context. ``detector``/``controller`` are None when nothing fits.
+
+    The explanation is built when it is first read (:attr:`explanation`, then kept): a decision
+    table of thousands of scenarios holds the selections, and only the decisions someone looks
+    at, or that are pushed with their one-line reason, pay for their candidates and reasons.
+    Two decisions are equal when they select the same in the same context.
+    """
 
     motion: str
     task: str
     sensors: frozenset[str]
     detector: str | None
     controller: str | None
-    explanation: Explanation
     strategy: str
     kb_hash: str  # content hash of the knowledge base (ontology + rules)
+    #: Builds the explanation; called at most once (see :attr:`explanation`).
+    explain: Callable[[], Explanation] = field(repr=False, compare=False)
+
+    @cached_property
+    def explanation(self) -> Explanation:
+        """The candidates and why each loser lost, and the one-line summary."""
+        return self.explain()
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -381,6 +394,20 @@ class Decider(Protocol):
             UnknownNamesError: unknown motion, task or sensors, every one located (as
                 :meth:`check_names` does); reported before a bad strategy.
             UnknownNameError: unknown strategy (lists the valid ones).
+        """
+        ...
+
+    def prepare(
+        self,
+        questions: Iterable[tuple[str, str, Sequence[str] | None]],
+        strategy: str | None = None,
+    ) -> None:
+        """Make ``strategy`` ready and answer the ``(motion, task, sensors)`` questions now, so
+        that deciding them later is a lookup (names it does not have are left out).
+
+        Raises:
+            UnknownNameError: unknown strategy.
+            KnowledgeBaseError: the strategy fails its checks.
         """
         ...
 

@@ -12,7 +12,6 @@ type(T) :- specialises(T,_).
 type(T) :- specialises(_,T).
 type(T) :- produces(_,T).
 type(T) :- consumes(_,T).
-type(T) :- port(_,_,_,T).
 feeds(T,T) :- type(T).
 feeds(A,C) :- specialises(A,B), feeds(B,C).
 

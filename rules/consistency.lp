@@ -1,11 +1,17 @@
 %*
-Integrity checks. Each finding is a problem(Check, Subject, Detail) atom rather than a hard
-constraint, so every problem is reported at once. slipkb runs this file together with each
-strategy (the coverage checks read the strategy's output) and turns the atoms into located
-messages (slipkb.service.explain).
+Integrity checks of the knowledge base's structure: port types, graph shapes, rankings. Each
+finding is a problem(Check, Subject, Detail) atom rather than a hard constraint, so every
+problem is reported at once. None of them depends on a strategy or a scenario, so slipkb runs
+this file once, over the facts alone; what each strategy promises (one selection per scenario,
+and coverage) is coverage.lp's, run with the strategy. slipkb turns the atoms into located
+messages (slipkb.service.engine.explain).
 *%
 #include "admissible.lp".
 #show problem/3.
+
+% A type that only a port names is still a type, for the port checks below (the strategies need
+% only the types detectors produce and controllers consume, so they do not read ports).
+type(T) :- port(_,_,_,T).
 
 % --- port types of every connection, and the ports a connection names
 problem(port_type, D, connection(X1,P1,A,X2,P2,B)) :-
@@ -57,14 +63,3 @@ problem(bad_rank, D, context(M,R)) :- detector_rank(D,M,R), R < 1.
 problem(bad_rank, C, context(T,R)) :- controller_rank(C,T,R), R < 1.
 
 % --- the strategy's output: at most one selection everywhere; with every sensor present,
-% exactly one detector and one controller for each (motion, task) pair
-detectors_chosen(Id,N) :- scenario(Id), N = #count{ D : select_detector(Id,D) }.
-controllers_chosen(Id,N) :- scenario(Id), N = #count{ C : select_controller(Id,C) }.
-problem(ambiguous, scenario(M,T,Id), detectors(N)) :- detectors_chosen(Id,N), N > 1,
-    scenario_motion(Id,M), scenario_task(Id,T).
-problem(ambiguous, scenario(M,T,Id), controllers(N)) :- controllers_chosen(Id,N), N > 1,
-    scenario_motion(Id,M), scenario_task(Id,T).
-problem(coverage, pair(M,T), no_detector) :- require_coverage, all_sensors(Id),
-    detectors_chosen(Id,0), scenario_motion(Id,M), scenario_task(Id,T).
-problem(coverage, pair(M,T), no_controller) :- require_coverage, all_sensors(Id),
-    detectors_chosen(Id,1), controllers_chosen(Id,0), scenario_motion(Id,M), scenario_task(Id,T).

@@ -6,9 +6,11 @@ expected cost for the task in the motion context:
 
 (rates per mille). A rate that was never measured for the motion context is charged the worst
 case (tp 0, fp 1000), so measured detectors are preferred and, among unmeasured ones, the rank
-decides. Solved as one clingo optimisation over the whole table; ties are broken by rank and
-then by name at lower priorities, so the optimum is unique. slipkb runs it with
---opt-strategy=usc (see slipkb.service.strategies).
+decides. Solved as a clingo optimisation, independently for each scenario slipkb asks about
+(or for a whole small table at once: the scenarios do not interact, so the optimum of the sum
+is every scenario's own). Ties in cost are broken by rank at the lower priority; ranks are
+unique per motion context (consistency.lp reports duplicates), so the optimum is unique.
+slipkb runs it with --opt-strategy=usc (see slipkb.service.strategies).
 
 Dominance pruning: a detector whose cost is above the scenario's least cost can never be in
 an optimal answer, so only least-cost detectors enter the choice. The #minimize statements
@@ -27,7 +29,6 @@ tp(Id,D,0) :- admissible(Id,D,_), not known_tp(Id,D).
 cost(Id,D,K) :- admissible(Id,D,_), scenario_task(Id,T), fp(Id,D,FP), tp(Id,D,TP),
                 miss_cost(T,KM), false_alarm_cost(T,KF), K = KM*(1000-TP) + KF*FP.
 has_admissible(Id) :- admissible(Id,_,_).
-name_order(D,I) :- detector(D), I = #count{ D2 : detector(D2), D2 < D }.
 
 least_cost(Id,K) :- has_admissible(Id), K = #min{ K1 : cost(Id,_,K1) }.
 least(Id,D) :- cost(Id,D,K), least_cost(Id,K).
@@ -35,7 +36,6 @@ least(Id,D) :- cost(Id,D,K), least_cost(Id,K).
 { select_detector(Id,D) : least(Id,D) } = 1 :- has_admissible(Id).
 #minimize { K@3,Id,D : select_detector(Id,D), cost(Id,D,K) }.
 #minimize { R@2,Id,D : select_detector(Id,D), admissible(Id,D,R) }.
-#minimize { I@1,Id,D : select_detector(Id,D), name_order(D,I) }.
 
 score(Id,D,K) :- cost(Id,D,K).
 rejected(Id,D,Why) :- excluded(Id,D,Why).

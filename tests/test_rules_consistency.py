@@ -1,4 +1,8 @@
-"""consistency.lp: each integrity check finds its problem in a hand-built knowledge base."""
+"""consistency.lp and coverage.lp: each check finds its problem in a hand-built knowledge base.
+
+Structure once (:func:`structure_problems`), a strategy's promises with its whole table, and
+every coverage hole at its root cause (:func:`root_causes`), as ``slipkb validate`` runs them.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,11 @@ from dataclasses import replace
 import pytest
 from kb_fixtures import paper_kb
 from slipkb.ontology.errors import Problem
-from slipkb.ontology.model import Connection, KnowledgeBase, Ranking
+from slipkb.ontology.model import Connection, KnowledgeBase, Ranking, TaskContext
 from slipkb.service.engine.asp import RuleSet, read_rules
+from slipkb.service.engine.checks import root_causes, structure_problems
 from slipkb.service.engine.compile import compile_table
+from slipkb.service.engine.facts import kb_fact_parts
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.paths import kb_paths
 
@@ -21,7 +27,13 @@ def rules() -> RuleSet:
 
 def problems(kb: KnowledgeBase, rules: RuleSet, strategy: str = "ranked") -> list[Problem]:
     spec = StrategySpec(STRATEGIES[strategy])
-    return list(compile_table(kb, rules, spec, kb_hash="test").problems)
+    parts, _ = kb_fact_parts(kb)
+    result = compile_table(kb, rules, spec, kb_hash="test")
+    return [
+        *structure_problems(kb, rules, parts),
+        *root_causes(kb, strategy, result.uncovered),
+        *result.problems,
+    ]
 
 
 def checks(found: list[Problem]) -> set[str]:
@@ -109,17 +121,46 @@ def test_duplicate_ranks_for_one_context(rules: RuleSet) -> None:
     )
 
 
-def test_pair_without_admissible_detector_is_a_coverage_problem(rules: RuleSet) -> None:
+def test_a_motion_without_ranked_detectors_is_one_root_cause(rules: RuleSet) -> None:
     kb = paper_kb()
     kb = replace(kb, detector_rankings=tuple(r for r in kb.detector_rankings
                                              if r.context != "move_arm"))
     for strategy in ("ranked", "expected_cost"):
         found = [p for p in problems(kb, rules, strategy) if p.check == "coverage"]
-        assert {p.message.split(" with")[0].split("motion ")[1] for p in found} == {
-            f"move_arm and task {t}" for t in ("pick", "place", "carry", "hand_over")
-        }
+        assert [p.message for p in found] == [
+            f"no detector is ranked for motion context move_arm, so strategy {strategy} has no "
+            "detector for it in any task context"
+        ]
     # fixed is a baseline that promises no coverage
     assert "coverage" not in checks(problems(kb, rules, "fixed"))
+
+
+def test_a_task_without_ranked_controllers_is_one_root_cause(rules: RuleSet) -> None:
+    """A new task with no controller ranked for it: one message, not one per motion."""
+    kb = paper_kb()
+    kb = replace(kb, task_contexts=(*kb.task_contexts, TaskContext("wipe", 5, 5)))
+    found = [p for p in problems(kb, rules) if p.check == "coverage"]
+    assert [p.message for p in found] == [
+        "no controller is ranked for task wipe, so strategy ranked has no detector and "
+        "controller for it in any motion context"
+    ]
+    assert found[0].subject == "wipe"
+
+
+def test_holes_without_a_shared_cause_are_reported_as_their_pairs(rules: RuleSet) -> None:
+    """Only the tactile detector is ranked for move_arm: no directional signal there, so the
+    two tasks whose controllers need one (hand_over, place) lack a detector in move_arm."""
+    kb = paper_kb()
+    kb = replace(kb, detector_rankings=tuple(
+        r for r in kb.detector_rankings
+        if not (r.context == "move_arm" and r.subject != "tactile_slip_detector")
+    ))
+    found = [p for p in problems(kb, rules) if p.check == "coverage"]
+    assert sorted(p.message for p in found) == [
+        f"strategy ranked has no admissible detector for motion move_arm and task {task} "
+        "with all sensors present"
+        for task in ("hand_over", "place")
+    ]
 
 
 def test_controller_nothing_can_feed(rules: RuleSet) -> None:

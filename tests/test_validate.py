@@ -3,7 +3,6 @@ located."""
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
@@ -74,17 +73,20 @@ def test_ranking_for_unknown_context(kb: Path) -> None:
         str(abox), line_of(abox, "cob:ranking_combined_slip_detector_move_arm a"))
 
 
-def test_motion_task_pair_without_admissible_detector(kb: Path) -> None:
+def test_a_motion_nothing_is_ranked_for_is_one_located_root_cause(kb: Path) -> None:
+    """Every move_arm ranking removed: one message per complete strategy, at move_arm's line,
+    not one per (move_arm, task) pair."""
     abox = kb / "ontology" / ABOX
     text = abox.read_text(encoding="utf-8")
     start = text.index("cob:ranking_combined_slip_detector_move_arm a")
     end = text.index("# --- controller rankings")
     abox.write_text(text[:start] + text[end:], encoding="utf-8")
     found = problems_of(kb, "coverage")
-    tasks = {re.search(r"task (\w+)", p.message).group(1) for p in found}  # type: ignore[union-attr]
-    assert tasks == {"pick", "place", "carry", "hand_over"}
-    assert all("motion move_arm" in p.message for p in found)
-    assert {p.message.split(" ")[1] for p in found} == {"ranked", "expected_cost"}
+    assert sorted(p.message for p in found) == [
+        f"no detector is ranked for motion context move_arm, so strategy {s} has no detector "
+        "for it in any task context"
+        for s in ("expected_cost", "ranked")
+    ]
     assert all(p.line == line_of(abox, "cob:move_arm a slip:MotionContext") for p in found)
 
 

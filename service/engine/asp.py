@@ -10,6 +10,11 @@ Rules are text a user may hand in (later over the network), so they are treated 
   handle. clingo cannot interrupt grounding, so it runs in a daemon thread that is abandoned
   (still running) when the budget is spent; the caller gets a RuleError either way.
 
+A program that is run many times over small sets of facts (one query's scenario,
+:mod:`slipkb.service.engine.query`) is parsed once into clingo's AST (:func:`parse_program`,
+:func:`parse_facts`) and handed to a fresh ``Control`` per run (:func:`solve_parsed`): parsing
+text costs more than grounding such a small program.
+
 clingo reports errors to a logger callback as ``<block>:LINE:COL: error: ...`` and then raises a
 bare ``RuntimeError``. Each rules file is added on its own, so a parse error belongs to the file
 being added; grounding errors (unsafe variables) are rule-local and are located by grounding
@@ -30,6 +35,7 @@ from pathlib import Path
 from types import MappingProxyType
 
 import clingo
+from clingo import ast as clingo_ast
 from slipkb.ontology.errors import Problem, RuleError
 
 #: Wall-clock budget for grounding plus solving one program, in seconds.
@@ -366,6 +372,124 @@ def solve(
 
     _ground(ctl, files, messages, timeout - (time.perf_counter() - started))
     return _solve(ctl, started, timeout, [f.name for f in files])
+
+
+# --- a program parsed once, run many times ------------------------------------------------------
+
+
+Statements = tuple[clingo_ast.AST, ...]
+
+
+@dataclass(frozen=True)
+class ParsedProgram:
+    """Rules files parsed once into clingo's AST, to be grounded again for every query.
+
+    Attributes:
+        files: The files, includes first (as :meth:`RuleSet.closure` orders them).
+        statements: Their statements, in that order.
+        predicates: The name of every predicate the rules mention (head or body): facts of
+            any other predicate cannot change an answer, so callers leave them out.
+    """
+
+    files: tuple[RuleFile, ...]
+    statements: Statements
+    predicates: frozenset[str]
+
+
+def parse_program(ruleset: RuleSet, entries: Sequence[str]) -> ParsedProgram:
+    """Parse the entry files and their includes once.
+
+    Raises:
+        RuleError: clingo refused a file (its file and line).
+    """
+    files = ruleset.closure(entries)
+    statements: list[clingo_ast.AST] = []
+    messages: list[str] = []
+    for rule_file in files:
+        messages.clear()
+        try:
+            clingo_ast.parse_string(
+                rule_file.program,
+                statements.append,
+                logger=lambda _code, msg: messages.append(msg),
+            )
+        except RuntimeError as exc:
+            raise RuleError(_problems(messages, rule_file.path) or [
+                Problem("asp_syntax", str(exc), file=rule_file.path)
+            ]) from exc
+    return ParsedProgram(files, tuple(statements), frozenset(_predicates(statements)))
+
+
+def parse_facts(text: str) -> Statements:
+    """Facts text (made by :mod:`slipkb.service.engine.facts`, so trusted) as statements.
+
+    The first statement is the ``#program base.`` clingo puts in front of every parsed text,
+    so facts always land in the base part whatever part the rules before them ended in.
+    """
+    statements: list[clingo_ast.AST] = []
+    clingo_ast.parse_string(text, statements.append)
+    return tuple(statements)
+
+
+def solve_parsed(
+    program: ParsedProgram,
+    facts: Sequence[Statements],
+    extra: str = "",
+    *,
+    arguments: Sequence[str] = (),
+    timeout: float = DEFAULT_TIMEOUT,
+) -> AspResult:
+    """Ground and solve a parsed program over parsed facts and a little text.
+
+    The same contract as :func:`solve`: the shown symbols of the last (best) model, and a
+    RuleError when clingo refuses, finds no answer set or runs out of the budget.
+
+    Args:
+        program: From :func:`parse_program`.
+        facts: Parsed facts (:func:`parse_facts`), e.g. the knowledge base's and a context's.
+        extra: Facts as text, parsed here (a query's own few scenario facts).
+        arguments: clingo command-line options.
+        timeout: Wall-clock budget for building, grounding and solving, in seconds.
+    """
+    started = time.perf_counter()
+    messages: list[str] = []
+    ctl = clingo.Control(
+        [*arguments, "--warn=none"], logger=lambda _code, msg: messages.append(msg)
+    )
+    try:
+        with clingo_ast.ProgramBuilder(ctl) as builder:
+            for statement in program.statements:
+                builder.add(statement)
+            for part in facts:
+                for statement in part:
+                    builder.add(statement)
+        if extra:
+            ctl.add("base", [], extra)
+    except RuntimeError as exc:
+        raise RuleError([Problem("asp_facts", "; ".join(messages) or str(exc))]) from exc
+    _ground(ctl, program.files, messages, timeout - (time.perf_counter() - started))
+    return _solve(ctl, started, timeout, [f.name for f in program.files])
+
+
+def _predicates(statements: Sequence[clingo_ast.AST]) -> set[str]:
+    """Names of the predicates of every symbolic atom in ``statements``."""
+    found: set[str] = set()
+
+    def visit(node: object) -> None:
+        if isinstance(node, clingo_ast.AST):
+            if node.ast_type == clingo_ast.ASTType.SymbolicAtom:
+                symbol = node.symbol
+                if symbol.ast_type == clingo_ast.ASTType.Function:
+                    found.add(symbol.name)
+            for key in node.keys():  # noqa: SIM118 (an AST node is not a mapping)
+                visit(getattr(node, key))
+        elif isinstance(node, Sequence) and not isinstance(node, str):
+            for item in node:
+                visit(item)
+
+    for statement in statements:
+        visit(statement)
+    return found
 
 
 def _ground(

@@ -1,23 +1,26 @@
-"""Compile a strategy's whole decision table in one clingo run.
+"""Compile a strategy's whole decision table in one clingo run (for small knowledge bases).
 
 The context space is finite: every motion context x task context x subset of the robot's
-detector sensors. All of it is handed to clingo as scenarios at once, together with the
-strategy and ``consistency.lp``; the answer set is read back into a :class:`DecisionTable`, so
-a query is a dict lookup.
+detector sensors. For a small knowledge base all of it is handed to clingo as scenarios at
+once, together with the strategy and ``coverage.lp`` (one selection per scenario, coverage);
+the answer set is read back into a :class:`DecisionTable`, so a query is a dict lookup. A large
+one is answered scenario by scenario instead (:mod:`slipkb.service.engine.query`), with the
+same rules and the same reading of the answers (:func:`read_answers`, :func:`decision_of`).
 """
 
 from __future__ import annotations
 
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
+from functools import partial
 from itertools import combinations
 from types import MappingProxyType
 
-from slipkb.ontology.errors import Problem
+from slipkb.ontology.errors import Problem, RuleError
 from slipkb.ontology.model import Candidate, Decision, Explanation, KnowledgeBase
-from slipkb.service.engine.asp import RuleSet, solve
+from slipkb.service.engine.asp import DEFAULT_TIMEOUT, RuleSet, solve
 from slipkb.service.engine.explain import (
     Term,
     parse_term,
@@ -31,7 +34,13 @@ from slipkb.service.engine.strategies import StrategySpec
 DecisionKey = tuple[str, str, frozenset[str]]
 #: ``LoadedGraph.locate``: the (file, line) where an individual is defined, if known.
 Locator = Callable[[str], "tuple[str, int] | None"]
+#: The structural checks, run once over the facts (:mod:`slipkb.service.engine.checks`).
 CONSISTENCY_FILE = "consistency.lp"
+#: What a strategy promises (one selection per scenario, coverage), run with the strategy.
+COVERAGE_FILE = "coverage.lp"
+#: A (motion, task) pair a complete strategy leaves without a detector (``no_detector``) or
+#: without a controller for its detector (``no_controller``), with all sensors present.
+Uncovered = tuple[str, str, str]
 
 
 @dataclass(frozen=True)
@@ -59,10 +68,20 @@ class DecisionTable:
 
 @dataclass(frozen=True)
 class CompileResult:
-    """A compiled table, the problems ``consistency.lp`` found with it, and the time taken."""
+    """A compiled table, what ``coverage.lp`` found with it, and the time taken.
+
+    Attributes:
+        table: The decisions.
+        problems: Located problems (a scenario with more than one selection, ...).
+        uncovered: The pairs a complete strategy leaves without a selection (turned into
+            problems with their root cause by :func:`slipkb.service.engine.checks.root_causes`).
+        seconds: The whole compile.
+        clingo_seconds: Of which clingo.
+    """
 
     table: DecisionTable
     problems: tuple[Problem, ...]
+    uncovered: tuple[Uncovered, ...]
     seconds: float
     clingo_seconds: float
 
@@ -101,48 +120,72 @@ def compile_table(
         kb_hash: The content hash of the knowledge base, carried by every decision.
         facts: ``kb_facts(kb)`` if the caller already has it.
         timeout: Wall-clock budget for clingo (default :data:`asp.DEFAULT_TIMEOUT`).
-        locate: Finds the file and line of an individual, to locate ``consistency.lp``'s
+        locate: Finds the file and line of an individual, to locate ``coverage.lp``'s
             problems in the Turtle files.
 
     Raises:
         KnowledgeBaseError: a name is not a valid ASP constant.
-        RuleError: clingo refused the rules or ran out of time.
+        RuleError: clingo refused the rules or ran out of time (the message names the
+            strategy, the number of scenarios and the budget).
     """
+    from slipkb.service.engine.query import over_budget  # query builds on this module
+
     started = time.perf_counter()
     scen = scenarios(kb)
     text = (facts if facts is not None else kb_facts(kb)) + scenario_facts(scen)
     if spec.strategy.complete:
         text += "require_coverage.\n"
-    kwargs = {} if timeout is None else {"timeout": timeout}
-    result = solve(
-        rules,
-        (spec.strategy.file, CONSISTENCY_FILE),
-        text,
-        arguments=spec.clingo_arguments(),
-        **kwargs,
+    budget = DEFAULT_TIMEOUT if timeout is None else timeout
+    try:
+        result = solve(
+            rules,
+            (spec.strategy.file, COVERAGE_FILE),
+            text,
+            arguments=spec.clingo_arguments(),
+            timeout=budget,
+        )
+    except RuleError as exc:
+        raise over_budget(exc, spec, len(scen), budget) from exc
+    answers, atoms = read_answers(result.symbols)
+    problems, uncovered = problems_of(atoms, kb, spec.name, locate)
+    outputs = {d.name: d.output_type for d in kb.detectors}
+    inputs = {c.name: c.input_type for c in kb.controllers}
+    decisions = {
+        (s.motion, s.task, s.sensors): decision_of(
+            spec, kb_hash, s, answers[s.id], outputs, inputs
+        )
+        for s in scen
+    }
+    table = DecisionTable(
+        spec.name, kb_hash, frozenset(detector_sensors(kb)), MappingProxyType(decisions)
     )
-    table, problems = _read(kb, spec, kb_hash, scen, result.symbols, locate)
-    return CompileResult(table, problems, time.perf_counter() - started, result.seconds)
+    return CompileResult(
+        table, problems, uncovered, time.perf_counter() - started, result.seconds
+    )
 
 
 @dataclass
-class _Answer:
-    detector: str | None = None
-    controller: str | None = None
+class Answer:
+    """What a strategy said about one scenario: its selections, scores and reasons (as text)."""
+
+    selected_detectors: list[str] = field(default_factory=list)
+    selected_controllers: list[str] = field(default_factory=list)
     scores: dict[str, int] = field(default_factory=dict)
     reasons: dict[str, list[str]] = field(default_factory=lambda: defaultdict(list))
-    extra_detectors: int = 0
+
+    @property
+    def detector(self) -> str | None:
+        # More than one is the ``ambiguous`` problem (consistency.lp, or the query's check).
+        return self.selected_detectors[-1] if self.selected_detectors else None
+
+    @property
+    def controller(self) -> str | None:
+        return self.selected_controllers[-1] if self.selected_controllers else None
 
 
-def _read(
-    kb: KnowledgeBase,
-    spec: StrategySpec,
-    kb_hash: str,
-    scen: list[Scenario],
-    symbols: tuple[object, ...],
-    locate: Locator | None,
-) -> tuple[DecisionTable, tuple[Problem, ...]]:
-    answers: dict[int, _Answer] = defaultdict(_Answer)
+def read_answers(symbols: Iterable[object]) -> tuple[dict[int, Answer], list[Term]]:
+    """The strategy's answer for each scenario id, and the ``problem/3`` atoms, from symbols."""
+    answers: dict[int, Answer] = defaultdict(Answer)
     atoms: list[Term] = []
     # The output predicates have fixed shapes (Id and Name are a number and a constant), so
     # clingo's text of each atom is split directly; only Reason terms and problems are parsed.
@@ -159,33 +202,45 @@ def _read(
             answers[int(sid)].scores[name] = int(value)
         elif head == "select_detector":
             sid, name = rest[:-1].split(",")
-            answers[int(sid)].detector = name
+            answers[int(sid)].selected_detectors.append(name)
         elif head == "select_controller":
             sid, name = rest[:-1].split(",")
-            answers[int(sid)].controller = name
+            answers[int(sid)].selected_controllers.append(name)
+    return answers, atoms
 
-    valid = {
+
+def problems_of(
+    atoms: Iterable[Term], kb: KnowledgeBase, strategy: str, locate: Locator | None
+) -> tuple[tuple[Problem, ...], tuple[Uncovered, ...]]:
+    """``problem/3`` atoms as located Problems, with the coverage findings set apart."""
+    valid = valid_names(kb)
+    found: set[Problem] = set()
+    uncovered: set[Uncovered] = set()
+    for atom in atoms:
+        if (
+            isinstance(atom, tuple)
+            and atom[0] == "problem"
+            and len(atom[1]) == 3
+            and atom[1][0] == "coverage"
+        ):
+            pair, what = atom[1][1], atom[1][2]
+            if isinstance(pair, tuple) and len(pair[1]) == 2:
+                uncovered.add((str(pair[1][0]), str(pair[1][1]), str(what)))
+                continue
+        problem, hints = problem_from_atom(atom, strategy=strategy, valid=valid)
+        found.add(_located(problem, hints, locate))
+    problems = tuple(sorted(found, key=lambda p: (p.check, p.subject or "", p.message)))
+    return problems, tuple(sorted(uncovered))
+
+
+def valid_names(kb: KnowledgeBase) -> dict[str, list[str]]:
+    """Valid names by kind, for messages about unknown ones."""
+    return {
         "motion": [m.name for m in kb.motion_contexts],
         "task": [t.name for t in kb.task_contexts],
         "detector": [d.name for d in kb.detectors],
         "controller": [c.name for c in kb.controllers],
     }
-    found: set[Problem] = set()
-    for atom in atoms:
-        problem, hints = problem_from_atom(atom, strategy=spec.name, valid=valid)
-        found.add(_located(problem, hints, locate))
-    problems = tuple(sorted(found, key=lambda p: (p.check, p.subject or "", p.message)))
-    outputs = {d.name: d.output_type for d in kb.detectors}
-    inputs = {c.name: c.input_type for c in kb.controllers}
-    decisions: dict[DecisionKey, Decision] = {}
-    for s in scen:
-        decisions[(s.motion, s.task, s.sensors)] = _decision(
-            spec, kb_hash, s, answers[s.id], outputs, inputs
-        )
-    table = DecisionTable(
-        spec.name, kb_hash, frozenset(detector_sensors(kb)), MappingProxyType(decisions)
-    )
-    return table, problems
 
 
 def _located(problem: Problem, hints: tuple[str, ...], locate: Locator | None) -> Problem:
@@ -198,14 +253,34 @@ def _located(problem: Problem, hints: tuple[str, ...], locate: Locator | None) -
     return problem
 
 
-def _decision(
+def decision_of(
     spec: StrategySpec,
     kb_hash: str,
     s: Scenario,
-    answer: _Answer,
+    answer: Answer,
     outputs: Mapping[str, str],
     inputs: Mapping[str, str],
 ) -> Decision:
+    """The decision for scenario ``s``; its explanation is built from ``answer`` when read."""
+    return Decision(
+        motion=s.motion,
+        task=s.task,
+        sensors=s.sensors,
+        detector=answer.detector,
+        controller=answer.controller,
+        strategy=spec.name,
+        kb_hash=kb_hash,
+        explain=partial(_explanation, spec, s, answer, outputs, inputs),
+    )
+
+
+def _explanation(
+    spec: StrategySpec,
+    s: Scenario,
+    answer: Answer,
+    outputs: Mapping[str, str],
+    inputs: Mapping[str, str],
+) -> Explanation:
     label = spec.strategy.score_label
     candidates: list[Candidate] = []
     for kind, names, chosen in (
@@ -248,13 +323,4 @@ def _decision(
         controller_rank=answer.scores.get(answer.controller) if answer.controller else None,
         loser_reasons=losers,
     )
-    return Decision(
-        motion=s.motion,
-        task=s.task,
-        sensors=s.sensors,
-        detector=answer.detector,
-        controller=answer.controller,
-        explanation=Explanation(tuple(candidates), summary),
-        strategy=spec.name,
-        kb_hash=kb_hash,
-    )
+    return Explanation(tuple(candidates), summary)

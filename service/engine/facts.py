@@ -5,13 +5,19 @@ letters, digits or underscores (the IRI local names of the ontology do). A name 
 reported as a :class:`Problem` rather than quoted, so one thing keeps one name everywhere.
 ASP has no reals: rates are exported as integers per mille (``Ranking.fp_permille``), the one
 place where they are converted.
+
+The facts come in parts (:class:`FactParts`): what holds in every context, and the rankings of
+each motion context and of each task context. A query about one context needs only its own
+motion's and task's part (:mod:`slipkb.service.engine.query`), which is what keeps a query's
+program small however many contexts the knowledge base has.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
 
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.ontology.model import KnowledgeBase
@@ -36,11 +42,34 @@ def is_constant(name: str) -> bool:
     return bool(_CONSTANT.fullmatch(name)) and name not in _RESERVED
 
 
+@dataclass(frozen=True)
+class FactParts:
+    """A knowledge base's facts, split by the context they are about.
+
+    Attributes:
+        static: Everything that does not depend on a context: types, sensors, components,
+            detectors and their graphs, controllers, the contexts themselves and task costs.
+        by_motion: Per motion context, the detectors' ranks and measured rates for it.
+        by_task: Per task context, the controllers' ranks for it.
+    """
+
+    static: str
+    by_motion: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    by_task: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def text(self) -> str:
+        """Every fact: the program of a whole decision table."""
+        return self.static + "".join(self.by_motion.values()) + "".join(self.by_task.values())
+
+
 class _Writer:
     def __init__(self) -> None:
         self.lines: list[str] = []
         self.problems: list[Problem] = []
         self._bad: set[str] = set()
+        self.by_motion: dict[str, list[str]] = {}
+        self.by_task: dict[str, list[str]] = {}
 
     def name(self, value: str, what: str) -> str:
         if not is_constant(value) and value not in self._bad:
@@ -58,6 +87,12 @@ class _Writer:
     def fact(self, predicate: str, *args: str | int) -> None:
         self.lines.append(f"{predicate}({','.join(str(a) for a in args)}).")
 
+    def about(
+        self, part: dict[str, list[str]], context: str, predicate: str, *args: str | int
+    ) -> None:
+        """A fact that only the queries about ``context`` read."""
+        part.setdefault(context, []).append(f"{predicate}({','.join(str(a) for a in args)}).")
+
 
 def kb_facts(kb: KnowledgeBase) -> str:
     """The knowledge base as facts.
@@ -65,14 +100,20 @@ def kb_facts(kb: KnowledgeBase) -> str:
     Raises:
         KnowledgeBaseError: a name is not a valid ASP constant (one Problem per name).
     """
-    text, problems = kb_facts_checked(kb)
+    parts, problems = kb_fact_parts(kb)
     if problems:
         raise KnowledgeBaseError(problems)
-    return text
+    return parts.text
 
 
 def kb_facts_checked(kb: KnowledgeBase) -> tuple[str, list[Problem]]:
     """The knowledge base as facts, plus a Problem for every name ASP cannot take as is."""
+    parts, problems = kb_fact_parts(kb)
+    return parts.text, problems
+
+
+def kb_fact_parts(kb: KnowledgeBase) -> tuple[FactParts, list[Problem]]:
+    """The knowledge base's facts in parts, plus a Problem for every name ASP cannot take."""
     w = _Writer()
     n = w.name
     for t in kb.data_types:
@@ -118,15 +159,20 @@ def kb_facts_checked(kb: KnowledgeBase) -> tuple[str, list[Problem]]:
         w.fact("false_alarm_cost", task.name, int(task.false_alarm_cost))
     for r in kb.detector_rankings:
         subject, context = n(r.subject, "detector"), n(r.context, "motion context")
-        w.fact("detector_rank", subject, context, int(r.rank))
+        w.about(w.by_motion, context, "detector_rank", subject, context, int(r.rank))
         if r.fp_permille is not None:
-            w.fact("detector_fp", subject, context, r.fp_permille)
+            w.about(w.by_motion, context, "detector_fp", subject, context, r.fp_permille)
         if r.tp_permille is not None:
-            w.fact("detector_tp", subject, context, r.tp_permille)
+            w.about(w.by_motion, context, "detector_tp", subject, context, r.tp_permille)
     for r in kb.controller_rankings:
         subject, context = n(r.subject, "controller"), n(r.context, "task context")
-        w.fact("controller_rank", subject, context, int(r.rank))
-    return "\n".join(w.lines) + "\n", w.problems
+        w.about(w.by_task, context, "controller_rank", subject, context, int(r.rank))
+    parts = FactParts(
+        static="\n".join(w.lines) + "\n",
+        by_motion=MappingProxyType({k: "\n".join(v) + "\n" for k, v in w.by_motion.items()}),
+        by_task=MappingProxyType({k: "\n".join(v) + "\n" for k, v in w.by_task.items()}),
+    )
+    return parts, w.problems
 
 
 def scenario_facts(scenarios: Iterable[Scenario]) -> str:

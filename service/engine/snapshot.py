@@ -1,9 +1,24 @@
-"""A loaded, checked and compiled knowledge base: an immutable snapshot.
+"""A loaded and checked knowledge base that answers decisions: an immutable snapshot.
 
-:func:`load_snapshot` runs the whole pipeline of :mod:`slipkb.service.engine.validate` (Turtle,
-SHACL, extraction, rules, every strategy compiled with the consistency checks) and refuses a
-knowledge base with any problem. A :class:`Snapshot` never changes: live edits build a new one
-and swap it in whole. Answering a query is a dict lookup in a compiled :class:`DecisionTable`.
+:func:`load_snapshot` runs the pipeline of :mod:`slipkb.service.engine.validate` (Turtle,
+SHACL, extraction, rules, the structure and the strategies asked for) and refuses a knowledge
+base with any problem. A :class:`Snapshot` never changes what it answers: live edits build a
+new one and swap it in whole.
+
+How a decision is answered depends on the size of the knowledge base
+(:class:`~slipkb.service.engine.limits.EngineLimits`):
+
+* **small** (the paper's): a strategy's whole table is compiled in one clingo run the first
+  time the strategy is used (the default strategy's at load), and every query is a dict lookup;
+* **large** (a fleet's): a scenario is answered the first time it is asked
+  (:class:`~slipkb.service.engine.query.ScenarioSolver`, a few milliseconds) and kept in a
+  bounded cache keyed by scenario, per strategy, in this snapshot (so per knowledge-base hash);
+  :meth:`Snapshot.prepare` answers the scenarios the connected robots are in before a reload or
+  a strategy swap goes live, so the swap itself is lookups.
+
+Either way a strategy other than the ones checked at load is prepared and checked (its
+coverage, :mod:`slipkb.service.engine.checks`) the first time it is used, and refused with the
+problems if it fails. Explanations are built when a decision's explanation is first read.
 """
 
 from __future__ import annotations
@@ -11,6 +26,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import combinations
 from pathlib import Path
 from types import MappingProxyType
 
@@ -22,15 +38,21 @@ from slipkb.ontology.errors import (
 )
 from slipkb.ontology.model import Decision, KnowledgeBase
 from slipkb.service.engine.asp import RuleSet
-from slipkb.service.engine.compile import DecisionTable, compile_table
-from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES, parse_spec
-from slipkb.service.engine.validate import check_kb
+from slipkb.service.engine.checks import check_strategy_by_motion, root_causes
+from slipkb.service.engine.compile import DecisionKey, DecisionTable, compile_table
+from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors
+from slipkb.service.engine.limits import EngineLimits
+from slipkb.service.engine.query import DecisionCache, ScenarioSolver
+from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES, StrategySpec, parse_spec
 from slipkb.service.kb.paths import KbPaths
+
+#: A question as the hub holds it: motion, task and the sensors reported (None: all).
+Question = tuple[str, str, Sequence[str] | None]
 
 
 @dataclass(frozen=True, eq=False)
 class Snapshot:
-    """One knowledge base, checked and compiled (compared and hashed by identity).
+    """One knowledge base, checked, answering decisions (compared and hashed by identity).
 
     The implementation of :class:`~slipkb.ontology.model.Decider`, and the one owner of the
     check of a query's names (:meth:`check_names`).
@@ -38,54 +60,59 @@ class Snapshot:
     Attributes:
         kb: What the ontology says.
         kb_hash: Content hash of the ontology and rules files (12 hex characters).
-        strategies: The registered strategy names, each compiled.
+        strategies: The registered strategy names.
         default_strategy: The strategy :meth:`decide` uses when given none (``ranked``).
-        tables: The compiled decision table of each registered strategy.
         paths: Where the knowledge base was read from.
+        rules: The checked rules.
+        facts: The knowledge base's facts, in parts.
+        limits: The engine's budgets.
         timings: Seconds per stage of loading (``load``, ``shacl``, ``compile:ranked``, ...).
+        checked: The strategy specs that passed their checks (at load or since).
     """
 
     kb: KnowledgeBase
     kb_hash: str
     strategies: tuple[str, ...]
     default_strategy: str
-    tables: Mapping[str, DecisionTable]
     paths: KbPaths
     rules: RuleSet
-    facts: str
+    facts: FactParts
+    limits: EngineLimits = field(default_factory=EngineLimits)
     timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
-    # Tables of argument specs (fixed:NAME), compiled on first use; a cache, not state.
-    _extra: dict[str, DecisionTable] = field(default_factory=dict, repr=False, compare=False)
-    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
-    _motions: frozenset[str] = field(init=False, repr=False, compare=False)
-    _tasks: frozenset[str] = field(init=False, repr=False, compare=False)
-    _sensors: frozenset[str] = field(init=False, repr=False, compare=False)
+    # Per strategy spec, prepared on first use; a cache of answers, not state.
+    _answers: dict[str, _StrategyAnswers] = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _motions: frozenset[str] = field(init=False, repr=False)
+    _tasks: frozenset[str] = field(init=False, repr=False)
+    _sensors: frozenset[str] = field(init=False, repr=False)
+    _detector_sensors: frozenset[str] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_motions", frozenset(m.name for m in self.kb.motion_contexts))
         object.__setattr__(self, "_tasks", frozenset(t.name for t in self.kb.task_contexts))
         object.__setattr__(self, "_sensors", frozenset(s.name for s in self.kb.sensors))
+        object.__setattr__(self, "_detector_sensors", frozenset(detector_sensors(self.kb)))
+
+    @property
+    def tables(self) -> Mapping[str, DecisionTable]:
+        """The whole tables compiled so far, by strategy spec (small knowledge bases)."""
+        return MappingProxyType(
+            {name: a.table for name, a in self._answers.items() if a.table is not None}
+        )
+
+    @property
+    def checked(self) -> tuple[str, ...]:
+        return tuple(sorted(self._answers))
 
     def table(self, strategy: str | None = None) -> DecisionTable:
-        """The decision table of ``strategy`` (a registered name or ``fixed:DETECTOR``).
+        """The whole decision table of ``strategy`` (for a large knowledge base, computed now:
+        one clingo run per motion context, which may take its time).
 
         Raises:
             UnknownNameError: unknown strategy or detector (lists the valid ones).
+            KnowledgeBaseError: the strategy fails its checks.
         """
-        name = strategy or self.default_strategy
-        found = self.tables.get(name) or self._extra.get(name)
-        if found is not None:
-            return found
-        spec = parse_spec(name, (d.name for d in self.kb.detectors))
-        if spec.name in self.tables:
-            return self.tables[spec.name]
-        with self._lock:
-            if spec.name not in self._extra:
-                result = compile_table(
-                    self.kb, self.rules, spec, kb_hash=self.kb_hash, facts=self.facts
-                )
-                self._extra[spec.name] = result.table
-            return self._extra[spec.name]
+        return self._for(strategy).whole_table()
 
     def decide(
         self,
@@ -94,10 +121,10 @@ class Snapshot:
         sensors: Iterable[str] | None = None,
         strategy: str | None = None,
     ) -> Decision:
-        """The decision for a context: a dict lookup in the compiled table.
+        """The decision for a context: a lookup, or answered now and kept.
 
-        A valid query costs the lookup and nothing more: the names are checked only when the
-        lookup misses (and for sensors, one subset test), through :meth:`check_names`.
+        A valid query asked before costs a lookup: the names are checked only when it misses
+        (and for sensors, one subset test), through :meth:`check_names`.
 
         Args:
             motion: Motion context name.
@@ -110,24 +137,48 @@ class Snapshot:
             UnknownNamesError: unknown motion, task or sensors, every one located by field;
                 reported before a bad strategy, as ``POST /v1/decide`` always did.
             UnknownNameError: unknown strategy or detector of a spec (lists the valid ones).
+            KnowledgeBaseError: the strategy, first used now, fails its checks.
+            RuleError: the rules ran out of their time budget on this scenario.
         """
         try:
-            table = self.table(strategy)
+            answers = self._for(strategy)
         except UnknownNameError:
             self.check_names(motion, task, sensors)  # the query's own names come first
             raise
         if sensors is None:
-            available = table.sensors
+            available = self._detector_sensors
         else:
             given = frozenset(sensors)
             if not given <= self._sensors:
                 self.check_names(motion, task, _listed(sensors, given))
-            available = given & table.sensors
-        decision = table.decisions.get((motion, task, available))
-        if decision is not None:
-            return decision
+            available = given & self._detector_sensors
+        key = (motion, task, available)
+        found = answers.lookup(key)
+        if found is not None:
+            return found
         self.check_names(motion, task)  # the sensors passed the test above
-        raise KeyError((motion, task, sorted(available)))  # a table always covers every key
+        return answers.answer([key])[0]
+
+    def prepare(self, questions: Iterable[Question], strategy: str | None = None) -> None:
+        """Check ``strategy`` if it is new, and answer ``questions`` now (their names are not
+        checked: those that name nothing of this knowledge base are left out).
+
+        Called before a new knowledge base or strategy goes live, off the event loop, so
+        that switching every robot to it is lookups.
+
+        Raises:
+            UnknownNameError: unknown strategy or detector of a spec.
+            KnowledgeBaseError: the strategy fails its checks.
+        """
+        answers = self._for(strategy)
+        keys = []
+        for motion, task, sensors in questions:
+            if motion not in self._motions or task not in self._tasks:
+                continue
+            given = self._detector_sensors if sensors is None else frozenset(sensors)
+            if given <= self._sensors:
+                keys.append((motion, task, given & self._detector_sensors))
+        answers.answer(keys)
 
     def check_names(
         self,
@@ -162,36 +213,168 @@ class Snapshot:
     def tasks(self) -> tuple[str, ...]:
         return tuple(t.name for t in self.kb.task_contexts)
 
+    def adopt(self, name: str, table: DecisionTable | None) -> None:
+        """Take a strategy already checked at load (and its whole table, if compiled then)."""
+        spec = parse_spec(name, (d.name for d in self.kb.detectors))
+        with self._lock:
+            self._answers[spec.name] = _StrategyAnswers(self, spec, table)
+
+    def _for(self, strategy: str | None) -> _StrategyAnswers:
+        name = strategy or self.default_strategy
+        found = self._answers.get(name)
+        if found is not None:
+            return found
+        spec = parse_spec(name, (d.name for d in self.kb.detectors))
+        with self._lock:
+            found = self._answers.get(spec.name)
+            if found is None:
+                found = _StrategyAnswers.checked(self, spec)
+                self._answers[spec.name] = found
+            if name != spec.name:
+                self._answers[name] = found
+            return found
+
+
+class _StrategyAnswers:
+    """One strategy's answers in one snapshot: a whole table, or a solver and a cache."""
+
+    def __init__(self, snapshot: Snapshot, spec: StrategySpec, table: DecisionTable | None):
+        self._snapshot = snapshot
+        self.spec = spec
+        self.table = table
+        self._cache = DecisionCache(snapshot.limits.cache_size)
+        self._solver: ScenarioSolver | None = None
+        self._lock = threading.Lock()
+
+    @classmethod
+    def checked(cls, snapshot: Snapshot, spec: StrategySpec) -> _StrategyAnswers:
+        """Prepare ``spec`` for first use: its checks, and its whole table when small.
+
+        Raises:
+            KnowledgeBaseError: the strategy fails its checks (problems located where known).
+        """
+        s, limits = snapshot, snapshot.limits
+        if limits.small(s.kb):
+            result = compile_table(
+                s.kb, s.rules, spec, kb_hash=s.kb_hash, facts=s.facts.text,
+                timeout=limits.rules_timeout,
+            )
+            problems = [*root_causes(s.kb, spec.name, result.uncovered), *result.problems]
+            if problems:
+                raise KnowledgeBaseError(problems)
+            return cls(snapshot, spec, result.table)
+        check = check_strategy_by_motion(
+            s.kb, s.rules, spec, kb_hash=s.kb_hash, facts=s.facts, timeout=limits.rules_timeout
+        )
+        if check.problems:
+            raise KnowledgeBaseError(check.problems)
+        return cls(snapshot, spec, None)
+
+    def lookup(self, key: DecisionKey) -> Decision | None:
+        if self.table is not None:
+            return self.table.decisions.get(key)
+        return self._cache.get(key)
+
+    def answer(self, keys: Sequence[DecisionKey]) -> list[Decision]:
+        """The decisions of ``keys``, solving those not known yet in one run per motion."""
+        out: dict[DecisionKey, Decision] = {}
+        missing: list[DecisionKey] = []
+        for key in keys:
+            found = self.lookup(key)
+            if found is not None:
+                out[key] = found
+            elif key not in missing:
+                missing.append(key)
+        full = self._snapshot._detector_sensors
+        by_motion: dict[str, list[DecisionKey]] = {}
+        for key in missing:
+            by_motion.setdefault(key[0], []).append(key)
+        for group in by_motion.values():
+            scenarios = [
+                Scenario(i + 1, m, t, sensors, sensors == full)
+                for i, (m, t, sensors) in enumerate(group)
+            ]
+            decisions = self._get_solver().decisions(scenarios)
+            pairs = list(zip(group, decisions, strict=True))
+            self._cache.put_all(pairs)
+            out.update(pairs)
+        return [out[key] for key in keys]
+
+    def whole_table(self) -> DecisionTable:
+        if self.table is not None:
+            return self.table
+        kb = self._snapshot.kb
+        sensors = sorted(self._snapshot._detector_sensors)
+        subsets = [
+            frozenset(c) for n in range(len(sensors), -1, -1) for c in combinations(sensors, n)
+        ]
+        keys = [(m.name, t.name, s) for m in kb.motion_contexts for t in kb.task_contexts
+                for s in subsets]
+        decisions = dict(zip(keys, self.answer(keys), strict=True))
+        return DecisionTable(
+            self.spec.name, self._snapshot.kb_hash, frozenset(sensors),
+            MappingProxyType(decisions),
+        )
+
+    def _get_solver(self) -> ScenarioSolver:
+        if self._solver is None:
+            with self._lock:
+                if self._solver is None:
+                    s = self._snapshot
+                    self._solver = ScenarioSolver.for_strategy(
+                        s.kb, s.rules, self.spec, kb_hash=s.kb_hash, facts=s.facts,
+                        timeout=s.limits.rules_timeout,
+                    )
+        return self._solver
+
 
 def _listed(sensors: Iterable[str], given: frozenset[str]) -> Iterable[str]:
     """The sensors as given, for indices in errors (sorted when the caller gave no order)."""
     return sensors if isinstance(sensors, Sequence) else sorted(given)
 
 
-def load_snapshot(kb_dir: Path | str | None = None, *, reasoner: bool = False) -> Snapshot:
-    """Load, check and compile a knowledge base.
+def load_snapshot(
+    kb_dir: Path | str | None = None,
+    *,
+    reasoner: bool = False,
+    strategies: Iterable[str] | None = None,
+    limits: EngineLimits | None = None,
+) -> Snapshot:
+    """Load and check a knowledge base, ready to answer.
 
     Args:
         kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
         reasoner: Also require OWL consistency from HermiT (slow: starts a JVM).
+        strategies: The strategy specs checked (and, when small, compiled) now; default: the
+            default strategy. Others are checked when first used.
+        limits: The engine's budgets.
 
     Raises:
         KnowledgeBaseError: with every located problem found (RuleError for rules problems).
+        UnknownNameError: a strategy spec that does not exist.
     """
-    report = check_kb(kb_dir, reasoner=reasoner)
+    from slipkb.service.engine.validate import check_kb
+
+    names = list(strategies) if strategies is not None else [DEFAULT_STRATEGY]
+    # A fixed:NAME argument is checked against the detectors once they are read (adopt).
+    specs = {name: parse_spec(name) for name in names}
+    report = check_kb(kb_dir, reasoner=reasoner, strategies=specs, limits=limits)
     if report.problems:
         raise KnowledgeBaseError(report.problems)
     if report.kb is None or report.rules is None or report.paths is None or report.facts is None:
         raise KnowledgeBaseError([])  # unreachable: a stage that did not run reported why
-    tables = {name: result.table for name, result in report.compiled.items()}
-    return Snapshot(
+    snapshot = Snapshot(
         kb=report.kb,
         kb_hash=report.kb_hash,
         strategies=tuple(STRATEGIES),
         default_strategy=DEFAULT_STRATEGY,
-        tables=MappingProxyType(tables),
         paths=report.paths,
         rules=report.rules,
         facts=report.facts,
+        limits=report.limits,
         timings=report.timings,
     )
+    for name in report.checked:
+        compiled = report.compiled.get(name)
+        snapshot.adopt(name, compiled.table if compiled is not None else None)
+    return snapshot

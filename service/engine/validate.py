@@ -7,8 +7,10 @@ others still run, so one ``slipkb validate`` shows every mistake it can):
 2. SHACL shapes (``shacl``);
 3. extraction into a :class:`KnowledgeBase` (``extract``) and its names as ASP constants;
 4. rules: ``#script``/``#include`` screening, then syntax and safety of every rules file;
-5. every registered strategy compiled with ``consistency.lp`` (port types, graph shape,
-   rankings, coverage per strategy);
+5. the structure, once (``consistency.lp``: port types, graph shape, rankings), and what each
+   strategy asked for promises (``coverage.lp``: one selection per scenario, coverage), over
+   the whole table of a small knowledge base or the scenarios with all sensors of a large one,
+   with every coverage hole reported at its root cause (:mod:`slipkb.service.engine.checks`);
 6. OWL consistency with HermiT (``reasoner``), when asked for.
 
 :func:`check_kb` also returns what it built, so :func:`slipkb.service.engine.snapshot.load_snapshot`
@@ -28,8 +30,20 @@ from typing import Any
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.ontology.model import KnowledgeBase
 from slipkb.service.engine.asp import RuleSet, check_rules, read_rules
-from slipkb.service.engine.compile import CONSISTENCY_FILE, CompileResult, compile_table
-from slipkb.service.engine.facts import kb_facts_checked
+from slipkb.service.engine.checks import (
+    StrategyCheck,
+    check_strategy_by_motion,
+    root_causes,
+    structure_problems,
+)
+from slipkb.service.engine.compile import (
+    CONSISTENCY_FILE,
+    COVERAGE_FILE,
+    CompileResult,
+    compile_table,
+)
+from slipkb.service.engine.facts import FactParts, kb_fact_parts
+from slipkb.service.engine.limits import EngineLimits, table_scenarios
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.paths import KbPaths, kb_paths
 
@@ -42,9 +56,13 @@ class CheckReport:
     problems: tuple[Problem, ...]
     kb: KnowledgeBase | None = None
     rules: RuleSet | None = None
-    facts: str | None = None
+    facts: FactParts | None = None
     kb_hash: str = ""
+    #: The whole tables of the strategies checked, when the knowledge base is small.
     compiled: Mapping[str, CompileResult] = field(default_factory=lambda: MappingProxyType({}))
+    #: What checking each strategy found and how many scenarios it covered.
+    checked: Mapping[str, StrategyCheck] = field(default_factory=lambda: MappingProxyType({}))
+    limits: EngineLimits = field(default_factory=EngineLimits)
     timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     reasoner: Any = None  # slipkb.service.kb.reasoner.ReasonerResult when the reasoner ran
     loaded: Any = None  # slipkb.service.kb.loader.LoadedGraph when the Turtle files parsed
@@ -88,14 +106,17 @@ def check_kb(
     *,
     reasoner: bool = False,
     strategies: Mapping[str, StrategySpec] | None = None,
+    limits: EngineLimits | None = None,
 ) -> CheckReport:
     """Run every check of the module docstring and keep what was built.
 
     Args:
         kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
         reasoner: Also run HermiT.
-        strategies: The strategies to compile (default: every registered one).
+        strategies: The strategies to check (default: every registered one).
+        limits: The rules' time budget and the size up to which whole tables are compiled.
     """
+    limits = limits or EngineLimits()
     timings: dict[str, float] = {}
     problems: list[Problem] = []
     try:
@@ -110,9 +131,9 @@ def check_kb(
         problems.extend(shape_problems or [])
         kb = _stage(timings, "extract", problems, _extract, loaded)
 
-    facts: str | None = None
+    facts: FactParts | None = None
     if kb is not None:
-        facts, name_problems = kb_facts_checked(kb)
+        facts, name_problems = kb_fact_parts(kb)
         problems.extend(_locate(p, loaded) for p in name_problems)
         if name_problems:
             facts = None
@@ -130,7 +151,7 @@ def check_kb(
     compiled: dict[str, CompileResult] = {}
     specs = strategies or {name: StrategySpec(s) for name, s in STRATEGIES.items()}
     if rules is not None:
-        needed = {CONSISTENCY_FILE: "the consistency checks"}
+        needed = {CONSISTENCY_FILE: "the consistency checks", COVERAGE_FILE: "the coverage checks"}
         needed.update({spec.strategy.file: f"strategy {name}" for name, spec in specs.items()})
         for file, user in needed.items():
             if file not in rules.files:
@@ -141,23 +162,63 @@ def check_kb(
                     f"(found: {', '.join(sorted(rules.files)) or 'no .lp files'})",
                     file=str(paths.rules_dir),
                 ))
+    checked: dict[str, StrategyCheck] = {}
     if kb is not None and rules is not None and rules_ok and facts is not None:
+        locate = _locator(loaded)
+        structure = _stage(
+            timings,
+            "structure",
+            problems,
+            structure_problems,
+            kb,
+            rules,
+            facts,
+            locate=locate,
+            timeout=limits.rules_timeout,
+        )
+        problems.extend(structure or ())
+        small = limits.small(kb)
         for name, spec in specs.items():
-            result = _stage(
-                timings,
-                f"compile:{name}",
-                problems,
-                _compile,
-                kb,
-                rules,
-                spec,
-                kb_hash,
-                facts,
-                loaded,
-            )
-            if result is not None:
+            if small:
+                result = _stage(
+                    timings,
+                    f"compile:{name}",
+                    problems,
+                    compile_table,
+                    kb,
+                    rules,
+                    spec,
+                    kb_hash=kb_hash,
+                    facts=facts.text,
+                    timeout=limits.rules_timeout,
+                    locate=locate,
+                )
+                if result is None:
+                    continue
                 compiled[name] = result
-                problems.extend(result.problems)
+                check = StrategyCheck(
+                    (*root_causes(kb, name, result.uncovered, locate), *result.problems),
+                    table_scenarios(kb),
+                )
+            else:
+                found = _stage(
+                    timings,
+                    f"check:{name}",
+                    problems,
+                    check_strategy_by_motion,
+                    kb,
+                    rules,
+                    spec,
+                    kb_hash=kb_hash,
+                    facts=facts,
+                    locate=locate,
+                    timeout=limits.rules_timeout,
+                )
+                if found is None:
+                    continue
+                check = found
+            checked[name] = check
+            problems.extend(check.problems)
 
     reasoner_result = None
     if reasoner and loaded is not None:
@@ -173,6 +234,8 @@ def check_kb(
         facts=facts,
         kb_hash=kb_hash,
         compiled=MappingProxyType(compiled),
+        checked=MappingProxyType(checked),
+        limits=limits,
         timings=MappingProxyType(timings),
         reasoner=reasoner_result,
         loaded=loaded,
@@ -180,12 +243,17 @@ def check_kb(
 
 
 def _stage(
-    timings: dict[str, float], name: str, problems: list[Problem], fn: Any, *args: Any
+    timings: dict[str, float],
+    name: str,
+    problems: list[Problem],
+    fn: Any,
+    *args: Any,
+    **kwargs: Any,
 ) -> Any:
     """Run one stage; its KnowledgeBaseError becomes problems and the stage result None."""
     started = time.perf_counter()
     try:
-        return fn(*args)
+        return fn(*args, **kwargs)
     except KnowledgeBaseError as exc:
         problems.extend(exc.problems)
         return None
@@ -215,14 +283,6 @@ def _classify(loaded: Any) -> Any:
     from slipkb.service.kb.reasoner import classify
 
     return classify(loaded)
-
-
-def _compile(
-    kb: KnowledgeBase, rules: RuleSet, spec: StrategySpec, kb_hash: str, facts: str, loaded: Any
-) -> CompileResult:
-    return compile_table(
-        kb, rules, spec, kb_hash=kb_hash, facts=facts, locate=_locator(loaded)
-    )
 
 
 def _locator(loaded: Any) -> Any:
