@@ -4,18 +4,22 @@
   1-2), written out by hand, so the rules and the engine can be tested apart from the Turtle
   files (and a test checks that both say the same);
 * :func:`generate` builds a knowledge base of any size for benchmarks and property tests.
-  Detectors use the paper's two detector sensors (wrench, tactile) alone or together, one
-  processing component each, and output one of the paper's slip signal types; every detector
-  is ranked in every motion context (a random permutation with random FP/TP counts);
-  controllers consume continuous or directional signals and each task ranks three of them.
-  Seeded, so the same arguments build the same knowledge base.
+  The robot has N detector sensors (by default the paper's two, wrench and tactile; more are
+  further wrench and tactile sensors, :func:`generated_sensors`); each detector uses a random
+  non-empty subset of at most :data:`MAX_DETECTOR_SENSORS` of them, one processing component,
+  and outputs one of the paper's slip signal types; every detector is ranked in every motion
+  context (a random permutation with random FP/TP counts); controllers consume continuous or
+  directional signals and each task ranks three of them. Seeded, so the same arguments build
+  the same knowledge base; its decision table has motions x tasks x 2^N scenarios.
 
 Both share the paper's data types and sensors (:data:`DATA_TYPES`, :data:`SENSOR_PORTS`).
+:mod:`slipkb.service.kb.writer` writes either as a knowledge-base folder of Turtle files.
 """
 
 from __future__ import annotations
 
 import random
+from itertools import combinations
 
 from slipkb.ontology.model import (
     Component,
@@ -53,6 +57,8 @@ SENSOR_PORTS = {
     "wrench_sensor": ("wrench_out", "wrench"),
     "tactile_sensor": ("pressure_out", "pressure_matrix"),
 }
+#: The most detector sensors one generated detector uses (the paper's combined detector: 2).
+MAX_DETECTOR_SENSORS = 3
 #: What a detector may output and what a controller may consume.
 DETECTOR_OUTPUTS = ("signed_slip_signal", "unsigned_slip_signal", "directional_slip_event")
 CONTROLLER_INPUTS = ("continuous_slip_signal", "directional_slip_signal")
@@ -79,10 +85,31 @@ PAPER_RANKS = {
 }
 
 
-def _sensor_components() -> list[Component]:
+def generated_sensors(count: int) -> dict[str, tuple[str, str]]:
+    """The detector sensors of a generated robot: name -> (out port, data type).
+
+    The first two are the paper's (:data:`SENSOR_PORTS`), so ``count=2`` is the paper's robot;
+    ``sensor_2``, ``sensor_3``, ... alternate between a further wrench and a further tactile
+    sensor (a second wrist, more tactile pads), the only raw types a slip detector reads.
+
+    Args:
+        count: How many (at least 1).
+
+    Raises:
+        ValueError: ``count`` is below 1 (a detector needs a sensor).
+    """
+    if count < 1:
+        raise ValueError(f"a generated robot needs at least 1 detector sensor, not {count}")
+    sensors = dict(list(SENSOR_PORTS.items())[:count])
+    for i in range(len(sensors), count):
+        sensors[f"sensor_{i}"] = (f"sensor_{i}_out", "wrench" if i % 2 == 0 else "pressure_matrix")
+    return sensors
+
+
+def _sensor_components(sensors: dict[str, tuple[str, str]] = SENSOR_PORTS) -> list[Component]:
     return [
         Component(name, "sensor", (Port(port, "out", dtype),))
-        for name, (port, dtype) in SENSOR_PORTS.items()
+        for name, (port, dtype) in sensors.items()
     ]
 
 
@@ -206,9 +233,18 @@ def paper_kb() -> KnowledgeBase:
 
 
 def generate(
-    detectors: int = 200, motions: int = 40, tasks: int = 20, controllers: int = 10, seed: int = 7
+    detectors: int = 200,
+    motions: int = 40,
+    tasks: int = 20,
+    controllers: int = 10,
+    seed: int = 7,
+    optional_sensors: int = 2,
 ) -> KnowledgeBase:
-    """A knowledge base with the given numbers of detectors, contexts and controllers.
+    """A knowledge base with the given numbers of detectors, contexts, controllers and sensors.
+
+    The defaults build the same knowledge base as before ``optional_sensors`` existed (the
+    benchmarks' figures stay comparable): with two sensors the subsets to choose from are the
+    paper's three, in the same order, so the random draws are the same.
 
     Args:
         detectors: detectors, each ranked in every motion context.
@@ -216,19 +252,33 @@ def generate(
         tasks: task contexts (``task_0``, ...), each ranking three controllers.
         controllers: controllers (at least 3).
         seed: the random generator's seed.
+        optional_sensors: the robot's detector sensors (:func:`generated_sensors`), each of
+            which a scenario may lack: the decision table has motions x tasks x
+            2^optional_sensors scenarios.
+
+    Raises:
+        ValueError: fewer than 3 controllers for the tasks to rank, or fewer than 1 sensor.
     """
+    if tasks and controllers < 3:
+        raise ValueError(f"every task ranks three controllers: need at least 3, not {controllers}")
+    sensor_ports = generated_sensors(optional_sensors)
+    # Smallest first, in sensor order: for the paper's two sensors, the order of the choice
+    # this replaced, (wrench,), (tactile,), (wrench, tactile).
+    subsets = [
+        used
+        for size in range(1, min(MAX_DETECTOR_SENSORS, len(sensor_ports)) + 1)
+        for used in combinations(sensor_ports, size)
+    ]
     rng = random.Random(seed)
-    components = _sensor_components()
+    components = _sensor_components(sensor_ports)
     dets = []
     for i in range(detectors):
-        used = rng.choice(
-            (("wrench_sensor",), ("tactile_sensor",), ("wrench_sensor", "tactile_sensor"))
-        )
+        used = rng.choice(subsets)
         proc = f"proc_{i}"
         out_type = rng.choice(DETECTOR_OUTPUTS)
-        ports = [Port(f"in_{s}", "in", SENSOR_PORTS[s][1]) for s in used]
+        ports = [Port(f"in_{s}", "in", sensor_ports[s][1]) for s in used]
         components.append(Component(proc, "processing", (*ports, Port("out", "out", out_type))))
-        edges = tuple(Connection(s, SENSOR_PORTS[s][0], proc, f"in_{s}") for s in used)
+        edges = tuple(Connection(s, sensor_ports[s][0], proc, f"in_{s}") for s in used)
         dets.append(
             Detector(f"detector_{i}", (*used, proc), edges, proc, "out", out_type, frozenset(used))
         )
@@ -263,7 +313,7 @@ def generate(
     return KnowledgeBase(
         data_types=tuple(t for t in DATA_TYPES if t.name != "joint_state"),
         components=tuple(components),
-        sensors=tuple(Sensor(name, dtype, 50.0) for name, (_port, dtype) in SENSOR_PORTS.items()),
+        sensors=tuple(Sensor(name, dtype, 50.0) for name, (_port, dtype) in sensor_ports.items()),
         detectors=tuple(dets),
         controllers=tuple(ctls),
         motion_contexts=tuple(MotionContext(m) for m in motion_names),
@@ -273,5 +323,5 @@ def generate(
         detector_rankings=tuple(rankings),
         controller_rankings=tuple(controller_rankings),
         conceptual_space=None,
-        robots=(Robot("generated_robot", tuple(SENSOR_PORTS)),),
+        robots=(Robot("generated_robot", tuple(sensor_ports)),),
     )
