@@ -1,18 +1,30 @@
-"""Clients of the slipkb service: the task planner's client and the ``slipkb`` command."""
+"""Clients of the slipkb service: the task planner's client and the ``slipkb`` command.
 
-from slipkb.clients.errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
-from slipkb.clients.planner import (
-    ActiveState,
-    AsyncPlannerClient,
-    CandidateResult,
-    DecisionResult,
-    Event,
-    KbReload,
-    PlannerClient,
-    RobotState,
-    Strategies,
-    StrategyChange,
-)
+The public names are imported when first used (PEP 562): the planner client brings httpx
+(about 0.1 s), and the ``slipkb`` command, which imports this package first, needs it only for
+the verbs that talk to a service. ``from slipkb.clients import PlannerClient`` works as before;
+type checkers and IDEs read the names from the ``TYPE_CHECKING`` block.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from slipkb.clients.errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
+    from slipkb.clients.planner import (
+        ActiveState,
+        AsyncPlannerClient,
+        CandidateResult,
+        DecisionResult,
+        Event,
+        KbReload,
+        PlannerClient,
+        RobotState,
+        Strategies,
+        StrategyChange,
+    )
 
 __all__ = [
     "ActiveState",
@@ -30,3 +42,40 @@ __all__ = [
     "Strategies",
     "StrategyChange",
 ]
+
+# The module of this package that defines each public name, as the TYPE_CHECKING block says.
+_HOMES = {
+    "ActiveState": "planner",
+    "AsyncPlannerClient": "planner",
+    "BadResponse": "errors",
+    "CandidateResult": "planner",
+    "ClientError": "errors",
+    "DecisionResult": "planner",
+    "Event": "planner",
+    "KbReload": "planner",
+    "PlannerClient": "planner",
+    "ProblemError": "errors",
+    "RobotState": "planner",
+    "ServiceUnavailable": "errors",
+    "Strategies": "planner",
+    "StrategyChange": "planner",
+}
+
+
+def __getattr__(name: str) -> object:
+    """A public name, imported from its module on first use and then kept in this module.
+
+    Raises:
+        AttributeError: ``name`` is not a public name (nor an imported submodule); ``from
+            slipkb.clients import worker_link`` relies on it to import the submodule.
+    """
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value  # the next lookup is an ordinary one
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
