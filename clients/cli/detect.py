@@ -2,8 +2,11 @@
 
 Parameters come from the knowledge base (``--kb DIR``, default the packaged one); a recording
 is a ROS 1 bag or a ROS 2 bag folder read by :func:`slipkb.detectors.io.recordings.read_recording`
-with the topic options below. ``simulate`` and ``evaluate`` are added by
-:mod:`.commands_sim` when it is installed.
+with the topic options below. (``simulate`` and ``evaluate`` are in :mod:`.sim`.)
+
+The help texts show the defaults of :mod:`slipkb.detectors.io.recordings` and
+:mod:`slipkb.detectors.calibration.thresholds`, so even ``slipkb detect --help`` imports numpy
+and rosbags; keeping the other imports at the top costs next to nothing.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.render import slip_events
 from slipkb.detectors.algorithms import batch
 from slipkb.detectors.algorithms.events import SlipEvent
@@ -37,10 +41,10 @@ from slipkb.ontology.model import KnowledgeBase
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``detect``, ``calibrate``, ``prototypes`` (and ``simulate``/``evaluate``)."""
-    detect = sub.add_parser(
+    """Add ``detect``, ``calibrate`` and ``prototypes`` to the ``slipkb`` parser."""
+    detect = add_command(
+        sub,
         "detect",
-        help="run a slip detector over a recording and print its slip events",
         description="Run a slip detector over a ROS bag and print the slip events (time from "
         "the start of the recording in s, kind, value).",
     )
@@ -49,9 +53,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     detect.add_argument("--json", action="store_true", help="print one JSON object")
     detect.set_defaults(func=_detect)
 
-    cal = sub.add_parser(
+    cal = add_command(
+        sub,
         "calibrate",
-        help="noise floor and recommended threshold from a recording without slip",
         description="Run a detector over a recording in which nothing slips; report the noise "
         "floor (largest |signal|), a recommended threshold = floor x (1 + margin) and the "
         "alarms at the shipped threshold.",
@@ -67,7 +71,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     cal.add_argument("--json", action="store_true", help="print one JSON object")
     cal.set_defaults(func=_calibrate)
 
-    protos = sub.add_parser("prototypes", help="motion-monitor prototypes")
+    protos = add_command(sub, "prototypes")
     protos_sub = protos.add_subparsers(dest="prototypes_command", metavar="ACTION", required=True)
     learn = protos_sub.add_parser(
         "learn",

@@ -13,23 +13,24 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.options import parse_sensors
 from slipkb.clients.cli.render import decision_table, render_decision
 
 
 def register(sub: Any) -> None:
     """Add the knowledge-base sub-commands to the ``slipkb`` parser."""
-    p = sub.add_parser("validate", help="check the knowledge base: Turtle, SHACL, rules, OWL")
+    p = add_command(sub, "validate")
     _kb_option(p)
     p.add_argument("--no-reasoner", action="store_true",
                    help="skip the OWL consistency check with HermiT (it starts a JVM)")
     p.set_defaults(func=cmd_validate)
 
-    p = sub.add_parser("test", help="run the decision test cases (rules/cases.toml)")
+    p = add_command(sub, "test")
     _kb_option(p)
     p.set_defaults(func=cmd_test)
 
-    p = sub.add_parser("decide", help="the detector and controller for a context, explained")
+    p = add_command(sub, "decide")
     p.add_argument("--motion", required=True, help="motion context, e.g. move_base")
     p.add_argument("--task", required=True, help="task context, e.g. hand_over")
     p.add_argument("--sensors", default=None,
@@ -42,12 +43,12 @@ def register(sub: Any) -> None:
     _kb_option(p)
     p.set_defaults(func=cmd_decide)
 
-    p = sub.add_parser("table", help="the whole decision table of a strategy")
+    p = add_command(sub, "table")
     p.add_argument("--strategy", default=None, help="strategy (default: ranked)")
     _kb_option(p)
     p.set_defaults(func=cmd_table)
 
-    p = sub.add_parser("strategies", help="list the selection strategies")
+    p = add_command(sub, "strategies")
     _kb_option(p)
     p.set_defaults(func=cmd_strategies)
 

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import math
 import signal
 import sys
@@ -24,15 +23,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.render import TIMELINE_HEADER, timeline_row, worker_row
 
 DEFAULT_OUT = Path("slipkb-out")
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    worker = sub.add_parser(
+    worker = add_command(
+        sub,
         "worker",
-        help="run a robot's detector worker (motion monitor, detector, grasp controller)",
         description="Runs one robot's detector worker against a running slipkb service: it "
         "grounds the motion context, runs the detector the service selects, feeds the "
         "selected grasp controller and reports changes. It keeps its last decision while "
@@ -72,9 +72,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     worker.add_argument("--quiet", action="store_true", help="print only the summary")
     worker.set_defaults(func=_worker)
 
-    demo = sub.add_parser(
+    demo = add_command(
+        sub,
         "demo",
-        help="run the service, a simulated robot with its worker, and a scripted planner",
         description="The end-to-end demo on a SIMULATED robot: pick -> carry while the base "
         "drives (the object slips down and the grip tightens) -> hand over to a simulated "
         "person (the hand lets go). Exit 0 only if the object was handed over.",
@@ -110,6 +110,9 @@ def _positive_seconds(text: str) -> float:
 
 
 def _worker(args: argparse.Namespace) -> int:
+    # Here, not at the top: asyncio would be most of what `slipkb worker --help` imports.
+    import asyncio
+
     from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
     from slipkb.detectors.runtime.worker import Worker
     from slipkb.detectors.sources import open_source
@@ -228,6 +231,8 @@ def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, A
 
 
 def _demo(args: argparse.Namespace) -> int:
+    import asyncio
+
     from slipkb.clients.worker_link import WorkerLink, run_worker
     from slipkb.detectors.runtime.worker import Worker
     from slipkb.detectors.sources import open_source

@@ -8,12 +8,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.options import add_url, default_url, parse_sensors
 from slipkb.clients.cli.render import describe_robot, event_line, render_decision, robot_list
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    serve = sub.add_parser("serve", help="run the decision service (HTTP + worker push channel)")
+    serve = add_command(sub, "serve")
     serve.add_argument(
         "--host", default=None, help="address to listen on (default: $SLIPKB_HOST or 127.0.0.1)"
     )
@@ -44,7 +45,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     serve.add_argument("--log-level", default="warning", help="uvicorn log level")
     serve.set_defaults(func=_serve)
 
-    task = sub.add_parser("task", help="set a robot's task context")
+    task = add_command(sub, "task")
     task_sub = task.add_subparsers(dest="task_command", metavar="ACTION", required=True)
     task_set = task_sub.add_parser("set", help="set the task context of a robot")
     task_set.add_argument("--robot", required=True, help="robot id")
@@ -53,7 +54,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_url(task_set)
     task_set.set_defaults(func=_task_set)
 
-    robot = sub.add_parser("robot", help="show one robot")
+    robot = add_command(sub, "robot")
     robot_sub = robot.add_subparsers(dest="robot_command", metavar="ACTION", required=True)
     show = robot_sub.add_parser("show", help="contexts, sensors, decision, acknowledged state")
     show.add_argument("robot", help="robot id")
@@ -61,19 +62,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_url(show)
     show.set_defaults(func=_robot_show)
 
-    robots = sub.add_parser("robots", help="list the robots the service knows")
+    robots = add_command(sub, "robots")
     robots.add_argument("--json", action="store_true", help="print JSON")
     add_url(robots)
     robots.set_defaults(func=_robots)
 
-    events = sub.add_parser("events", help="follow a robot's events (decisions, slips, actions)")
+    events = add_command(sub, "events")
     events.add_argument("robot", help="robot id")
     events.add_argument("--count", type=int, default=None, help="stop after N events")
     events.add_argument("--json", action="store_true", help="one JSON object per line")
     add_url(events)
     events.set_defaults(func=_events)
 
-    strategy = sub.add_parser("strategy", help="swap the running service's selection strategy")
+    strategy = add_command(sub, "strategy")
     strategy_sub = strategy.add_subparsers(dest="strategy_command", metavar="ACTION", required=True)
     strategy_set = strategy_sub.add_parser("set", help="use another strategy from now on")
     strategy_set.add_argument("name", help="ranked, expected_cost, fixed, fixed:DETECTOR")

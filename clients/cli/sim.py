@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli.commands import add_command
 from slipkb.ontology.errors import RecordingError, SignalError
 
 DEFAULT_OUT = "slipkb-out/evaluation"
@@ -27,9 +28,9 @@ DEFAULT_OUT = "slipkb-out/evaluation"
 
 def register(sub: Any) -> None:
     """Add ``simulate`` and ``evaluate`` to the ``slipkb`` sub-command parsers."""
-    sim = sub.add_parser(
+    sim = add_command(
+        sub,
         "simulate",
-        help="write labelled bags of the paper's 7-action experiment (simulated)",
         description="Simulate the experiment of §2.2 (7 actions x 3 objects x 2 grasps x N "
         "trials) and write one labelled ROS bag per trial plus manifest.json. The physics is "
         "described in docs/simulation.md; it is not tuned to the paper's counts.",
@@ -42,9 +43,9 @@ def register(sub: Any) -> None:
     sim.add_argument("--overwrite", action="store_true", help="replace bags that exist")
     sim.set_defaults(func=run_simulate)
 
-    ev = sub.add_parser(
+    ev = add_command(
+        sub,
         "evaluate",
-        help="Tables 1-2 of the paper (+ adaptive column) on simulated or recorded trials",
         description="Run the tactile, force and combined detectors and the knowledge base's "
         "adaptive selection on labelled trials; print Tables 1-2 and the motion monitor's "
         "confusion matrix; write CSV, JSON and PNG figures.",
