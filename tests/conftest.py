@@ -21,6 +21,27 @@ if TYPE_CHECKING:
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Knowledge bases checked by the tests are cached in a folder of this run, never in the
+    user's ``~/.cache`` (and the processes the tests start inherit it)."""
+    if "SLIPKB_CACHE_DIR" not in os.environ:
+        import tempfile
+
+        os.environ["SLIPKB_CACHE_DIR"] = tempfile.mkdtemp(prefix="slipkb-test-cache-")
+        config.stash[_CACHE_DIR] = os.environ["SLIPKB_CACHE_DIR"]
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    created = config.stash.get(_CACHE_DIR, None)
+    if created is not None:
+        import shutil
+
+        shutil.rmtree(created, ignore_errors=True)
+
+
+_CACHE_DIR = pytest.StashKey[str]()
+
+
 def shared_data_dir() -> Path:
     """Where the real recordings are: ``$SLIPKB_DATA`` or ``../shared/data`` beside the repo."""
     return Path(os.environ.get("SLIPKB_DATA", REPO_ROOT.parent / "shared" / "data"))

@@ -10,8 +10,8 @@ from cli_runner import slipkb
 from kb_fixtures import append, copy_kb, edit
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.service.engine.snapshot import load_snapshot
-from slipkb.service.engine.validate import check_kb, content_hash, validate
-from slipkb.service.kb.paths import kb_paths
+from slipkb.service.engine.validate import check_kb, validate
+from slipkb.service.kb.paths import content_hash, kb_paths
 
 ABOX = "care_o_bot3.ttl"
 

@@ -73,13 +73,19 @@ def cmd_validate(args: argparse.Namespace) -> int:
     kb = report.kb
     if kb is None or report.rules is None:  # cannot happen: no problems means every stage ran
         return 1
-    tables = {name: len(result.table) for name, result in report.compiled.items()}
+    strategies = []
+    for name, check in report.checked.items():
+        compiled = report.compiled.get(name)
+        if compiled is not None:
+            strategies.append(f"{name} ({len(compiled.table)} decisions)")
+        else:
+            strategies.append(f"{name} ({check.scenarios} scenarios checked, others on demand)")
     compile_s = sum(v for k, v in report.timings.items() if k != "reasoner")
     print(
         f"OK {report.kb_hash}: {len(kb.detectors)} detectors, {len(kb.controllers)} "
         f"controllers, {len(kb.motion_contexts)} motion x {len(kb.task_contexts)} task contexts; "
         f"{len(report.rules.files)} rules files; strategies "
-        + ", ".join(f"{name} ({n} decisions)" for name, n in tables.items())
+        + ", ".join(strategies)
         + f"; checks and compile {compile_s:.2f} s"
     )
     if report.reasoner is not None:

@@ -31,6 +31,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="keep the robots' tasks in FILE (JSON), so a restarted service remembers them",
     )
     serve.add_argument(
+        "--rules-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="seconds one clingo run of the rules may take (default: $SLIPKB_RULES_TIMEOUT or 20)",
+    )
+    serve.add_argument(
         "--http", default="auto", choices=["auto", "h11", "httptools"], help="HTTP parser"
     )
     serve.add_argument(
@@ -86,9 +93,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from slipkb.service.engine.snapshot import load_snapshot
     from slipkb.service.fleet.hub import Hub
     from slipkb.service.fleet.robot_store import load_tasks
+    from slipkb.service.http.app import default_loader
     from slipkb.service.http.server import Server, ServerOptions
     from slipkb.service.http.settings import Settings
 
@@ -98,13 +105,14 @@ def _serve(args: argparse.Namespace) -> int:
         "kb_dir": args.kb,
         "strategy": args.strategy,
         "state_file": args.state,
+        "rules_timeout": args.rules_timeout,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
     # Load once before binding the port, so a broken knowledge base or an unknown strategy is
     # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
     # takes this snapshot.
-    snapshot = load_snapshot(settings.kb_dir)
+    snapshot = default_loader(settings)(settings.kb_dir)
     Hub(snapshot, strategy=settings.strategy)
     if settings.state_file is not None:
         load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
@@ -137,7 +145,9 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         bad = []
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
-            option = {"kb_dir": "kb", "state_file": "state"}.get(name, name)
+            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout"}.get(
+                name, name
+            )
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc

@@ -93,7 +93,8 @@ def check_strategy_by_motion(
         ]
         if not group:
             continue
-        _answers, atoms = solver.solve(group, extra=extra)  # RuleError names the budget
+        # Selections and problems only; RuleError names the budget.
+        _answers, atoms = solver.solve(group, extra=extra, explanations=False)
         problems, holes = problems_of(atoms, kb, spec.name, locate)
         found.extend(problems)
         uncovered.extend(holes)

@@ -18,6 +18,7 @@ from functools import partial
 from itertools import combinations
 from types import MappingProxyType
 
+import clingo
 from slipkb.ontology.errors import Problem, RuleError
 from slipkb.ontology.model import Candidate, Decision, Explanation, KnowledgeBase
 from slipkb.service.engine.asp import DEFAULT_TIMEOUT, RuleSet, solve
@@ -183,13 +184,23 @@ class Answer:
         return self.selected_controllers[-1] if self.selected_controllers else None
 
 
-def read_answers(symbols: Iterable[object]) -> tuple[dict[int, Answer], list[Term]]:
-    """The strategy's answer for each scenario id, and the ``problem/3`` atoms, from symbols."""
+def read_answers(
+    symbols: Iterable[clingo.Symbol], *, explanations: bool = True
+) -> tuple[dict[int, Answer], list[Term]]:
+    """The strategy's answer for each scenario id, and the ``problem/3`` atoms, from symbols.
+
+    Args:
+        symbols: The shown symbols of the answer set.
+        explanations: Also read ``score/3`` and ``rejected/3`` (the bulk of the symbols: a
+            check that needs only the selections and problems skips them unconverted).
+    """
     answers: dict[int, Answer] = defaultdict(Answer)
     atoms: list[Term] = []
     # The output predicates have fixed shapes (Id and Name are a number and a constant), so
     # clingo's text of each atom is split directly; only Reason terms and problems are parsed.
     for sym in symbols:
+        if not explanations and sym.name in ("score", "rejected"):
+            continue
         text = str(sym)
         head, _, rest = text.partition("(")
         if head == "problem":

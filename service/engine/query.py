@@ -96,7 +96,7 @@ class ScenarioSolver:
         return cls(kb, program, spec, kb_hash=kb_hash, facts=facts, timeout=timeout)
 
     def solve(
-        self, scenarios: Sequence[Scenario], *, extra: str = ""
+        self, scenarios: Sequence[Scenario], *, extra: str = "", explanations: bool = True
     ) -> tuple[dict[int, Answer], list[Term]]:
         """The strategy's answer for each scenario (by id) and the ``problem/3`` atoms, in one
         clingo run over the scenarios' motions' and tasks' facts (and ``extra``, as text).
@@ -118,7 +118,7 @@ class ScenarioSolver:
             )
         except RuleError as exc:
             raise over_budget(exc, self.spec, len(scenarios), self.timeout) from exc
-        answers, atoms = read_answers(result.symbols)
+        answers, atoms = read_answers(result.symbols, explanations=explanations)
         return {s.id: answers[s.id] for s in scenarios}, atoms
 
     def decisions(self, scenarios: Sequence[Scenario]) -> list[Decision]:

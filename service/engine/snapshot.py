@@ -24,6 +24,7 @@ problems if it fails. Explanations are built when a decision's explanation is fi
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import combinations
@@ -37,14 +38,15 @@ from slipkb.ontology.errors import (
     UnknownNamesError,
 )
 from slipkb.ontology.model import Decision, KnowledgeBase
-from slipkb.service.engine.asp import RuleSet
+from slipkb.service.engine import disk_cache
+from slipkb.service.engine.asp import RuleSet, read_rules
 from slipkb.service.engine.checks import check_strategy_by_motion, root_causes
 from slipkb.service.engine.compile import DecisionKey, DecisionTable, compile_table
-from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors
+from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.query import DecisionCache, ScenarioSolver
 from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES, StrategySpec, parse_spec
-from slipkb.service.kb.paths import KbPaths
+from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
 #: A question as the hub holds it: motion, task and the sensors reported (None: all).
 Question = tuple[str, str, Sequence[str] | None]
@@ -241,10 +243,26 @@ class _StrategyAnswers:
     def __init__(self, snapshot: Snapshot, spec: StrategySpec, table: DecisionTable | None):
         self._snapshot = snapshot
         self.spec = spec
-        self.table = table
+        self._table = table
+        #: A small knowledge base checked earlier (the disk cache) compiles its table on first use.
+        self._compile = table is None and snapshot.limits.small(snapshot.kb)
         self._cache = DecisionCache(snapshot.limits.cache_size)
         self._solver: ScenarioSolver | None = None
         self._lock = threading.Lock()
+
+    @property
+    def table(self) -> DecisionTable | None:
+        """The whole table of a small knowledge base (None for a large one)."""
+        if self._compile:
+            with self._lock:
+                if self._compile:
+                    s = self._snapshot
+                    self._table = compile_table(
+                        s.kb, s.rules, self.spec, kb_hash=s.kb_hash, facts=s.facts.text,
+                        timeout=s.limits.rules_timeout,
+                    ).table
+                    self._compile = False
+        return self._table
 
     @classmethod
     def checked(cls, snapshot: Snapshot, spec: StrategySpec) -> _StrategyAnswers:
@@ -271,8 +289,9 @@ class _StrategyAnswers:
         return cls(snapshot, spec, None)
 
     def lookup(self, key: DecisionKey) -> Decision | None:
-        if self.table is not None:
-            return self.table.decisions.get(key)
+        table = self.table
+        if table is not None:
+            return table.decisions.get(key)
         return self._cache.get(key)
 
     def answer(self, keys: Sequence[DecisionKey]) -> list[Decision]:
@@ -301,8 +320,9 @@ class _StrategyAnswers:
         return [out[key] for key in keys]
 
     def whole_table(self) -> DecisionTable:
-        if self.table is not None:
-            return self.table
+        table = self.table
+        if table is not None:
+            return table
         kb = self._snapshot.kb
         sensors = sorted(self._snapshot._detector_sensors)
         subsets = [
@@ -339,25 +359,35 @@ def load_snapshot(
     reasoner: bool = False,
     strategies: Iterable[str] | None = None,
     limits: EngineLimits | None = None,
+    cache: bool = True,
 ) -> Snapshot:
     """Load and check a knowledge base, ready to answer.
 
     Args:
         kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
-        reasoner: Also require OWL consistency from HermiT (slow: starts a JVM).
+        reasoner: Also require OWL consistency from HermiT (slow: starts a JVM; never cached).
         strategies: The strategy specs checked (and, when small, compiled) now; default: the
             default strategy. Others are checked when first used.
         limits: The engine's budgets.
+        cache: Take an unchanged knowledge base that passed the gate before from the disk
+            cache (:mod:`slipkb.service.engine.disk_cache`), and keep this one there.
 
     Raises:
         KnowledgeBaseError: with every located problem found (RuleError for rules problems).
         UnknownNameError: a strategy spec that does not exist.
     """
-    from slipkb.service.engine.validate import check_kb
-
+    limits = limits or EngineLimits()
     names = list(strategies) if strategies is not None else [DEFAULT_STRATEGY]
     # A fixed:NAME argument is checked against the detectors once they are read (adopt).
     specs = {name: parse_spec(name) for name in names}
+    paths = kb_paths(kb_dir)
+    if cache and not reasoner:
+        kb_hash = content_hash(paths)
+        cached = disk_cache.read(kb_hash)
+        if cached is not None:
+            return _from_cache(cached, kb_hash, paths, limits)
+    from slipkb.service.engine.validate import check_kb  # rdflib, pySHACL: only when needed
+
     report = check_kb(kb_dir, reasoner=reasoner, strategies=specs, limits=limits)
     if report.problems:
         raise KnowledgeBaseError(report.problems)
@@ -377,4 +407,31 @@ def load_snapshot(
     for name in report.checked:
         compiled = report.compiled.get(name)
         snapshot.adopt(name, compiled.table if compiled is not None else None)
+    if cache and not reasoner:
+        disk_cache.write(report.kb_hash, report.kb, report.checked)
+    return snapshot
+
+
+def _from_cache(
+    cached: disk_cache.Cached, kb_hash: str, paths: KbPaths, limits: EngineLimits
+) -> Snapshot:
+    """A snapshot of a knowledge base that passed the gate before, unchanged since."""
+    started = time.perf_counter()
+    facts, problems = kb_fact_parts(cached.kb)
+    rules = read_rules(paths.rules_dir)
+    if problems:  # pragma: no cover - it passed the gate with the same content
+        raise KnowledgeBaseError(problems)
+    snapshot = Snapshot(
+        kb=cached.kb,
+        kb_hash=kb_hash,
+        strategies=tuple(STRATEGIES),
+        default_strategy=DEFAULT_STRATEGY,
+        paths=paths,
+        rules=rules,
+        facts=facts,
+        limits=limits,
+        timings=MappingProxyType({"cache": time.perf_counter() - started}),
+    )
+    for name in cached.checked:
+        snapshot.adopt(name, None)
     return snapshot

@@ -19,7 +19,6 @@ runs the same pipeline and keeps the compiled tables.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -45,7 +44,7 @@ from slipkb.service.engine.compile import (
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits, table_scenarios
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
-from slipkb.service.kb.paths import KbPaths, kb_paths
+from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
 
 @dataclass(frozen=True)
@@ -66,25 +65,6 @@ class CheckReport:
     timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     reasoner: Any = None  # slipkb.service.kb.reasoner.ReasonerResult when the reasoner ran
     loaded: Any = None  # slipkb.service.kb.loader.LoadedGraph when the Turtle files parsed
-
-
-def content_hash(paths: KbPaths) -> str:
-    """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars."""
-    digest = hashlib.sha256()
-    for label, root, pattern in (
-        ("ontology", paths.ontology_dir, "*.ttl"),
-        ("rules", paths.rules_dir, "**/*.lp"),
-    ):
-        for path in sorted(Path(root).glob(pattern)):
-            if not path.is_file():
-                continue  # a folder named x.ttl is not part of the knowledge base
-            digest.update(f"{label}/{path.relative_to(root).as_posix()}\0".encode())
-            try:
-                digest.update(path.read_bytes())
-            except OSError:
-                digest.update(b"\0unreadable")  # the loaders report it as a located problem
-            digest.update(b"\0")
-    return digest.hexdigest()[:12]
 
 
 def validate(kb_dir: Path | str | None = None, *, reasoner: bool = True) -> list[Problem]:

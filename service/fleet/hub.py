@@ -106,6 +106,15 @@ class Hub:
         """Every robot's task context (robots without one left out)."""
         return self._robots.tasks()
 
+    def questions(self) -> list[tuple[str, str, tuple[str, ...] | None]]:
+        """The (motion, task, sensors) each robot with both contexts is in now: what a new
+        knowledge base or strategy must answer before it goes live (``Decider.prepare``)."""
+        return [
+            (r.motion, r.task, r.sensors)
+            for r in self._robots
+            if r.motion is not None and r.task is not None
+        ]
+
     # --- the planner's side --------------------------------------------------------------------
 
     def set_task(self, robot: str, task: str) -> RobotState:

@@ -36,11 +36,23 @@ Errors are RFC 9457 problem details that name the bad field and list the valid v
 """
 
 
-def _default_loader(kb_dir: Path | None) -> Decider:
-    from slipkb.service.engine.snapshot import load_snapshot
+def default_loader(settings: Settings) -> SnapshotLoader:
+    """Loads a knowledge base as ``settings`` say: its strategy checked, the engine's budgets."""
 
-    snapshot: Decider = load_snapshot(kb_dir)
-    return snapshot
+    def load(kb_dir: Path | None) -> Decider:
+        from slipkb.service.engine.limits import EngineLimits
+        from slipkb.service.engine.snapshot import load_snapshot
+
+        limits = EngineLimits(
+            rules_timeout=settings.rules_timeout,
+            full_table=settings.full_table,
+            cache_size=settings.decision_cache_size,
+        )
+        strategies = [settings.strategy] if settings.strategy else None
+        snapshot: Decider = load_snapshot(kb_dir, strategies=strategies, limits=limits)
+        return snapshot
+
+    return load
 
 
 def create_app(
@@ -54,7 +66,7 @@ def create_app(
             ``slipkb.service.engine.snapshot.load_snapshot``.
     """
     settings = settings or Settings()
-    load = loader or _default_loader
+    load = loader or default_loader(settings)
     runtime = Runtime(settings=settings, loader=load)
 
     @asynccontextmanager

@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from slipkb.ontology.errors import UnknownNameError, UnknownNamesError
-from slipkb.ontology.model import KnowledgeBase, Ranking
+from slipkb.ontology.model import Decider, KnowledgeBase, Ranking
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
 from slipkb.service.http.problems import ProblemError, unknown_name, unknown_names
@@ -283,10 +283,20 @@ def _compute(
     },
 )
 async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
-    assert runtime.loader is not None  # set by create_app
+    loader = runtime.loader
+    assert loader is not None  # set by create_app
     previous = hub.snapshot.kb_hash
-    # Loading checks and compiles everything (clingo): off the event loop, so pushes go on.
-    snapshot = await asyncio.to_thread(runtime.loader, runtime.settings.kb_dir)
+    questions, strategy = hub.questions(), hub.strategy
+
+    def load() -> Decider:
+        snapshot = loader(runtime.settings.kb_dir)
+        # The robots' current scenarios answered now (and the strategy checked), so that
+        # switching every robot to the new knowledge base is lookups.
+        snapshot.prepare(questions, strategy)
+        return snapshot
+
+    # Loading checks everything (rdflib, pySHACL, clingo): off the event loop, so pushes go on.
+    snapshot = await asyncio.to_thread(load)
     try:
         changed = hub.swap_snapshot(snapshot)
     except UnknownNameError as exc:
@@ -303,6 +313,9 @@ async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
 async def set_strategy(body: StrategyRequest, hub: HubDep) -> dict[str, Any]:
     previous = hub.strategy
     try:
+        # A strategy not used before is checked (and the robots' scenarios answered) off the
+        # event loop; a failing one is refused with its problems and nothing changes.
+        await asyncio.to_thread(hub.snapshot.prepare, hub.questions(), body.strategy)
         changed = hub.set_strategy(body.strategy)
     except UnknownNameError as exc:
         raise unknown_name(exc, field="strategy") from exc

@@ -26,7 +26,7 @@ from types import FrameType, TracebackType
 import uvicorn
 from slipkb.ontology.model import Decider
 from slipkb.service.fleet.hub import Hub
-from slipkb.service.http.app import SnapshotLoader, create_app
+from slipkb.service.http.app import SnapshotLoader, create_app, default_loader
 from slipkb.service.http.settings import Settings
 
 #: Called once the server listens, with the address it is bound to (the real port for port 0).
@@ -89,7 +89,7 @@ class Server(uvicorn.Server):
         """
         opts = options or ServerOptions()
         if snapshot is not None:
-            loader = _first_then(snapshot, loader)
+            loader = _first_then(snapshot, loader or default_loader(settings))
         self.app = create_app(settings, loader=loader)
         config = uvicorn.Config(
             self.app,
@@ -255,7 +255,7 @@ def bind_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
-def _first_then(snapshot: Decider, loader: SnapshotLoader | None) -> SnapshotLoader:
+def _first_then(snapshot: Decider, loader: SnapshotLoader) -> SnapshotLoader:
     """A loader that returns ``snapshot`` once (start-up), then loads from disk each time."""
     pending = [snapshot]
 
@@ -264,11 +264,6 @@ def _first_then(snapshot: Decider, loader: SnapshotLoader | None) -> SnapshotLoa
         # files from disk again.
         if pending:
             return pending.pop()
-        if loader is not None:
-            return loader(kb_dir)
-        from slipkb.service.engine.snapshot import load_snapshot
-
-        fresh: Decider = load_snapshot(kb_dir)
-        return fresh
+        return loader(kb_dir)
 
     return load

@@ -35,6 +35,21 @@ class Settings(BaseSettings):
     heartbeat_seconds: float = Field(
         default=15.0, gt=0, description="server-sent-event heartbeat interval"
     )
+    rules_timeout: float = Field(
+        default=20.0,
+        gt=0,
+        le=3600,
+        description="seconds one clingo run of the rules may take (grounding and solving)",
+    )
+    full_table: int = Field(
+        default=20_000,
+        ge=0,
+        description="(scenario, detector) pairs up to which a strategy's whole decision table "
+        "is compiled when first used; above, scenarios are answered when first asked",
+    )
+    decision_cache_size: int = Field(
+        default=65_536, ge=1, description="decisions kept per strategy when answered on demand"
+    )
     bench_routes: bool = Field(
         default=False,
         description="mount POST /bench/trivial and WS /bench/echo, the benchmarks' baselines",

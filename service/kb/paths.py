@@ -6,6 +6,7 @@ and ``slipkb.rules``; every command's ``--kb DIR`` points at another one laid ou
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -61,3 +62,22 @@ def kb_paths(kb_dir: Path | str | None = None) -> KbPaths:
 def _package_dir(package: str) -> Path:
     # Installed normally or editable, both packages are plain folders on disk.
     return Path(str(resources.files(package)))
+
+
+def content_hash(paths: KbPaths) -> str:
+    """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars."""
+    digest = hashlib.sha256()
+    for label, root, pattern in (
+        ("ontology", paths.ontology_dir, "*.ttl"),
+        ("rules", paths.rules_dir, "**/*.lp"),
+    ):
+        for path in sorted(Path(root).glob(pattern)):
+            if not path.is_file():
+                continue  # a folder named x.ttl is not part of the knowledge base
+            digest.update(f"{label}/{path.relative_to(root).as_posix()}\0".encode())
+            try:
+                digest.update(path.read_bytes())
+            except OSError:
+                digest.update(b"\0unreadable")  # the loaders report it as a located problem
+            digest.update(b"\0")
+    return digest.hexdigest()[:12]
