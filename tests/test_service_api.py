@@ -353,3 +353,22 @@ def test_kb_reload_swaps_an_edited_kb_and_refuses_a_broken_one(tmp_path: Path) -
         problem = assert_problem(c.post("/v1/kb/reload"), 422)
         assert any("care_o_bot3.ttl" in e["field"] for e in problem["errors"])
         assert c.get("/v1/ready").json()["kb_hash"] == reload["kb_hash"]  # still live
+
+
+def test_rules_over_their_budget_are_refused_and_the_old_kb_stays_live(tmp_path: Path) -> None:
+    kb_dir = copy_kb(tmp_path)
+    settings = Settings(kb_dir=kb_dir, rules_timeout=0.2)
+    with TestClient(create_app(settings)) as c:
+        before = c.get("/v1/ready").json()["kb_hash"]
+        asked = c.post("/v1/decide", json={"motion": "hold", "task": "pick"}).json()
+        # A rule whose grounding takes about half a second, over the 0.2 s budget.
+        with (kb_dir / "rules" / "ranked.lp").open("a", encoding="utf-8") as rules:
+            rules.write("\nslow(X,Y) :- X = 1..700, Y = 1..700.\n")
+        problem = assert_problem(c.post("/v1/kb/reload"), 422)
+        message = " ".join(e["message"] for e in problem["errors"]) or problem["detail"]
+        assert "strategy ranked: 80 scenario(s) took longer than the rules' time budget of " \
+               "0.2 s" in message
+        assert "--rules-timeout" in message
+        assert c.get("/v1/ready").json()["kb_hash"] == before  # the old one answers on
+        again = c.post("/v1/decide", json={"motion": "hold", "task": "pick"}).json()
+        assert again == asked

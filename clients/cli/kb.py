@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,8 @@ def register(sub: Any) -> None:
     _kb_option(p)
     p.add_argument("--no-reasoner", action="store_true",
                    help="skip the OWL consistency check with HermiT (it starts a JVM)")
+    p.add_argument("--rules-timeout", type=_seconds, default=None, metavar="S",
+                   help="seconds one clingo run of the rules may take (default 20)")
     p.set_defaults(func=cmd_validate)
 
     p = add_command(sub, "test")
@@ -61,10 +64,23 @@ def _kb_option(parser: argparse.ArgumentParser) -> None:
 # --- validate ------------------------------------------------------------------------------------
 
 
+def _seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
+    return value
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
+    from slipkb.service.engine.limits import EngineLimits
     from slipkb.service.engine.validate import check_kb
 
-    report = check_kb(args.kb, reasoner=not args.no_reasoner)
+    limits = EngineLimits() if args.rules_timeout is None else EngineLimits(args.rules_timeout)
+    report = check_kb(args.kb, reasoner=not args.no_reasoner, limits=limits)
     for problem in report.problems:
         print(problem)
     if report.problems:

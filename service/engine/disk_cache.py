@@ -185,7 +185,7 @@ def _decode(value: Any) -> Any:
     if isinstance(value, dict):
         if "@" in value:
             cls = _CLASSES[value["@"]]  # KeyError: a class a cache may not build
-            fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+            fields = {f.name for f in dataclasses.fields(cls)}
             given = {k: v for k, v in value.items() if k != "@"}
             if set(given) != fields:
                 raise ValueError(f"{value['@']} with fields {sorted(given)}")
