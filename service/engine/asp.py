@@ -97,12 +97,17 @@ class RuleSet:
 
 @dataclass(frozen=True)
 class AspResult:
-    """The last (for optimisation: the best) answer set's shown symbols."""
+    """The last (for optimisation: the best) answer set's shown symbols.
+
+    ``present`` are those of the caller's ``probe`` symbols that are in it: asking the model
+    for a few known atoms is much cheaper than turning every shown symbol into text.
+    """
 
     symbols: tuple[clingo.Symbol, ...]
     optimal: bool
     cost: tuple[int, ...]
     seconds: float
+    present: tuple[clingo.Symbol, ...] = ()
 
 
 # --- reading and checking rules text -----------------------------------------------------------
@@ -438,6 +443,7 @@ def solve_parsed(
     *,
     arguments: Sequence[str] = (),
     timeout: float = DEFAULT_TIMEOUT,
+    probe: Sequence[clingo.Symbol] = (),
 ) -> AspResult:
     """Ground and solve a parsed program over parsed facts and a little text.
 
@@ -450,11 +456,14 @@ def solve_parsed(
         extra: Facts as text, parsed here (a query's own few scenario facts).
         arguments: clingo command-line options.
         timeout: Wall-clock budget for building, grounding and solving, in seconds.
+        probe: Atoms to look up in the answer set (:attr:`AspResult.present`).
     """
     started = time.perf_counter()
     messages: list[str] = []
+    # One Control per run: single-shot grounds and solves a little faster.
     ctl = clingo.Control(
-        [*arguments, "--warn=none"], logger=lambda _code, msg: messages.append(msg)
+        [*arguments, "--warn=none", "--single-shot"],
+        logger=lambda _code, msg: messages.append(msg),
     )
     try:
         with clingo_ast.ProgramBuilder(ctl) as builder:
@@ -468,7 +477,7 @@ def solve_parsed(
     except RuntimeError as exc:
         raise RuleError([Problem("asp_facts", "; ".join(messages) or str(exc))]) from exc
     _ground(ctl, program.files, messages, timeout - (time.perf_counter() - started))
-    return _solve(ctl, started, timeout, [f.name for f in program.files])
+    return _solve(ctl, started, timeout, [f.name for f in program.files], probe)
 
 
 def _predicates(statements: Sequence[clingo_ast.AST]) -> set[str]:
@@ -534,8 +543,15 @@ def _join_abandoned() -> None:
         thread.join(max(0.0, deadline - time.monotonic()))
 
 
-def _solve(ctl: clingo.Control, started: float, timeout: float, names: list[str]) -> AspResult:
+def _solve(
+    ctl: clingo.Control,
+    started: float,
+    timeout: float,
+    names: list[str],
+    probe: Sequence[clingo.Symbol] = (),
+) -> AspResult:
     symbols: tuple[clingo.Symbol, ...] | None = None
+    present: tuple[clingo.Symbol, ...] = ()
     optimal = False
     cost: tuple[int, ...] = ()
     with ctl.solve(yield_=True, async_=True) as handle:
@@ -556,6 +572,7 @@ def _solve(ctl: clingo.Control, started: float, timeout: float, names: list[str]
             if model is None:
                 break
             symbols = tuple(model.symbols(shown=True))
+            present = tuple(s for s in probe if model.contains(s))
             optimal = model.optimality_proven
             cost = tuple(model.cost)
         result = handle.get()
@@ -569,4 +586,6 @@ def _solve(ctl: clingo.Control, started: float, timeout: float, names: list[str]
                 )
             ]
         )
-    return AspResult(symbols, optimal or not cost, cost, time.perf_counter() - started)
+    return AspResult(
+        symbols, optimal or not cost, cost, time.perf_counter() - started, present
+    )

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from functools import partial
 from itertools import combinations
 from types import MappingProxyType
 
@@ -271,8 +270,11 @@ def decision_of(
     answer: Answer,
     outputs: Mapping[str, str],
     inputs: Mapping[str, str],
+    symbols: Sequence[clingo.Symbol] | None = None,
 ) -> Decision:
-    """The decision for scenario ``s``; its explanation is built from ``answer`` when read."""
+    """The decision for scenario ``s``; its explanation is built when read, from ``answer``
+    or, when given, from the answer set's ``symbols`` (then ``answer`` holds the selections
+    only: reading the scores and reasons is most of the cost of reading an answer)."""
     return Decision(
         motion=s.motion,
         task=s.task,
@@ -281,8 +283,26 @@ def decision_of(
         controller=answer.controller,
         strategy=spec.name,
         kb_hash=kb_hash,
-        explain=partial(_explanation, spec, s, answer, outputs, inputs),
+        explain=_Explainer(spec, s, answer if symbols is None else tuple(symbols), outputs, inputs),
     )
+
+
+class _Explainer:
+    """Builds a decision's explanation once, then lets go of what it was built from."""
+
+    __slots__ = ("_args",)
+
+    def __init__(self, *args: object) -> None:
+        self._args: tuple[object, ...] | None = args
+
+    def __call__(self) -> Explanation:
+        args, self._args = self._args, None
+        if args is None:  # pragma: no cover - Decision.explanation calls it once
+            raise RuntimeError("explanation already built")
+        spec, s, answer, outputs, inputs = args
+        if isinstance(answer, tuple):  # an answer set's symbols, read now
+            answer = read_answers(answer)[0][s.id]  # type: ignore[attr-defined]
+        return _explanation(spec, s, answer, outputs, inputs)  # type: ignore[arg-type]
 
 
 def _explanation(

@@ -27,11 +27,14 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 
+import clingo
 from slipkb.ontology.errors import KnowledgeBaseError, Problem, RuleError
 from slipkb.ontology.model import Decision, KnowledgeBase
 from slipkb.service.engine.asp import (
     DEFAULT_TIMEOUT,
+    AspResult,
     ParsedProgram,
     RuleSet,
     Statements,
@@ -39,7 +42,12 @@ from slipkb.service.engine.asp import (
     parse_program,
     solve_parsed,
 )
-from slipkb.service.engine.compile import Answer, DecisionKey, decision_of, read_answers
+from slipkb.service.engine.compile import (
+    Answer,
+    DecisionKey,
+    decision_of,
+    read_answers,
+)
 from slipkb.service.engine.explain import Term
 from slipkb.service.engine.facts import FactParts, Scenario, scenario_facts
 from slipkb.service.engine.strategies import StrategySpec
@@ -73,12 +81,23 @@ class ScenarioSolver:
         self._program = program
         self._keep = program.predicates
         self._static = parse_facts(_only(facts.static, self._keep))
-        self._by_motion = facts.by_motion
-        self._by_task = facts.by_task
-        self._parsed: dict[tuple[str, str], Statements] = {}
-        self._lock = threading.Lock()
+        # Every context's rankings parsed now (tens of milliseconds for a fleet), so that no
+        # question pays for parsing them.
+        self._parsed: dict[tuple[str, str], Statements] = {
+            **{("motion", m): parse_facts(_only(text, self._keep))
+               for m, text in facts.by_motion.items()},
+            **{("task", t): parse_facts(_only(text, self._keep))
+               for t, text in facts.by_task.items()},
+        }
         self._outputs = {d.name: d.output_type for d in kb.detectors}
         self._inputs = {c.name: c.input_type for c in kb.controllers}
+        # A single question is scenario 1: its possible selections, to look up in the model.
+        self._probe = tuple(
+            [clingo.Function("select_detector", [clingo.Number(1), clingo.Function(d)])
+             for d in self._outputs]
+            + [clingo.Function("select_controller", [clingo.Number(1), clingo.Function(c)])
+               for c in self._inputs]
+        )
 
     @classmethod
     def for_strategy(
@@ -105,20 +124,8 @@ class ScenarioSolver:
             RuleError: clingo refused, found no answer set, or the budget ran out (the
                 message names the strategy, the number of scenarios and the budget).
         """
-        parts = [self._static]
-        parts.extend(self._part("motion", m) for m in sorted({s.motion for s in scenarios}))
-        parts.extend(self._part("task", t) for t in sorted({s.task for s in scenarios}))
-        try:
-            result = solve_parsed(
-                self._program,
-                parts,
-                scenario_facts(scenarios) + extra,
-                arguments=self.spec.clingo_arguments(),
-                timeout=self.timeout,
-            )
-        except RuleError as exc:
-            raise over_budget(exc, self.spec, len(scenarios), self.timeout) from exc
-        answers, atoms = read_answers(result.symbols, explanations=explanations)
+        symbols = self._run(scenarios, extra).symbols
+        answers, atoms = read_answers(symbols, explanations=explanations)
         return {s.id: answers[s.id] for s in scenarios}, atoms
 
     def decisions(self, scenarios: Sequence[Scenario]) -> list[Decision]:
@@ -130,7 +137,48 @@ class ScenarioSolver:
                 large one is checked here, as each scenario is asked).
             RuleError: as :meth:`solve`.
         """
+        if len(scenarios) == 1:
+            # One question (the common case): its selections looked up in the answer set,
+            # the rest of it read only if its explanation is.
+            s = replace(scenarios[0], id=1)
+            result = self._run([s], "", probe=self._probe)
+            answer = Answer()
+            for atom in result.present:
+                if atom.name == "select_detector":
+                    answer.selected_detectors.append(atom.arguments[1].name)
+                else:
+                    answer.selected_controllers.append(atom.arguments[1].name)
+            self._refuse_ambiguous([(s, answer)])
+            symbols = result.symbols
+            return [decision_of(self.spec, self.kb_hash, s, answer, self._outputs,
+                                self._inputs, symbols)]
         answers, _atoms = self.solve(scenarios)
+        self._refuse_ambiguous([(s, answers[s.id]) for s in scenarios])
+        return [
+            decision_of(self.spec, self.kb_hash, s, answers[s.id], self._outputs, self._inputs)
+            for s in scenarios
+        ]
+
+    def _run(
+        self, scenarios: Sequence[Scenario], extra: str, probe: Sequence[clingo.Symbol] = ()
+    ) -> AspResult:
+        parts = [self._static]
+        parts.extend(self._part("motion", m) for m in sorted({s.motion for s in scenarios}))
+        parts.extend(self._part("task", t) for t in sorted({s.task for s in scenarios}))
+        try:
+            result = solve_parsed(
+                self._program,
+                parts,
+                scenario_facts(scenarios) + extra,
+                arguments=self.spec.clingo_arguments(),
+                timeout=self.timeout,
+                probe=probe,
+            )
+        except RuleError as exc:
+            raise over_budget(exc, self.spec, len(scenarios), self.timeout) from exc
+        return result
+
+    def _refuse_ambiguous(self, answered: Sequence[tuple[Scenario, Answer]]) -> None:
         ambiguous = [
             Problem(
                 "ambiguous",
@@ -139,27 +187,15 @@ class ScenarioSolver:
                 f"sensors {', '.join(sorted(s.sensors)) or '(none)'}; exactly one is allowed",
                 subject=s.motion,
             )
-            for s in scenarios
-            for a in (answers[s.id],)
+            for s, a in answered
             if len(a.selected_detectors) > 1 or len(a.selected_controllers) > 1
         ]
         if ambiguous:
             raise KnowledgeBaseError(ambiguous)
-        return [
-            decision_of(self.spec, self.kb_hash, s, answers[s.id], self._outputs, self._inputs)
-            for s in scenarios
-        ]
 
     def _part(self, kind: str, name: str) -> Statements:
-        """A motion's or a task's rankings, parsed the first time a question needs them."""
-        key = (kind, name)
-        found = self._parsed.get(key)
-        if found is None:
-            texts = self._by_motion if kind == "motion" else self._by_task
-            found = parse_facts(_only(texts.get(name, ""), self._keep))
-            with self._lock:
-                self._parsed.setdefault(key, found)
-        return found
+        """A motion's or a task's rankings (none: a context nothing is ranked for)."""
+        return self._parsed.get((kind, name), ())
 
 
 class DecisionCache:

@@ -216,10 +216,14 @@ class Snapshot:
         return tuple(t.name for t in self.kb.task_contexts)
 
     def adopt(self, name: str, table: DecisionTable | None) -> None:
-        """Take a strategy already checked at load (and its whole table, if compiled then)."""
+        """Take a strategy already checked at load (and its whole table, if compiled then);
+        a large knowledge base gets its solver now, so no question pays for building it."""
         spec = parse_spec(name, (d.name for d in self.kb.detectors))
+        answers = _StrategyAnswers(self, spec, table)
+        if table is None and not self.limits.small(self.kb):
+            answers.solver()
         with self._lock:
-            self._answers[spec.name] = _StrategyAnswers(self, spec, table)
+            self._answers[spec.name] = answers
 
     def _for(self, strategy: str | None) -> _StrategyAnswers:
         name = strategy or self.default_strategy
@@ -286,7 +290,9 @@ class _StrategyAnswers:
         )
         if check.problems:
             raise KnowledgeBaseError(check.problems)
-        return cls(snapshot, spec, None)
+        answers = cls(snapshot, spec, None)
+        answers.solver()
+        return answers
 
     def lookup(self, key: DecisionKey) -> Decision | None:
         table = self.table
@@ -313,7 +319,7 @@ class _StrategyAnswers:
                 Scenario(i + 1, m, t, sensors, sensors == full)
                 for i, (m, t, sensors) in enumerate(group)
             ]
-            decisions = self._get_solver().decisions(scenarios)
+            decisions = self.solver().decisions(scenarios)
             pairs = list(zip(group, decisions, strict=True))
             self._cache.put_all(pairs)
             out.update(pairs)
@@ -336,7 +342,7 @@ class _StrategyAnswers:
             MappingProxyType(decisions),
         )
 
-    def _get_solver(self) -> ScenarioSolver:
+    def solver(self) -> ScenarioSolver:
         if self._solver is None:
             with self._lock:
                 if self._solver is None:
