@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
-from slipkb.clients.cli.options import parse_sensors
+from slipkb.clients.cli.options import parse_sensors, positive_seconds
 from slipkb.clients.cli.render import decision_table, render_decision
 
 
@@ -25,7 +24,7 @@ def register(sub: Any) -> None:
     _kb_option(p)
     p.add_argument("--no-reasoner", action="store_true",
                    help="skip the OWL consistency check with HermiT (it starts a JVM)")
-    p.add_argument("--rules-timeout", type=_seconds, default=None, metavar="S",
+    p.add_argument("--rules-timeout", type=positive_seconds, default=None, metavar="S",
                    help="seconds one clingo run of the rules may take (default 20)")
     p.set_defaults(func=cmd_validate)
 
@@ -62,17 +61,6 @@ def _kb_option(parser: argparse.ArgumentParser) -> None:
 
 
 # --- validate ------------------------------------------------------------------------------------
-
-
-def _seconds(text: str) -> float:
-    """An argparse type: a finite number of seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
-    return value
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

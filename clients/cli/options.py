@@ -1,4 +1,4 @@
-"""Options that several command modules take: the service's URL and ``--sensors``.
+"""Options that several command modules take: the service's URL, ``--sensors``, seconds.
 
 Kept apart from the commands so that none of them imports another one for an option.
 """
@@ -6,6 +6,7 @@ Kept apart from the commands so that none of them imports another one for an opt
 from __future__ import annotations
 
 import argparse
+import math
 import os
 
 DEFAULT_URL = "http://127.0.0.1:8000"
@@ -32,3 +33,14 @@ def parse_sensors(text: str | None) -> list[str] | None:
     if text.strip().lower() in ("", "none"):
         return []
     return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0 (NaN would never end a run)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
+    return value

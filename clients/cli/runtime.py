@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 import threading
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
+from slipkb.clients.cli.options import positive_seconds
 from slipkb.clients.cli.render import TIMELINE_HEADER, timeline_row, worker_row
 
 DEFAULT_OUT = Path("slipkb-out")
@@ -59,7 +59,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="run the source as fast as possible (message order kept)",
     )
     worker.add_argument(
-        "--duration", type=_positive_seconds, default=None, metavar="S", help="seconds"
+        "--duration", type=positive_seconds, default=None, metavar="S", help="seconds"
     )
     worker.add_argument(
         "--stale-after",
@@ -87,23 +87,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     demo.add_argument("--seed", type=int, default=0, help="noise seed of the simulated world")
     demo.add_argument(
         "--timeout",
-        type=_positive_seconds,
+        type=positive_seconds,
         default=50.0,
         metavar="S",
         help="give up after S wall seconds",
     )
     demo.set_defaults(func=_demo)
-
-
-def _positive_seconds(text: str) -> float:
-    """An argparse type: a finite number of seconds > 0 (NaN would never end a run)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
-    return value
 
 
 # --- worker ------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
-from slipkb.clients.cli.options import add_url, default_url, parse_sensors
+from slipkb.clients.cli.options import add_url, default_url, parse_sensors, positive_seconds
 from slipkb.clients.cli.render import describe_robot, event_line, render_decision, robot_list
 
 
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     serve.add_argument(
         "--rules-timeout",
-        type=float,
+        type=positive_seconds,
         default=None,
         metavar="S",
         help="seconds one clingo run of the rules may take (default: $SLIPKB_RULES_TIMEOUT or 20)",
