@@ -110,3 +110,14 @@ def test_an_unwritable_cache_folder_only_means_no_cache(
     monkeypatch.setenv("SLIPKB_CACHE_DIR", str(blocker / "cache"))
     kb = copy_kb(tmp_path)
     assert load_snapshot(kb).decide("hold", "carry").detector is not None
+
+
+def test_the_cache_keeps_the_newest_files_only(cache: Path) -> None:
+    from slipkb.service.kb.synthetic import paper_kb
+
+    kb = paper_kb()
+    for i in range(disk_cache.KEEP + 3):
+        disk_cache.write(f"hash{i:04d}", kb, ["ranked"])
+    kept = sorted(p.name for p in cache.glob("kb-*.json"))
+    assert len(kept) == disk_cache.KEEP
+    assert disk_cache.read(f"hash{disk_cache.KEEP + 2:04d}") is not None  # the newest stays

@@ -37,6 +37,8 @@ from slipkb.ontology.model import KnowledgeBase
 log = logging.getLogger(__name__)
 
 FORMAT = "slipkb-kb-cache/1"
+#: Cache files kept (the newest); each is one knowledge base for one slipkb.
+KEEP = 16
 
 #: The only classes a cache file may build.
 _CLASSES: Mapping[str, type] = MappingProxyType(
@@ -129,8 +131,18 @@ def write(kb_hash: str, kb: KnowledgeBase, checked: Iterable[str]) -> None:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+        _prune(path)
     except OSError as exc:
         log.info("not caching the knowledge base in %s: %s", path.parent, exc)
+
+
+def _prune(written: Path) -> None:
+    """Keep ``written`` and the newest of the others, :data:`KEEP` files in all (old knowledge
+    bases and old slipkb versions would otherwise pile up)."""
+    others = [f for f in written.parent.glob("kb-*.json") if f != written]
+    others.sort(key=lambda f: f.stat().st_mtime_ns, reverse=True)
+    for old in others[KEEP - 1 :]:
+        old.unlink(missing_ok=True)
 
 
 @cache
