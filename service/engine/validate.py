@@ -136,10 +136,16 @@ def check_kb(
         for file, user in needed.items():
             if file not in rules.files:
                 rules_ok = False
+                packaged = kb_paths(None).rules_dir / file
+                hint = (
+                    f"; copy it from slipkb's own rules ({packaged}) into this folder"
+                    if packaged.is_file() and packaged.parent != paths.rules_dir
+                    else ""
+                )
                 problems.append(Problem(
                     "asp_missing",
                     f"{user} needs {file}, which is not in the rules folder "
-                    f"(found: {', '.join(sorted(rules.files)) or 'no .lp files'})",
+                    f"(found: {', '.join(sorted(rules.files)) or 'no .lp files'}){hint}",
                     file=str(paths.rules_dir),
                 ))
     checked: dict[str, StrategyCheck] = {}
