@@ -18,7 +18,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from slipkb.ontology.errors import Problem
@@ -27,22 +27,57 @@ from slipkb.service.engine.asp import DEFAULT_TIMEOUT, RuleSet, parse_program, s
 from slipkb.service.engine.compile import (
     CONSISTENCY_FILE,
     COVERAGE_FILE,
+    CompileResult,
     Locator,
     Uncovered,
+    compile_table,
+    located,
     problems_of,
 )
 from slipkb.service.engine.explain import parse_term
 from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors
+from slipkb.service.engine.limits import EngineLimits, table_scenarios
 from slipkb.service.engine.query import ScenarioSolver
 from slipkb.service.engine.strategies import StrategySpec
 
 
 @dataclass(frozen=True)
 class StrategyCheck:
-    """What checking one strategy found: problems (root causes first) and scenarios checked."""
+    """What checking one strategy found: problems (root causes first), the scenarios checked,
+    and for a small knowledge base the whole table compiled on the way."""
 
     problems: tuple[Problem, ...]
     scenarios: int
+    compiled: CompileResult | None = None
+
+
+def check_strategy(
+    kb: KnowledgeBase,
+    rules: RuleSet,
+    spec: StrategySpec,
+    *,
+    kb_hash: str,
+    facts: FactParts,
+    limits: EngineLimits,
+    locate: Locator | None = None,
+) -> StrategyCheck:
+    """``coverage.lp`` with ``spec``: over the whole table when ``kb`` is small (the table is
+    kept), else over the scenarios with all sensors (:func:`check_strategy_by_motion`).
+
+    Raises:
+        RuleError: clingo refused the rules or ran out of the budget.
+    """
+    if not limits.small(kb):
+        return check_strategy_by_motion(
+            kb, rules, spec, kb_hash=kb_hash, facts=facts, locate=locate,
+            timeout=limits.rules_timeout,
+        )
+    result = compile_table(
+        kb, rules, spec, kb_hash=kb_hash, facts=facts.text, timeout=limits.rules_timeout,
+        locate=locate,
+    )
+    problems = (*root_causes(kb, spec.name, result.uncovered, locate), *result.problems)
+    return StrategyCheck(problems, table_scenarios(kb), result)
 
 
 def structure_problems(
@@ -136,7 +171,7 @@ def root_causes(
         if task not in by_task:
             continue
         if task not in ranked_tasks:
-            problems.append(_at(Problem(
+            problems.append(_at_subject(Problem(
                 "coverage",
                 f"no controller is ranked for task {task}, so strategy {strategy} has no "
                 f"detector and controller for it in any motion context",
@@ -148,7 +183,7 @@ def root_causes(
                 {c.input_type for c in kb.controllers
                  for r in kb.controller_rankings if r.subject == c.name and r.context == task}
             )
-            problems.append(_at(Problem(
+            problems.append(_at_subject(Problem(
                 "coverage",
                 f"strategy {strategy} has no admissible detector for task {task} in any motion "
                 f"context: no detector ranked for a motion and usable with the robot's sensors "
@@ -161,7 +196,7 @@ def root_causes(
         if not left:
             continue
         if motion not in ranked_motions:
-            problems.append(_at(Problem(
+            problems.append(_at_subject(Problem(
                 "coverage",
                 f"no detector is ranked for motion context {motion}, so strategy {strategy} has "
                 f"no detector for it in any task context",
@@ -169,7 +204,7 @@ def root_causes(
             ), locate))
             explained_motions.add(motion)
         elif left == set(tasks) - explained_tasks and len(tasks) > 1:
-            problems.append(_at(Problem(
+            problems.append(_at_subject(Problem(
                 "coverage",
                 f"strategy {strategy} has no admissible detector for motion {motion} in any task "
                 f"context: the detectors ranked for it need sensors the robot lacks or produce "
@@ -187,18 +222,12 @@ def root_causes(
             f"{task} with all sensors present",
             subject=motion,
         )
-        problems.append(_at(problem, locate, (motion, task)))
+        problems.append(located(problem, (motion, task), locate))
     return problems
 
 
-def _at(problem: Problem, locate: Locator | None, hints: Sequence[str] = ()) -> Problem:
-    if locate is None:
-        return problem
-    for name in hints or (problem.subject or "",):
-        where = locate(name)
-        if where is not None:
-            return Problem(problem.check, problem.message, where[0], where[1], problem.subject)
-    return problem
+def _at_subject(problem: Problem, locate: Locator | None) -> Problem:
+    return located(problem, (problem.subject or "",), locate)
 
 
 def _unique(problems: Iterable[Problem]) -> list[Problem]:

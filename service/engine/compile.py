@@ -238,7 +238,7 @@ def problems_of(
                 uncovered.add((str(pair[1][0]), str(pair[1][1]), str(what)))
                 continue
         problem, hints = problem_from_atom(atom, strategy=strategy, valid=valid)
-        found.add(_located(problem, hints, locate))
+        found.add(located(problem, hints, locate))
     problems = tuple(sorted(found, key=lambda p: (p.check, p.subject or "", p.message)))
     return problems, tuple(sorted(uncovered))
 
@@ -253,7 +253,8 @@ def valid_names(kb: KnowledgeBase) -> dict[str, list[str]]:
     }
 
 
-def _located(problem: Problem, hints: tuple[str, ...], locate: Locator | None) -> Problem:
+def located(problem: Problem, hints: Sequence[str], locate: Locator | None) -> Problem:
+    """``problem`` at the file and line of the first of ``hints`` that ``locate`` finds."""
     if locate is None:
         return problem
     for hint in hints:

@@ -40,7 +40,7 @@ from slipkb.ontology.errors import (
 from slipkb.ontology.model import Decision, KnowledgeBase
 from slipkb.service.engine import disk_cache
 from slipkb.service.engine.asp import RuleSet, read_rules
-from slipkb.service.engine.checks import check_strategy_by_motion, root_causes
+from slipkb.service.engine.checks import check_strategy
 from slipkb.service.engine.compile import DecisionKey, DecisionTable, compile_table
 from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
@@ -69,7 +69,6 @@ class Snapshot:
         facts: The knowledge base's facts, in parts.
         limits: The engine's budgets.
         timings: Seconds per stage of loading (``load``, ``shacl``, ``compile:ranked``, ...).
-        checked: The strategy specs that passed their checks (at load or since).
     """
 
     kb: KnowledgeBase
@@ -101,10 +100,6 @@ class Snapshot:
         return MappingProxyType(
             {name: a.table for name, a in self._answers.items() if a.table is not None}
         )
-
-    @property
-    def checked(self) -> tuple[str, ...]:
-        return tuple(sorted(self._answers))
 
     def table(self, strategy: str | None = None) -> DecisionTable:
         """The whole decision table of ``strategy`` (for a large knowledge base, computed now:
@@ -275,23 +270,15 @@ class _StrategyAnswers:
         Raises:
             KnowledgeBaseError: the strategy fails its checks (problems located where known).
         """
-        s, limits = snapshot, snapshot.limits
-        if limits.small(s.kb):
-            result = compile_table(
-                s.kb, s.rules, spec, kb_hash=s.kb_hash, facts=s.facts.text,
-                timeout=limits.rules_timeout,
-            )
-            problems = [*root_causes(s.kb, spec.name, result.uncovered), *result.problems]
-            if problems:
-                raise KnowledgeBaseError(problems)
-            return cls(snapshot, spec, result.table)
-        check = check_strategy_by_motion(
-            s.kb, s.rules, spec, kb_hash=s.kb_hash, facts=s.facts, timeout=limits.rules_timeout
+        s = snapshot
+        check = check_strategy(
+            s.kb, s.rules, spec, kb_hash=s.kb_hash, facts=s.facts, limits=s.limits
         )
         if check.problems:
             raise KnowledgeBaseError(check.problems)
-        answers = cls(snapshot, spec, None)
-        answers.solver()
+        answers = cls(snapshot, spec, check.compiled.table if check.compiled else None)
+        if check.compiled is None:
+            answers.solver()  # no question pays for building it
         return answers
 
     def lookup(self, key: DecisionKey) -> Decision | None:

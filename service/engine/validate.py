@@ -29,20 +29,14 @@ from typing import Any
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.ontology.model import KnowledgeBase
 from slipkb.service.engine.asp import RuleSet, check_rules, read_rules
-from slipkb.service.engine.checks import (
-    StrategyCheck,
-    check_strategy_by_motion,
-    root_causes,
-    structure_problems,
-)
+from slipkb.service.engine.checks import StrategyCheck, check_strategy, structure_problems
 from slipkb.service.engine.compile import (
     CONSISTENCY_FILE,
     COVERAGE_FILE,
     CompileResult,
-    compile_table,
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
-from slipkb.service.engine.limits import EngineLimits, table_scenarios
+from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
@@ -165,44 +159,23 @@ def check_kb(
         problems.extend(structure or ())
         small = limits.small(kb)
         for name, spec in specs.items():
-            if small:
-                result = _stage(
-                    timings,
-                    f"compile:{name}",
-                    problems,
-                    compile_table,
-                    kb,
-                    rules,
-                    spec,
-                    kb_hash=kb_hash,
-                    facts=facts.text,
-                    timeout=limits.rules_timeout,
-                    locate=locate,
-                )
-                if result is None:
-                    continue
-                compiled[name] = result
-                check = StrategyCheck(
-                    (*root_causes(kb, name, result.uncovered, locate), *result.problems),
-                    table_scenarios(kb),
-                )
-            else:
-                found = _stage(
-                    timings,
-                    f"check:{name}",
-                    problems,
-                    check_strategy_by_motion,
-                    kb,
-                    rules,
-                    spec,
-                    kb_hash=kb_hash,
-                    facts=facts,
-                    locate=locate,
-                    timeout=limits.rules_timeout,
-                )
-                if found is None:
-                    continue
-                check = found
+            check = _stage(
+                timings,
+                f"{'compile' if small else 'check'}:{name}",
+                problems,
+                check_strategy,
+                kb,
+                rules,
+                spec,
+                kb_hash=kb_hash,
+                facts=facts,
+                limits=limits,
+                locate=locate,
+            )
+            if check is None:
+                continue
+            if check.compiled is not None:
+                compiled[name] = check.compiled
             checked[name] = check
             problems.extend(check.problems)
 
