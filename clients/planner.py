@@ -48,6 +48,7 @@ class DecisionResult:
     summary: str
     candidates: tuple[CandidateResult, ...]
     raw: Mapping[str, Any] = field(repr=False, compare=False)
+    kb_revision: int | None = None
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> DecisionResult:
@@ -61,6 +62,7 @@ class DecisionResult:
                 controller=data.get("controller"),
                 strategy=data["strategy"],
                 kb_hash=data["kb_hash"],
+                kb_revision=data.get("kb_revision"),
                 summary=explanation.get("summary", ""),
                 candidates=tuple(
                     CandidateResult(

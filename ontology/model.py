@@ -368,6 +368,7 @@ class Decider(Protocol):
     Attributes:
         kb: What the ontology says.
         kb_hash: Content hash of the ontology and rules files.
+        kb_revision: Revision number in the knowledge base's history (None: no history).
         strategies: The registered strategy names.
         default_strategy: The strategy :meth:`decide` uses when given none.
     """
@@ -376,6 +377,8 @@ class Decider(Protocol):
     def kb(self) -> KnowledgeBase: ...
     @property
     def kb_hash(self) -> str: ...
+    @property
+    def kb_revision(self) -> int | None: ...
     @property
     def strategies(self) -> Sequence[str]: ...
     @property

@@ -22,10 +22,12 @@ Service -> worker::
               "detector": {"name": ..., "parameters": {...}} | null,
               "controller": {"name": ..., "parameters": {...}} | null,
               "activate": ["combined_slip_detector"], "deactivate": ["tactile_slip_detector"],
-              "strategy": "ranked", "kb_hash": "3f2a9c0d1e2b", "reason": "one line"}
+              "strategy": "ranked", "kb_hash": "3f2a9c0d1e2b", "kb_revision": 7,
+              "reason": "one line"}
 
 ``decision_seq`` counts this robot's decisions and only ever grows; ``kb_hash`` is the content
-hash of the knowledge base the decision came from. ``activate`` never names what the worker
+hash of the knowledge base the decision came from and ``kb_revision`` its number in the
+knowledge base's history (null for a knowledge base served without one). ``activate`` never names what the worker
 has acknowledged as active (§3.3 of the paper: a detector is activated only if it is not
 already active). A worker that acknowledges a decision the service never sent, or sends a
 message that does not parse, is closed with code 1008 (policy violation) and a reason.
@@ -132,6 +134,7 @@ class DecisionMessage(_Message):
     deactivate: list[str]
     strategy: str
     kb_hash: str
+    kb_revision: int | None = None
     reason: str
 
 

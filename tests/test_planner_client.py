@@ -58,7 +58,7 @@ def test_sync_client_covers_every_endpoint(client: PlannerClient, snapshot: Any)
     assert isinstance(result, DecisionResult)
     assert (result.detector, result.controller) == (expected.detector, expected.controller)
     assert result.summary == expected.explanation.summary
-    assert result.raw == expected.to_json()
+    assert result.raw == {**expected.to_json(), "kb_revision": None}  # the packaged KB: no history
     assert len(result.candidates) == len(expected.explanation.candidates)
 
     state = client.set_task("cob3", "carry")

@@ -85,7 +85,7 @@ def test_decide_answers_what_the_engine_decides_for_every_context(
         for t in snapshot.kb.task_contexts:
             response = client.post("/v1/decide", json={"motion": m.name, "task": t.name})
             assert response.status_code == 200, response.text
-            assert response.json() == snapshot.decide(m.name, t.name).to_json()
+            assert response.json() == {**snapshot.decide(m.name, t.name).to_json(), "kb_revision": None}
             # The answer comes from a cache the second time; it must be the same.
             assert client.post("/v1/decide", json={"motion": m.name, "task": t.name}).json() == (
                 response.json()
@@ -95,7 +95,9 @@ def test_decide_answers_what_the_engine_decides_for_every_context(
 def test_decide_with_sensors_and_strategy(client: TestClient, snapshot: Any) -> None:
     body = {"motion": "move_base", "task": "carry", "sensors": ["tactile_sensor"]}
     answer = client.post("/v1/decide", json=body).json()
-    assert answer == snapshot.decide("move_base", "carry", ["tactile_sensor"]).to_json()
+    assert answer == {
+        **snapshot.decide("move_base", "carry", ["tactile_sensor"]).to_json(), "kb_revision": None
+    }
     assert (
         answer["detector"] is None
         or "wrench_sensor"
@@ -105,7 +107,7 @@ def test_decide_with_sensors_and_strategy(client: TestClient, snapshot: Any) -> 
         "/v1/decide", json={"motion": "grasp", "task": "pick", "strategy": "fixed"}
     ).json()
     assert fixed["strategy"] == "fixed"
-    assert fixed == snapshot.decide("grasp", "pick", None, "fixed").to_json()
+    assert fixed == {**snapshot.decide("grasp", "pick", None, "fixed").to_json(), "kb_revision": None}
 
 
 @pytest.mark.parametrize(

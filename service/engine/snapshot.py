@@ -62,6 +62,7 @@ class Snapshot:
     Attributes:
         kb: What the ontology says.
         kb_hash: Content hash of the ontology and rules files (12 hex characters).
+        kb_revision: Revision number in the knowledge base's history, once accepted.
         strategies: The registered strategy names.
         default_strategy: The strategy :meth:`decide` uses when given none (``ranked``).
         paths: Where the knowledge base was read from.
@@ -80,6 +81,9 @@ class Snapshot:
     facts: FactParts
     limits: EngineLimits = field(default_factory=EngineLimits)
     timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: The revision of the history this snapshot was accepted as (None: not under revision
+    #: control, or a candidate not accepted yet); given once, by :meth:`at_revision`.
+    kb_revision: int | None = None
     # Per strategy spec, prepared on first use; a cache of answers, not state.
     _answers: dict[str, _StrategyAnswers] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
@@ -203,6 +207,14 @@ class Snapshot:
                 bad.append(BadName(f"sensors.{i}", "sensor", name, tuple(sorted(self._sensors))))
         if bad:
             raise UnknownNamesError(bad)
+
+    def at_revision(self, number: int) -> Snapshot:
+        """Name the revision this snapshot went live as (once: the store numbered it after
+        the snapshot passed the gate, and what it answers does not depend on the number)."""
+        if self.kb_revision is not None and self.kb_revision != number:
+            raise ValueError(f"snapshot is revision {self.kb_revision} already, not {number}")
+        object.__setattr__(self, "kb_revision", number)
+        return self
 
     def motions(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.kb.motion_contexts)

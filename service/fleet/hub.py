@@ -90,10 +90,11 @@ class Hub:
 
     def robot(self, name: str) -> RobotState:
         """The state of one robot; raises :class:`UnknownNameError` for a robot never seen."""
-        return self._robots.get(name).view(self.strategy)
+        return self._robots.get(name).view(self.strategy, self.snapshot.kb_revision)
 
     def robots(self) -> list[RobotState]:
-        return [self._robots.get(n).view(self.strategy) for n in self._robots.names()]
+        revision = self.snapshot.kb_revision
+        return [self._robots.get(n).view(self.strategy, revision) for n in self._robots.names()]
 
     def subscribers(self, robot: str | None = None) -> int:
         """How many event subscriptions follow ``robot`` (all robots when None)."""
@@ -133,7 +134,7 @@ class Hub:
             except OSError:
                 # The robot runs with its new task regardless; only a restart would forget it.
                 log.exception("could not save the robots' tasks")
-        return state.view(self.strategy)
+        return state.view(self.strategy, self.snapshot.kb_revision)
 
     def restore_tasks(self, tasks: Mapping[str, str]) -> list[str]:
         """Recreate robots with the tasks a previous run saved; returns the robots skipped.

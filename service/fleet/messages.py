@@ -20,7 +20,8 @@ from slipkb.service.fleet.robots import RobotRecord
 class DecisionMessages:
     """Builds the decision messages of one knowledge base (its parameters prepared once)."""
 
-    def __init__(self, kb: KnowledgeBase) -> None:
+    def __init__(self, kb: KnowledgeBase, kb_revision: int | None = None) -> None:
+        self._kb_revision = kb_revision
         # Comparable forms of each detector's and controller's parameters.
         self._detectors = {d.name: repr(sorted(d.parameters.items())) for d in kb.detectors}
         self._controllers = {c.name: repr(sorted(c.parameters.items())) for c in kb.controllers}
@@ -62,6 +63,7 @@ class DecisionMessages:
             deactivate=sorted(active - set(wanted)),
             strategy=decision.strategy,
             kb_hash=decision.kb_hash,
+            kb_revision=self._kb_revision,
             reason=decision.explanation.summary,
         )
 

@@ -37,7 +37,7 @@ class Pusher:
         self._strategy = strategy or snapshot.default_strategy
         _check_strategy(snapshot, self._strategy)
         self._snapshot = snapshot
-        self._messages = DecisionMessages(snapshot.kb)
+        self._messages = DecisionMessages(snapshot.kb, snapshot.kb_revision)
         self._stats = stats
         self._events = events
 
@@ -93,7 +93,7 @@ class Pusher:
                 ``snapshot`` (then nothing changed).
         """
         _check_strategy(snapshot, strategy)
-        messages = DecisionMessages(snapshot.kb)
+        messages = DecisionMessages(snapshot.kb, snapshot.kb_revision)
         robots = list(robots)
         new = [_decide(snapshot, r.motion, r.task, r.sensors, strategy) for r in robots]
         # Every decision is known: now switch as a whole.

@@ -31,6 +31,7 @@ class RobotState:
     acknowledged: ActiveState | None
     worker_connected: bool
     strategy: str
+    kb_revision: int | None = None
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -40,6 +41,7 @@ class RobotState:
             "confidence": self.confidence,
             "sensors": list(self.sensors) if self.sensors is not None else None,
             "strategy": self.strategy,
+            "kb_revision": self.kb_revision,
             "decision_seq": self.decision_seq,
             "decision": self.decision.to_json() if self.decision else None,
             "acknowledged": self.acknowledged.model_dump() if self.acknowledged else None,
@@ -62,7 +64,7 @@ class RobotRecord:
     acked: ActiveState | None = None
     session: WorkerSession | None = None
 
-    def view(self, strategy: str) -> RobotState:
+    def view(self, strategy: str, kb_revision: int | None = None) -> RobotState:
         """This robot as it is now, decided with ``strategy``."""
         return RobotState(
             name=self.name,
@@ -75,6 +77,7 @@ class RobotRecord:
             acknowledged=self.acked,
             worker_connected=self.session is not None,
             strategy=strategy,
+            kb_revision=kb_revision,
         )
 
 

@@ -6,9 +6,11 @@ hub that holds the robots lives as long as the app. Routes live in one module pe
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import gc
 import logging
+import shutil
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -17,9 +19,19 @@ from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
+from slipkb.service.editing.editor import Gate, KbEditor, open_history
+from slipkb.service.engine.gate import GateResult
+from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
-from slipkb.service.http import problems, routes_health, routes_kb, routes_robots, routes_worker
+from slipkb.service.http import (
+    problems,
+    routes_edits,
+    routes_health,
+    routes_kb,
+    routes_robots,
+    routes_worker,
+)
 from slipkb.service.http.deps import Runtime
 from slipkb.service.http.settings import Settings
 
@@ -40,19 +52,34 @@ def default_loader(settings: Settings) -> SnapshotLoader:
     """Loads a knowledge base as ``settings`` say: its strategy checked, the engine's budgets."""
 
     def load(kb_dir: Path | None) -> Decider:
-        from slipkb.service.engine.limits import EngineLimits
         from slipkb.service.engine.snapshot import load_snapshot
 
-        limits = EngineLimits(
-            rules_timeout=settings.rules_timeout,
-            full_table=settings.full_table,
-            cache_size=settings.decision_cache_size,
-        )
         strategies = [settings.strategy] if settings.strategy else None
-        snapshot: Decider = load_snapshot(kb_dir, strategies=strategies, limits=limits)
+        snapshot: Decider = load_snapshot(kb_dir, strategies=strategies, limits=_limits(settings))
         return snapshot
 
     return load
+
+
+def default_gate(settings: Settings) -> Gate:
+    """Checks a candidate knowledge base as ``settings`` say (the OWL check where Java is)."""
+    owl = settings.owl_check if settings.owl_check is not None else bool(shutil.which("java"))
+
+    def check(kb_dir: Path) -> GateResult:
+        from slipkb.service.engine.gate import gate
+
+        strategies = [settings.strategy] if settings.strategy else None
+        return gate(kb_dir, strategies=strategies, limits=_limits(settings), reasoner=owl)
+
+    return check
+
+
+def _limits(settings: Settings) -> EngineLimits:
+    return EngineLimits(
+        rules_timeout=settings.rules_timeout,
+        full_table=settings.full_table,
+        cache_size=settings.decision_cache_size,
+    )
 
 
 def create_app(
@@ -71,10 +98,22 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        snapshot = load(settings.kb_dir)
+        store = None
+        if settings.kb_dir is not None and settings.kb_history and loader is None:
+            gate = default_gate(settings)
+            store, snapshot = open_history(settings.kb_dir, gate)
+        else:
+            snapshot = load(settings.kb_dir)
         runtime.hub = Hub(
             snapshot, strategy=settings.strategy, event_queue_size=settings.event_queue_size
         )
+        watching = None
+        if store is not None:
+            runtime.editor = KbEditor(store, runtime.hub, gate)
+            # Files edited by hand while the service was stopped go through the gate now.
+            await runtime.editor.pick_up_disk_edits()
+            if settings.watch:
+                watching = asyncio.create_task(runtime.editor.watch(settings.watch_seconds))
         state_file = settings.state_file
         if state_file is not None:
             skipped = runtime.hub.restore_tasks(load_tasks(state_file))
@@ -89,7 +128,13 @@ def create_app(
         try:
             yield
         finally:
+            if watching is not None:
+                watching.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watching
             runtime.hub.close()
+            if store is not None:
+                store.close()
 
     app = FastAPI(
         title="slipkb",
@@ -101,8 +146,12 @@ def create_app(
     app.state.runtime = runtime
     runtime.metrics.watch(lambda: runtime.hub)
     problems.install(app)
-    app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_body_bytes)
-    for module in (routes_health, routes_kb, routes_robots, routes_worker):
+    app.add_middleware(
+        problems.BodySizeLimit,
+        max_bytes=settings.max_body_bytes,
+        larger={"/v1/kb/files/": settings.max_file_bytes},
+    )
+    for module in (routes_health, routes_kb, routes_edits, routes_robots, routes_worker):
         app.include_router(module.router)
 
     @app.get("/metrics", include_in_schema=False)

@@ -9,7 +9,7 @@ parses them.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -43,10 +43,16 @@ class ProblemError(Exception):
         title: str,
         detail: str,
         errors: Sequence[dict[str, Any]] | None = None,
+        *,
+        headers: dict[str, str] | None = None,
+        extra: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(detail)
         self.status, self.slug, self.title, self.detail = status, slug, title, detail
         self.errors = list(errors or [])
+        self.headers = headers
+        #: Extension members of the problem (RFC 9457 §3.2), e.g. a rejected change's impact.
+        self.extra = extra or {}
 
 
 def field_error(field: str, message: str, valid: Iterable[str] = ()) -> dict[str, Any]:
@@ -78,8 +84,10 @@ def problem_response(
     detail: str,
     errors: Sequence[dict[str, Any]] | None = None,
     headers: dict[str, str] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> Response:
     body: dict[str, Any] = {
+        **(extra or {}),
         "type": PROBLEM_BASE + slug,
         "title": title,
         "status": status,
@@ -133,7 +141,8 @@ async def _validation_handler(request: Request, exc: Exception) -> Response:
 async def _problem_handler(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, ProblemError)
     return problem_response(
-        request.url.path, exc.status, exc.slug, exc.title, exc.detail, exc.errors
+        request.url.path, exc.status, exc.slug, exc.title, exc.detail, exc.errors,
+        headers=exc.headers, extra=exc.extra,
     )
 
 
@@ -189,17 +198,23 @@ class BodySizeLimit:
     """ASGI middleware: answer 413 to a body larger than ``max_bytes`` before it is parsed.
 
     A declared ``Content-Length`` is checked at once; a chunked body is counted as it arrives
-    and buffered (at most ``max_bytes``), then replayed to the app.
+    and buffered (at most the limit), then replayed to the app. Paths under a prefix of
+    ``larger`` (knowledge-base files) have that limit instead.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(
+        self, app: ASGIApp, max_bytes: int, larger: Mapping[str, int] | None = None
+    ) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.larger = dict(larger or {})
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        path = scope.get("path", "")
+        limit = next((n for p, n in self.larger.items() if path.startswith(p)), self.max_bytes)
         length: int | None = None
         chunked = False
         for name, value in scope["headers"]:
@@ -211,8 +226,8 @@ class BodySizeLimit:
             elif name == b"transfer-encoding" and b"chunked" in value.lower():
                 chunked = True
         if length is not None:
-            if length > self.max_bytes:
-                await self._too_large(scope, send, f"{length} bytes declared")
+            if length > limit:
+                await self._too_large(scope, send, f"{length} bytes declared", limit)
                 return
             await self.app(scope, receive, send)
             return
@@ -227,8 +242,8 @@ class BodySizeLimit:
                 break
             chunk = message.get("body", b"")
             size += len(chunk)
-            if size > self.max_bytes:
-                await self._too_large(scope, send, f"more than {self.max_bytes} bytes sent")
+            if size > limit:
+                await self._too_large(scope, send, f"more than {limit} bytes sent", limit)
                 return
             chunks.append(chunk)
             if not message.get("more_body", False):
@@ -245,8 +260,8 @@ class BodySizeLimit:
 
         await self.app(scope, replay, send)
 
-    async def _too_large(self, scope: Scope, send: Send, what: str) -> None:
-        detail = f"the request body is too large ({what}); the limit is {self.max_bytes} bytes"
+    async def _too_large(self, scope: Scope, send: Send, what: str, limit: int) -> None:
+        detail = f"the request body is too large ({what}); the limit is {limit} bytes"
         response = problem_response(
             scope.get("path", ""),
             413,

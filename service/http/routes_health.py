@@ -22,6 +22,7 @@ async def ready(hub: HubDep, runtime: RuntimeDep) -> dict[str, object]:
     return {
         "status": "ready",
         "kb_hash": hub.snapshot.kb_hash,
+        "kb_revision": hub.snapshot.kb_revision,
         "strategy": hub.strategy,
         "strategies": sorted(hub.snapshot.strategies),
         "robots": len(hub.robot_names()),

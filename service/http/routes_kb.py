@@ -10,7 +10,7 @@ from fastapi import APIRouter, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
-from slipkb.ontology.errors import UnknownNameError, UnknownNamesError
+from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
 from slipkb.ontology.model import Decider, KnowledgeBase, Ranking
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
@@ -61,6 +61,7 @@ _DECISION_EXAMPLE = {
     "controller": "tighten_on_slip_controller",
     "strategy": "ranked",
     "kb_hash": "3f2a9c0d1e2b",
+    "kb_revision": 7,
     "explanation": {
         "summary": "combined_slip_detector has rank 1 for move_base",
         "candidates": [
@@ -234,7 +235,8 @@ async def decide(request: Request) -> Response:
         raise ProblemError(503, "not-ready", "Not ready", "the knowledge base is not loaded")
     body = await request.body()
     cache = runtime.decide_cache
-    key = (body, hub.strategy, hub.snapshot.kb_hash)
+    snapshot = hub.snapshot
+    key = (body, hub.strategy, snapshot.kb_hash, snapshot.kb_revision)
     answer = cache.get(key)
     if answer is None:
         answer = _answer(hub, cache, body)
@@ -255,24 +257,27 @@ def _answer(hub: Hub, cache: dict[tuple[object, ...], bytes], body: bytes) -> by
         ) from exc
     strategy = question.strategy or hub.strategy
     sensors = tuple(question.sensors) if question.sensors is not None else None
-    key = (question.motion, question.task, sensors, strategy, hub.snapshot.kb_hash)
+    snapshot = hub.snapshot
+    key = (question.motion, question.task, sensors, strategy, snapshot.kb_hash,
+           snapshot.kb_revision)
     answer = cache.get(key)
     if answer is None:
-        answer = _compute(hub, question.motion, question.task, sensors, strategy)
+        answer = _compute(snapshot, question.motion, question.task, sensors, strategy)
         cache[key] = answer
     return answer
 
 
 def _compute(
-    hub: Hub, motion: str, task: str, sensors: tuple[str, ...] | None, strategy: str
+    snapshot: Decider, motion: str, task: str, sensors: tuple[str, ...] | None, strategy: str
 ) -> bytes:
     try:
-        decision = hub.snapshot.decide(motion, task, sensors, strategy)
+        decision = snapshot.decide(motion, task, sensors, strategy)
     except UnknownNamesError as exc:  # the snapshot's one check: every bad field at once
         raise unknown_names(exc) from exc
     except UnknownNameError as exc:
         raise unknown_name(exc, field="strategy") from exc
-    return json.dumps(decision.to_json(), separators=(",", ":")).encode()
+    answer = {**decision.to_json(), "kb_revision": snapshot.kb_revision}
+    return json.dumps(answer, separators=(",", ":")).encode()
 
 
 @router.post(
@@ -283,9 +288,18 @@ def _compute(
     },
 )
 async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
+    previous = hub.snapshot.kb_hash
+    editor = runtime.editor
+    if editor is not None:
+        # A directory with a history: hand edits become a revision through the gate.
+        outcome = await editor.pick_up_disk_edits()
+        if editor.disk.files:
+            raise KnowledgeBaseError(editor.disk.problems)
+        changed = list(outcome.pushed) if outcome is not None else []
+        return {"kb_hash": hub.snapshot.kb_hash, "previous_kb_hash": previous,
+                "kb_revision": hub.snapshot.kb_revision, "changed": changed}
     loader = runtime.loader
     assert loader is not None  # set by create_app
-    previous = hub.snapshot.kb_hash
     questions, strategy = hub.questions(), hub.strategy
 
     def load() -> Decider:
@@ -302,7 +316,8 @@ async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
     except UnknownNameError as exc:
         raise unknown_name(exc) from exc
     runtime.decide_cache.clear()
-    return {"kb_hash": snapshot.kb_hash, "previous_kb_hash": previous, "changed": changed}
+    return {"kb_hash": snapshot.kb_hash, "previous_kb_hash": previous,
+            "kb_revision": snapshot.kb_revision, "changed": changed}
 
 
 @router.put(

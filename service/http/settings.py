@@ -18,6 +18,25 @@ class Settings(BaseSettings):
     kb_dir: Path | None = Field(
         default=None, description="knowledge-base directory (ontology/ and rules/); None = packaged"
     )
+    kb_history: bool = Field(
+        default=True,
+        description="keep kb_dir's revisions in git (kb_dir/.git) and accept edits over HTTP; "
+        "false serves kb_dir read-only, reloaded by POST /v1/kb/reload",
+    )
+    watch: bool = Field(
+        default=False, description="pick up files edited by hand in kb_dir (through the gate)"
+    )
+    watch_seconds: float = Field(
+        default=1.0, gt=0, le=3600, description="how often --watch looks at kb_dir"
+    )
+    owl_check: bool | None = Field(
+        default=None,
+        description="run HermiT's OWL check on every edit; None = when java is on PATH",
+    )
+    max_file_bytes: int = Field(
+        default=4 * 1024 * 1024, ge=1,
+        description="larger knowledge-base files (PUT /v1/kb/files/...) get 413",
+    )
     strategy: str | None = Field(
         default=None,
         description="selection strategy at start-up; None = the knowledge base's default",

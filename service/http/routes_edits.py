@@ -1,0 +1,272 @@
+"""Editing the served knowledge base: files, structured changes, history, rollback.
+
+Every write names the revision it was made against (``If-Match`` with the ETag of ``GET
+/v1/kb``: 428 without it, 412 when another change came first), may be a dry run
+(``?dry_run=true``: nothing changes), carries a ``message`` (query) and an author
+(``X-Slipkb-Author`` until tokens come), and answers with the impact: which decisions change,
+which decision cases fail, which robots get a new decision. A rejected change is 422 with
+every problem located by file and line, and changes nothing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict, Field
+from slipkb.service.editing.editor import KbEditor, Outcome, Rejected, file_edit, rollback_edit
+from slipkb.service.editing.history import compare_revisions
+from slipkb.service.http.deps import HubDep, RuntimeDep
+from slipkb.service.http.problems import ProblemError, field_error
+from slipkb.service.kb.revisions import (
+    VALID_PATHS,
+    Revision,
+    RevisionError,
+    StaleRevision,
+    check_path,
+    iter_paths,
+)
+
+router = APIRouter(prefix="/v1/kb", tags=["knowledge-base history"])
+
+_MEDIA = {".ttl": "text/turtle", ".lp": "text/plain", ".toml": "application/toml"}
+_AUTHOR = re.compile(r"^[\w .@+:-]{1,128}$")
+
+DryRun = Annotated[bool, Query(description="check and report the impact; change nothing")]
+Message = Annotated[str, Query(max_length=1000, description="why: kept in the history")]
+IfMatch = Annotated[
+    str | None, Header(description="the ETag of GET /v1/kb this change was made against")
+]
+Author = Annotated[
+    str | None,
+    Header(alias="X-Slipkb-Author", description="who makes the change (later: the token's)"),
+]
+
+_WRITE_RESPONSES: dict[int | str, dict[str, Any]] = {
+    409: {"description": "the service serves the packaged knowledge base, which is read-only"},
+    412: {"description": "If-Match is not the current ETag: another change came first"},
+    422: {"description": "the change fails the gate (every problem located) or is malformed"},
+    428: {"description": "If-Match missing"},
+}
+
+
+class RollbackRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"kb_revision": 3}]})
+
+    kb_revision: int = Field(ge=1, description="the revision whose content becomes the newest")
+
+
+def etag(revision: Revision) -> str:
+    return f'"kb-{revision.number}-{revision.kb_hash}"'
+
+
+def _editor(runtime: RuntimeDep) -> KbEditor:
+    editor = runtime.editor
+    if editor is None:
+        raise ProblemError(
+            409, "read-only", "Read-only knowledge base",
+            "this service serves the knowledge base packaged with slipkb, which has no history "
+            "and cannot be edited; copy it with `slipkb kb init DIR` and serve DIR "
+            "(`slipkb serve --kb DIR`)",
+        )
+    return editor
+
+
+def _expect(editor: KbEditor, if_match: str | None) -> int:
+    head = editor.head()
+    current = etag(head)
+    if if_match is None:
+        raise ProblemError(
+            428, "precondition-required", "If-Match required",
+            f"a write must name the revision it was made against: send If-Match: {current} "
+            "(the ETag of GET /v1/kb)",
+            [field_error("If-Match", "missing", [current])], headers={"ETag": current},
+        )
+    match = re.fullmatch(r'(?:W/)?"kb-(\d+)-[0-9a-f]*"', if_match.strip())
+    if match is None:
+        raise ProblemError(
+            412, "stale-revision", "Precondition failed",
+            f"If-Match {if_match!r} is not an ETag of this knowledge base; the current one is "
+            f"{current}", [field_error("If-Match", "not a knowledge-base ETag", [current])],
+            headers={"ETag": current},
+        )
+    return int(match.group(1))
+
+
+def _author(author: str | None) -> str:
+    if author is None:
+        return "anonymous"
+    if not _AUTHOR.match(author):
+        raise ProblemError(
+            422, "validation", "Invalid request",
+            "X-Slipkb-Author must be 1 to 128 letters, digits, spaces or .@+:-_",
+            [field_error("X-Slipkb-Author", "invalid")],
+        )
+    return author
+
+
+async def _write(
+    editor: KbEditor, edit: Any, *, if_match: str | None, author: str | None, message: str,
+    dry_run: bool,
+) -> Response:
+    expect = _expect(editor, if_match)
+    who = _author(author)
+    try:
+        outcome: Outcome = await editor.apply(
+            edit, expect=expect, author=who, message=message, dry_run=dry_run
+        )
+    except StaleRevision as exc:
+        current = etag(editor.head())
+        raise ProblemError(
+            412, "stale-revision", "Precondition failed", str(exc),
+            [field_error("If-Match", "stale", [current])], headers={"ETag": current},
+        ) from exc
+    except Rejected as exc:
+        raise ProblemError(
+            422, "change-rejected", "Change rejected",
+            f"the change cannot go live ({len(exc.problems)} problems); nothing changed",
+            [field_error(p.location(), f"[{p.check}] {p.message}") for p in exc.problems],
+            extra={"impact": exc.impact.to_json() if exc.impact is not None else None,
+                   "kb_revision": editor.head().number},
+        ) from exc
+    except RevisionError as exc:
+        raise ProblemError(422, "bad-path", "Not a knowledge-base file", str(exc),
+                           [field_error("path", str(exc), [VALID_PATHS])]) from exc
+    return _json(outcome.to_json(), etag(outcome.revision))
+
+
+def _json(body: Any, tag: str) -> Response:
+    return Response(json.dumps(body), media_type="application/json", headers={"ETag": tag})
+
+
+def _path(path: str) -> str:
+    try:
+        return check_path(path)
+    except RevisionError as exc:
+        raise ProblemError(422, "bad-path", "Not a knowledge-base file", str(exc),
+                           [field_error("path", str(exc), [VALID_PATHS])]) from exc
+
+
+@router.get("", summary="The served knowledge base: revision, hash, files, hand edits refused")
+async def kb(runtime: RuntimeDep, hub: HubDep) -> Response:
+    editor = _editor(runtime)
+    head = editor.head()
+    files = await asyncio.to_thread(editor.store.files, head.number)
+    body = {
+        "kb_revision": head.number,
+        "kb_hash": head.kb_hash,
+        "strategy": hub.strategy,
+        "revision": head.to_json(),
+        "files": [{"path": p, "size": n, "sha256": h} for p, n, h in iter_paths(files)],
+        "disk": editor.disk.to_json(),
+    }
+    return _json(body, etag(head))
+
+
+@router.get("/files/{path:path}", summary="One file of the newest revision")
+async def get_file(path: str, runtime: RuntimeDep) -> Response:
+    editor = _editor(runtime)
+    path = _path(path)
+    head = editor.head()
+    files = await asyncio.to_thread(editor.store.files, head.number)
+    if path not in files:
+        raise ProblemError(404, "no-such-file", "No such file",
+                           f"revision {head.number} has no file {path}; GET /v1/kb lists them")
+    media = _MEDIA[path[path.rindex("."):]]
+    return Response(files[path], media_type=f"{media}; charset=utf-8",
+                    headers={"ETag": etag(head)})
+
+
+@router.put("/files/{path:path}", summary="Write one file (a new revision)",
+            responses=_WRITE_RESPONSES)
+async def put_file(
+    path: str, request: Request, runtime: RuntimeDep, if_match: IfMatch = None,
+    author: Author = None, message: Message = "", dry_run: DryRun = False,
+) -> Response:
+    editor = _editor(runtime)
+    path = _path(path)
+    content = await request.body()
+    try:
+        content.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(422, "not-utf8", "Not UTF-8 text",
+                           f"{path} must be UTF-8 text: byte {exc.start} is not",
+                           [field_error("body", f"not UTF-8 at byte {exc.start}")]) from exc
+    return await _write(editor, file_edit({path: content}), if_match=if_match, author=author,
+                        message=message or f"write {path}", dry_run=dry_run)
+
+
+@router.delete("/files/{path:path}", summary="Delete one file (a new revision)",
+               responses=_WRITE_RESPONSES)
+async def delete_file(
+    path: str, runtime: RuntimeDep, if_match: IfMatch = None, author: Author = None,
+    message: Message = "", dry_run: DryRun = False,
+) -> Response:
+    editor = _editor(runtime)
+    path = _path(path)
+    return await _write(editor, file_edit({path: None}), if_match=if_match, author=author,
+                        message=message or f"delete {path}", dry_run=dry_run)
+
+
+@router.post("/rollback", summary="Make a new revision with the content of an earlier one",
+             responses=_WRITE_RESPONSES)
+async def rollback(
+    body: RollbackRequest, runtime: RuntimeDep, if_match: IfMatch = None,
+    author: Author = None, message: Message = "", dry_run: DryRun = False,
+) -> Response:
+    editor = _editor(runtime)
+    try:
+        edit = rollback_edit(editor.store, body.kb_revision)
+    except RevisionError as exc:
+        raise ProblemError(404, "no-such-revision", "No such revision", str(exc),
+                           [field_error("kb_revision", str(exc))]) from exc
+    return await _write(editor, edit, if_match=if_match, author=author,
+                        message=message or f"rollback to revision {body.kb_revision}",
+                        dry_run=dry_run)
+
+
+@router.get("/revisions", summary="The history, newest first (paged with before=)")
+async def revisions(
+    runtime: RuntimeDep,
+    before: Annotated[int | None, Query(ge=1, description="revisions below this one")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+) -> dict[str, Any]:
+    editor = _editor(runtime)
+    page = await asyncio.to_thread(editor.store.log, before=before, limit=limit)
+    return {
+        "kb_revision": editor.head().number,
+        "revisions": [r.to_json() for r in page],
+        "next_before": page[-1].number if page and page[-1].number > 1 else None,
+    }
+
+
+@router.get("/revisions/{number}", summary="One revision: who, why, file and decision diffs")
+async def revision(number: int, runtime: RuntimeDep, hub: HubDep) -> dict[str, Any]:
+    editor = _editor(runtime)
+    revision = _revision(editor, number)
+    diff = await asyncio.to_thread(
+        compare_revisions, editor.store, number - 1, number, hub.strategy
+    )
+    return {**revision.to_json(), "diff": diff}
+
+
+@router.get("/diff", summary="Files and decisions that differ between two revisions")
+async def diff(
+    runtime: RuntimeDep, hub: HubDep,
+    from_: Annotated[int, Query(alias="from", ge=1)], to: Annotated[int, Query(ge=1)],
+) -> dict[str, Any]:
+    editor = _editor(runtime)
+    _revision(editor, from_)
+    _revision(editor, to)
+    return await asyncio.to_thread(compare_revisions, editor.store, from_, to, hub.strategy)
+
+
+def _revision(editor: KbEditor, number: int) -> Revision:
+    try:
+        return editor.store.get(number)
+    except RevisionError as exc:
+        raise ProblemError(404, "no-such-revision", "No such revision", str(exc)) from exc

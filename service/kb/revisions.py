@@ -1,0 +1,460 @@
+"""The history of a knowledge base: numbered revisions, stored as a git repository.
+
+The knowledge-base directory is a git working tree: every accepted change is one commit on
+``main``, so ``git -C DIR log --stat`` and ``git -C DIR diff HEAD~1`` read the history with the
+ordinary tool. Revision ``n`` is the ``n``-th commit from the first (1, 2, 3, ... never reused,
+history never rewritten); its commit message ends in trailers that name it
+(``Slipkb-Revision``, ``Slipkb-Kb-Hash``, ``Slipkb-Author``).
+
+:class:`RevisionStore` is the interface the rest of slipkb uses, so that several service
+replicas can later share one history on a server; :class:`GitRevisionStore` is the embedded one
+(dulwich, no git binary needed).
+
+Durability. A commit is acknowledged only once the branch points at it; the working tree
+follows. A journal (``.git/slipkb-pending.json``, written before any file of the working tree
+is touched) names the commit being made and the files it changes, so after a ``kill -9`` at any
+moment :meth:`GitRevisionStore.open` finishes a commit the branch already points at, or puts
+back the files of one it does not: files and history always move together. One process at a
+time may write a directory (an exclusive ``flock`` held while the store is open).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import fcntl
+import hashlib
+import json
+import os
+import re
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Protocol
+
+from dulwich.index import commit_tree
+from dulwich.object_store import iter_tree_contents
+from dulwich.objects import Blob, Commit
+from dulwich.repo import Repo
+from slipkb.ontology.errors import SlipkbError
+
+#: What a knowledge base's files may be called: ``ontology/NAME.ttl``, ``rules/NAME.lp``,
+#: ``rules/SUB/NAME.lp`` and ``rules/NAME.toml`` (the decision cases).
+_FILE = re.compile(
+    r"^(?:ontology/[A-Za-z0-9_.-]+\.ttl|rules/(?:[A-Za-z0-9_-]+/)?[A-Za-z0-9_.-]+\.lp"
+    r"|rules/[A-Za-z0-9_.-]+\.toml)$"
+)
+VALID_PATHS = "ontology/NAME.ttl, rules/NAME.lp, rules/SUB/NAME.lp or rules/NAME.toml"
+_BRANCH = b"refs/heads/main"
+_JOURNAL = "slipkb-pending.json"
+_LOCK = "slipkb.lock"
+
+#: New content by path; None deletes the file.
+FileChanges = Mapping[str, bytes | None]
+
+
+class RevisionError(SlipkbError):
+    """A revision or file that does not exist, or a store that cannot be used (says why)."""
+
+
+class StaleRevision(SlipkbError):
+    """A change made against a revision that is no longer the newest (someone else won)."""
+
+    def __init__(self, expected: int, head: int) -> None:
+        self.expected, self.head = expected, head
+        super().__init__(
+            f"the change was made against revision {expected}, but the knowledge base is at "
+            f"revision {head} now; read it again and redo the change"
+        )
+
+
+class StoreLocked(RevisionError):
+    """Another process holds the directory."""
+
+
+@dataclass(frozen=True)
+class Revision:
+    """One accepted change: its number, content hash, when, who, why and which files."""
+
+    number: int
+    kb_hash: str
+    time: str  # ISO 8601, UTC
+    author: str
+    message: str
+    files: tuple[str, ...]  # the paths this revision changed (all of them for revision 1)
+    commit: str  # the git commit id
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "kb_revision": self.number,
+            "kb_hash": self.kb_hash,
+            "time": self.time,
+            "author": self.author,
+            "message": self.message,
+            "files": list(self.files),
+            "commit": self.commit,
+        }
+
+
+def check_path(path: str) -> str:
+    """``path`` if it names a knowledge-base file; raises :class:`RevisionError` saying what
+    is valid otherwise (absolute paths, ``..`` and other extensions are refused)."""
+    if not _FILE.match(path) or any(part in ("", ".", "..") for part in path.split("/")):
+        raise RevisionError(f"{path!r} is not a knowledge-base file; valid: {VALID_PATHS}")
+    return path
+
+
+def kb_files(root: Path) -> dict[str, bytes]:
+    """The knowledge-base files under ``root`` (those :func:`check_path` accepts), by path."""
+    out: dict[str, bytes] = {}
+    for folder in ("ontology", "rules"):
+        for path in sorted((root / folder).rglob("*")):
+            rel = path.relative_to(root).as_posix()
+            if path.is_file() and _FILE.match(rel):
+                out[rel] = path.read_bytes()
+    return out
+
+
+class RevisionStore(Protocol):
+    """Where the revisions of one knowledge base live."""
+
+    def head(self) -> Revision: ...
+
+    def get(self, number: int) -> Revision: ...
+
+    def log(self, *, before: int | None = None, limit: int = 50) -> list[Revision]:
+        """Revisions newest first, those below ``before`` when given."""
+        ...
+
+    def files(self, number: int) -> dict[str, bytes]:
+        """Every file of a revision, by path."""
+        ...
+
+    def commit(
+        self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
+    ) -> Revision:
+        """Make a revision of the newest one with ``changes``.
+
+        Raises:
+            StaleRevision: the newest revision is not ``expect`` (nothing changed).
+        """
+        ...
+
+    def close(self) -> None: ...
+
+
+class GitRevisionStore:
+    """The revisions of the knowledge base in ``root``, a git working tree (see the module).
+
+    Open it with :meth:`open`; it holds the directory's lock until :meth:`close`.
+    """
+
+    def __init__(self, root: Path, repo: Repo, lock: int) -> None:
+        self.root = root
+        self._repo = repo
+        self._lock = lock
+        self._commits: list[bytes] = self._first_parent_chain()
+        self._revisions: dict[int, Revision] = {}
+
+    # --- opening -------------------------------------------------------------------------------
+
+    @classmethod
+    def open(
+        cls, root: Path, *, kb_hash: str | None = None, author: str = "slipkb"
+    ) -> GitRevisionStore:
+        """Open (and lock) the history of ``root``; a directory without one gets one, its
+        current files as revision 1 (``kb_hash`` is their content hash, required then).
+
+        Raises:
+            StoreLocked: another process has the directory open.
+            RevisionError: ``root`` has no history and ``kb_hash`` was not given.
+        """
+        root = Path(root).resolve()
+        git_dir = root / ".git"
+        new = not git_dir.exists()
+        if new:
+            if kb_hash is None:
+                raise RevisionError(f"{root} has no revision history yet")
+            repo = Repo.init(str(root), default_branch=b"main")
+            config = repo.get_config()
+            # Loose objects fsync'ed too, so an acknowledged revision survives a power cut.
+            config.set((b"core",), b"fsyncObjectFiles", True)
+            config.write_to_path()
+        else:
+            repo = Repo(str(root))
+        lock = _lock(git_dir / _LOCK, root)
+        try:
+            _recover(root, repo)
+            store = cls(root, repo, lock)
+            if new:
+                store._write_commit(kb_files(root), {}, kb_hash or "", author,
+                                    "revision 1: the knowledge base as found on disk", None)
+            elif not store._commits:
+                raise RevisionError(f"{root}/.git has no commit on main: not a slipkb history")
+        except BaseException:
+            os.close(lock)
+            raise
+        return store
+
+    def close(self) -> None:
+        if self._lock >= 0:
+            os.close(self._lock)  # releases the flock
+            self._lock = -1
+        self._repo.close()
+
+    # --- reading -------------------------------------------------------------------------------
+
+    def head(self) -> Revision:
+        return self.get(len(self._commits))
+
+    def get(self, number: int) -> Revision:
+        if not 1 <= number <= len(self._commits):
+            raise RevisionError(
+                f"there is no revision {number}; revisions are 1 to {len(self._commits)}"
+            )
+        found = self._revisions.get(number)
+        if found is None:
+            found = self._revision(number)
+            self._revisions[number] = found
+        return found
+
+    def log(self, *, before: int | None = None, limit: int = 50) -> list[Revision]:
+        top = len(self._commits) if before is None else min(before - 1, len(self._commits))
+        return [self.get(n) for n in range(top, max(top - limit, 0), -1)]
+
+    def files(self, number: int) -> dict[str, bytes]:
+        self.get(number)  # checks the number
+        return self._tree_files(self._commits[number - 1])
+
+    def working_changes(self) -> dict[str, bytes | None]:
+        """Files of the working tree that differ from the newest revision (edits by hand)."""
+        head = self.files(len(self._commits))
+        disk = kb_files(self.root)
+        changed: dict[str, bytes | None] = {p: b for p, b in disk.items() if head.get(p) != b}
+        changed.update({p: None for p in head if p not in disk})
+        return changed
+
+    # --- writing -------------------------------------------------------------------------------
+
+    def commit(
+        self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
+    ) -> Revision:
+        head = len(self._commits)
+        if expect != head:
+            raise StaleRevision(expect, head)
+        for path in changes:
+            check_path(path)
+        files = self.files(head)
+        for path, content in changes.items():
+            if content is None:
+                files.pop(path, None)
+            else:
+                files[path] = content
+        return self._write_commit(files, changes, kb_hash, author, message, self._commits[-1])
+
+    def _write_commit(
+        self,
+        files: Mapping[str, bytes],
+        changes: FileChanges,
+        kb_hash: str,
+        author: str,
+        message: str,
+        parent: bytes | None,
+    ) -> Revision:
+        number = len(self._commits) + 1
+        store = self._repo.object_store
+        blobs = []
+        for path, content in sorted(files.items()):
+            blob = Blob.from_string(content)
+            store.add_object(blob)
+            blobs.append((path.encode(), blob.id, 0o100644))
+        commit = Commit()
+        commit.tree = commit_tree(store, blobs)
+        commit.parents = [parent] if parent is not None else []
+        person = _person(author)
+        commit.author = commit.committer = person
+        commit.author_time = commit.commit_time = int(time.time())
+        commit.author_timezone = commit.commit_timezone = 0
+        commit.encoding = b"UTF-8"
+        commit.message = _message(message, number, kb_hash, author)
+        store.add_object(commit)
+        touched = sorted(changes) if parent is not None else sorted(files)
+        # The journal first: from here a crash is repaired by _recover, one way or the other.
+        _write_atomic(self._repo.controldir(), _JOURNAL, json.dumps(
+            {"commit": commit.id.decode(), "files": touched}).encode())
+        for path in touched:
+            content = files.get(path)
+            target = self.root / path
+            if content is None:
+                with contextlib.suppress(FileNotFoundError):
+                    target.unlink()
+            else:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                _write_atomic(str(target.parent), target.name, content)
+        if not self._repo.refs.set_if_equals(_BRANCH, parent, commit.id):
+            _undo(self.root, self._repo, touched)
+            raise RevisionError("the branch moved while committing (another writer?)")
+        # The commit point is behind us: the revision is acknowledged.
+        self._commits.append(commit.id)
+        self._stage(touched)
+        os.unlink(os.path.join(self._repo.controldir(), _JOURNAL))
+        return self.get(number)
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def _stage(self, paths: list[str]) -> None:
+        # Keeps `git status` clean: the index follows the branch.
+        self._repo.get_worktree().stage(paths)
+
+    def _first_parent_chain(self) -> list[bytes]:
+        try:
+            sha = self._repo.refs[_BRANCH]
+        except KeyError:
+            return []
+        chain = []
+        while True:
+            chain.append(sha)
+            commit = self._repo[sha]
+            assert isinstance(commit, Commit)
+            if not commit.parents:
+                break
+            sha = commit.parents[0]
+        chain.reverse()
+        return chain
+
+    def _tree_files(self, commit_id: bytes) -> dict[str, bytes]:
+        return _tree_files(self._repo, commit_id)
+
+    def _revision(self, number: int) -> Revision:
+        commit = self._repo[self._commits[number - 1]]
+        assert isinstance(commit, Commit)
+        text = commit.message.decode("utf-8", "replace")
+        trailers = dict(re.findall(r"^(Slipkb-[A-Za-z-]+): (.*)$", text, re.MULTILINE))
+        body = re.sub(r"\n*^Slipkb-[A-Za-z-]+: .*$", "", text, flags=re.MULTILINE).strip()
+        if number == 1:
+            touched = tuple(sorted(self._tree_files(commit.id)))
+        else:
+            before = self._tree_files(self._commits[number - 2])
+            after = self._tree_files(commit.id)
+            touched = tuple(sorted(p for p in before.keys() | after.keys()
+                                   if before.get(p) != after.get(p)))
+        when = datetime.fromtimestamp(commit.commit_time, UTC).isoformat().replace("+00:00", "Z")
+        return Revision(
+            number=number,
+            kb_hash=trailers.get("Slipkb-Kb-Hash", ""),
+            time=when,
+            author=trailers.get("Slipkb-Author", commit.author.decode("utf-8", "replace")),
+            message=body,
+            files=touched,
+            commit=commit.id.decode(),
+        )
+
+
+def _tree_files(repo: Repo, commit_id: bytes) -> dict[str, bytes]:
+    commit = repo[commit_id]
+    assert isinstance(commit, Commit)
+    out = {}
+    for entry in iter_tree_contents(repo.object_store, commit.tree):
+        assert entry.path is not None and entry.sha is not None
+        blob = repo[entry.sha]
+        assert isinstance(blob, Blob)
+        out[entry.path.decode()] = blob.data
+    return out
+
+
+def _recover(root: Path, repo: Repo) -> None:
+    """Finish or undo a commit a crash interrupted (see the module)."""
+    journal = Path(repo.controldir()) / _JOURNAL
+    if not journal.exists():
+        return
+    try:
+        pending = json.loads(journal.read_text())
+        touched = [check_path(p) for p in pending["files"]]
+    except (ValueError, KeyError, TypeError, RevisionError):
+        # The journal is written atomically, so this is not a crash of ours: say so.
+        raise RevisionError(f"{journal} is not a slipkb journal; remove it by hand") from None
+    _undo(root, repo, touched)
+    repo.get_worktree().stage(touched)
+    journal.unlink()
+
+
+def _undo(root: Path, repo: Repo, touched: list[str]) -> None:
+    """Make the ``touched`` files of the working tree those of the branch's commit."""
+    files = _tree_files(repo, repo.refs[_BRANCH])
+    for path in touched:
+        target = root / path
+        if path in files:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            _write_atomic(str(target.parent), target.name, files[path])
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                target.unlink()
+
+
+def _lock(path: Path, root: Path) -> int:
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+        os.close(fd)
+        raise StoreLocked(
+            f"the knowledge base {root} is in use by {holder}; stop that service or serve "
+            "another directory (two services may not write one knowledge base)"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"slipkb service pid {os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def _write_atomic(folder: str, name: str, content: bytes) -> None:
+    """Write a file so that it is either the old or the new content, never half of it."""
+    tmp = os.path.join(folder, f".{name}.slipkb-tmp")
+    with open(tmp, "wb") as f:
+        f.write(content)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, os.path.join(folder, name))
+    dir_fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _person(author: str) -> bytes:
+    name = re.sub(r"[<>\n]", "", author).strip() or "anonymous"
+    return f"{name} <{name}@slipkb>".encode()
+
+
+def _message(message: str, number: int, kb_hash: str, author: str) -> bytes:
+    text = message.strip() or f"revision {number}"
+    author = re.sub(r"\s+", " ", author).strip() or "anonymous"
+    return (f"{text}\n\nSlipkb-Revision: {number}\nSlipkb-Kb-Hash: {kb_hash}\n"
+            f"Slipkb-Author: {author}\n").encode()
+
+
+def iter_paths(files: Mapping[str, bytes]) -> Iterator[tuple[str, int, str]]:
+    """(path, size, sha256) of each file, sorted by path: what ``GET /v1/kb`` lists."""
+    for path in sorted(files):
+        yield path, len(files[path]), hashlib.sha256(files[path]).hexdigest()
+
+
+def file_diff(before: Mapping[str, bytes], after: Mapping[str, bytes]) -> list[dict[str, str]]:
+    """Per changed file: its path, ``added``/``removed``/``modified`` and a unified diff."""
+    out = []
+    for path in sorted(before.keys() | after.keys()):
+        old, new = before.get(path), after.get(path)
+        if old == new:
+            continue
+        status = "added" if old is None else "removed" if new is None else "modified"
+        lines = difflib.unified_diff(
+            (old or b"").decode("utf-8", "replace").splitlines(keepends=True),
+            (new or b"").decode("utf-8", "replace").splitlines(keepends=True),
+            fromfile=f"a/{path}" if old is not None else "/dev/null",
+            tofile=f"b/{path}" if new is not None else "/dev/null",
+        )
+        out.append({"path": path, "status": status, "diff": "".join(lines)})
+    return out
