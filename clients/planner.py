@@ -6,6 +6,8 @@
 'combined_slip_detector'
 >>> for event in client.events("cob3", limit=3):
 ...     print(event.type, event.data)
+>>> for event in client.fleet_events(limit=3):  # every robot's, and fleet events (revision)
+...     print(event.type, event.data["robot"], event.data)
 
 The HTTP layer is injectable (``http=httpx.Client(transport=...)``), so tests can hand the
 clients the service's in-process transport. Errors: see :mod:`slipkb.clients.errors`.
@@ -155,7 +157,9 @@ class KbReload:
 
 @dataclass(frozen=True)
 class Event:
-    """One server-sent event: ``type`` is state, decision, task, slip, action, worker or lost."""
+    """One server-sent event: ``type`` is state, decision, task, slip, action, worker or lost,
+    or on the fleet stream also a fleet event such as ``revision``. ``data["robot"]`` names
+    the robot (None for a fleet event and the fleet stream's ``state``)."""
 
     type: str
     data: Mapping[str, Any]
@@ -357,9 +361,23 @@ class PlannerClient:
     def events(self, robot: str, *, limit: int | None = None) -> Iterator[Event]:
         """Follow the robot's events: first its ``state``, then each event as it happens.
 
+        A robot the service has not seen yet can be followed too: its ``state`` is blank and
+        its events come once its task is set or its worker connects.
         ``limit`` ends the stream after that many events (the state not counted).
         """
-        url = self.base_url + _robot_path(robot) + "/events"
+        return self._events(_robot_path(robot) + "/events", limit)
+
+    def fleet_events(self, *, limit: int | None = None) -> Iterator[Event]:
+        """Follow every robot's events and the fleet's (``revision``, ...): first a ``state``
+        with every robot (``data["robots"]``), then each event, naming its robot in
+        ``data["robot"]`` (None for a fleet event).
+
+        ``limit`` ends the stream after that many events (the state not counted).
+        """
+        return self._events("/v1/events", limit)
+
+    def _events(self, path: str, limit: int | None) -> Iterator[Event]:
+        url = self.base_url + path
         params = {"limit": limit} if limit is not None else None
         try:
             with self._http.stream(
@@ -457,9 +475,16 @@ class AsyncPlannerClient:
     async def reload_kb(self) -> KbReload:
         return _reload(await self._call("POST", "/v1/kb/reload"))
 
-    async def events(self, robot: str, *, limit: int | None = None) -> AsyncIterator[Event]:
+    def events(self, robot: str, *, limit: int | None = None) -> AsyncIterator[Event]:
         """Follow the robot's events (see :meth:`PlannerClient.events`)."""
-        url = self.base_url + _robot_path(robot) + "/events"
+        return self._events(_robot_path(robot) + "/events", limit)
+
+    def fleet_events(self, *, limit: int | None = None) -> AsyncIterator[Event]:
+        """Follow the fleet's events (see :meth:`PlannerClient.fleet_events`)."""
+        return self._events("/v1/events", limit)
+
+    async def _events(self, path: str, limit: int | None) -> AsyncIterator[Event]:
+        url = self.base_url + path
         params = {"limit": limit} if limit is not None else None
         try:
             async with self._http.stream(

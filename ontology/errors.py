@@ -15,6 +15,7 @@
     │   └── LabelError              a ground-truth label that names no known action
     ├── WorkerError                 a worker that cannot start or go on (source, lifecycle)
     ├── ProtocolViolation           a worker broke the push-channel contract (closed with 1008)
+    ├── CapacityError               a bounded room of the service is full (says the bound)
     └── ClientError                 (slipkb.clients.errors) what the planner client could not do
 
 Messages say what was wrong, where (file and line, subject IRI, topic and message index, or
@@ -178,3 +179,10 @@ class WorkerError(SlipkbError):
 
 class ProtocolViolation(SlipkbError):
     """A worker broke the push-channel contract (the connection is closed with code 1008)."""
+
+
+class CapacityError(SlipkbError):
+    """A bounded room of the service is full (event streams open at once); says the bound.
+
+    Nothing was changed; the caller may try again once others have left (HTTP answers 503).
+    """

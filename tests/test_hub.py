@@ -1,4 +1,5 @@
-"""The push hub as domain code: knowledge-base swaps, slow subscribers, atomic changes."""
+"""The push hub as domain code: knowledge-base swaps, slow subscribers, atomic changes, the
+fleet's subscriptions and its events, and the bound on subscriptions."""
 
 from __future__ import annotations
 
@@ -8,7 +9,12 @@ from typing import Any
 
 import pytest
 from kb_fixtures import copy_kb
-from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
+from slipkb.ontology.errors import (
+    CapacityError,
+    KnowledgeBaseError,
+    UnknownNameError,
+    UnknownNamesError,
+)
 from slipkb.ontology.protocol import DecisionMessage, Hello, MotionChange, SensorsChange
 from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.fleet.fanout import WorkerSession
@@ -122,6 +128,114 @@ def test_a_slow_subscriber_loses_the_oldest_events_and_never_blocks(snapshot: An
     assert [e.data["motion"] for e in kept] == [motions[(i + 1) % len(motions)] for i in (7, 8, 9)]
     sub.close()
     assert hub.subscribers("r") == 0
+
+
+def queued(sub: Any) -> list[Any]:
+    """What a subscription holds now, without waiting."""
+    out = []
+    while not sub.queue.empty():
+        out.append(sub.queue.get_nowait())
+    return out
+
+
+def test_the_fleet_subscription_gets_every_robots_events_and_announcements(
+    snapshot: Any,
+) -> None:
+    hub = Hub(snapshot)
+    fleet, robot = hub.subscribe_all(), hub.subscribe("a")
+    hub.set_task("a", "pick")
+    hub.set_task("b", "carry")
+    hub.announce("revision", {"revision": 2})
+    assert [(e.robot, e.type) for e in queued(fleet)] == [
+        ("a", "task"),
+        ("b", "task"),
+        (None, "revision"),
+    ]
+    assert [(e.robot, e.type) for e in queued(robot)] == [("a", "task")]  # no announcement
+    assert (hub.subscribers(), hub.subscribers("a"), hub.fleet_subscribers()) == (2, 1, 1)
+    fleet.close()
+    robot.close()
+    assert (hub.subscribers(), hub.fleet_subscribers()) == (0, 0)
+
+
+def test_a_slow_fleet_subscriber_loses_the_oldest_events(snapshot: Any) -> None:
+    hub = Hub(snapshot, event_queue_size=2)
+    fleet = hub.subscribe_all()
+    for i in range(5):
+        hub.announce("revision", {"revision": i})
+    assert [e.data["revision"] for e in queued(fleet)] == [3, 4]
+    assert fleet.dropped == hub.stats.events_dropped == 3
+
+
+def test_subscribing_to_a_robot_not_seen_yet_creates_nothing(snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    sub = hub.subscribe("later")
+    assert hub.robot_names() == []
+    with pytest.raises(UnknownNameError):
+        hub.robot("later")
+    assert hub.robot_or_blank("later").to_json()["task"] is None
+    assert hub.robot_names() == []  # nor did the blank state
+    hub.set_task("later", "pick")
+    assert [e.type for e in queued(sub)] == ["task"]
+    sub.close()
+    sub.close()  # idempotent: counted off once
+    assert hub.subscribers() == 0
+    assert hub.robot_names() == ["later"]
+
+
+def test_subscriptions_are_bounded_and_a_closed_one_frees_its_place(snapshot: Any) -> None:
+    hub = Hub(snapshot, max_subscribers=2)
+    first, _ = hub.subscribe("ghost-1"), hub.subscribe_all()
+    with pytest.raises(CapacityError, match="max_event_streams = 2"):
+        hub.subscribe("ghost-2")
+    with pytest.raises(CapacityError):
+        hub.subscribe_all()
+    first.close()
+    hub.subscribe("ghost-2").close()
+    assert hub.subscribers() == 1
+
+
+def test_after_close_a_subscription_ends_at_once_and_is_not_kept(snapshot: Any) -> None:
+    hub = Hub(snapshot, max_subscribers=1)
+    hub.close()
+    for sub in (hub.subscribe("r"), hub.subscribe_all(), hub.subscribe("r")):  # no bound hit
+        with pytest.raises(EOFError):
+            asyncio.run(sub.get(timeout=1))
+    assert hub.subscribers() == 0
+
+
+@pytest.mark.parametrize(
+    ("kind", "data", "error", "match"),
+    [
+        ("Revision", {}, ValueError, "lower-case word"),
+        ("new revision", {}, ValueError, "lower-case word"),
+        ("rev\nevent: decision", {}, ValueError, "lower-case word"),
+        ("decision", {}, ValueError, "taken"),
+        ("lost", {}, ValueError, "taken"),
+        ("revision", {"robot": "a"}, ValueError, "set by the stream"),
+        ("revision", {"t": 1.0}, ValueError, "set by the stream"),
+        ("revision", {"at": object()}, TypeError, "not JSON"),
+        ("revision", {"score": float("nan")}, TypeError, "not JSON"),
+    ],
+)
+def test_a_fleet_event_that_streams_could_not_carry_is_refused(
+    snapshot: Any, kind: str, data: dict[str, Any], error: type[Exception], match: str
+) -> None:
+    hub = Hub(snapshot)
+    fleet = hub.subscribe_all()
+    with pytest.raises(error, match=match):
+        hub.announce(kind, data)
+    assert queued(fleet) == []
+
+
+def test_a_fleet_event_is_a_copy_of_what_was_announced(snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    fleet = hub.subscribe_all()
+    data: dict[str, Any] = {"revision": 1, "files": ["a.ttl"]}
+    hub.announce("revision", data)
+    data["files"].append("b.ttl")
+    (event,) = queued(fleet)
+    assert event.data == {"revision": 1, "files": ["a.ttl"]}
 
 
 def test_unknown_robot_and_names_raise_listing_valid_values(snapshot: Any) -> None:

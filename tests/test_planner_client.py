@@ -126,6 +126,30 @@ def test_sync_events_stream_state_then_changes(client: PlannerClient, app: FastA
     assert events[1].id is not None
 
 
+@pytest.mark.filterwarnings("ignore:You should not use the 'timeout' argument")
+def test_sync_fleet_events_stream_the_fleet_then_each_robots_changes(
+    client: PlannerClient, app: FastAPI
+) -> None:
+    client.set_task("cob3", "pick")
+    hub = app.state.runtime.hub
+
+    def later() -> None:
+        for _ in range(200):  # bounded: wait until the stream is subscribed
+            if hub.fleet_subscribers():
+                break
+            time.sleep(0.01)
+        client.set_task("r2", "carry")
+
+    thread = threading.Thread(target=later)
+    thread.start()
+    events = list(client.fleet_events(limit=1))
+    thread.join(timeout=5)
+    assert [e.type for e in events] == ["state", "task"]
+    assert events[0].data["robot"] is None
+    assert [r["robot"] for r in events[0].data["robots"]] == ["cob3"]
+    assert (events[1].data["robot"], events[1].data["task"]) == ("r2", "carry")
+
+
 def test_async_client_and_event_subscription(app: FastAPI, snapshot: Any) -> None:
     async def scenario() -> list[Any]:
         async with app.router.lifespan_context(app):

@@ -318,7 +318,14 @@ def test_metrics_are_exposed(client: TestClient) -> None:
 
 def test_openapi_documents_the_routes_with_examples(client: TestClient) -> None:
     spec = client.get("/openapi.json").json()
-    for path in ("/v1/decide", "/v1/strategy", "/v1/robots/{robot}/task", "/v1/robots/{robot}"):
+    for path in (
+        "/v1/decide",
+        "/v1/strategy",
+        "/v1/robots/{robot}/task",
+        "/v1/robots/{robot}",
+        "/v1/robots/{robot}/events",
+        "/v1/events",
+    ):
         assert path in spec["paths"]
     body = spec["paths"]["/v1/decide"]["post"]["requestBody"]["content"]["application/json"]
     assert set(body["schema"]["required"]) == {"motion", "task"}

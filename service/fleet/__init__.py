@@ -7,6 +7,7 @@ One module per job:
 * ``robots`` -- each robot's record, its read-only view (``RobotState``) and the register;
 * ``push`` -- the snapshot and strategy in force: decide, and push only what changed;
 * ``messages`` -- decision messages, with the activate/deactivate rule of §3.3;
-* ``fanout`` -- worker sessions with their bounded outbox, event subscriptions, counters;
+* ``fanout`` -- worker sessions with their bounded outbox, event subscriptions (a robot's or
+  the fleet's, bounded in number), counters;
 * ``robot_store`` -- the robots' tasks on disk.
 """

@@ -1,9 +1,15 @@
-"""The fan-out: each worker session's outbox, and each robot's event subscriptions.
+"""The fan-out: each worker session's outbox, and the event subscriptions of robots and fleet.
 
 The hub puts things in these queues and never waits on them. Queues are bounded: a slow event
 subscriber loses its oldest events (counted in ``Subscription.dropped``) and never blocks the
 hub; a worker whose outbox overflows is told to close, and converges on reconnect because the
 channel is level-triggered.
+
+A subscription follows one robot (by name, whether or not the hub has seen that robot yet) or
+the whole fleet (``robot=None``): every robot's events and the fleet events that belong to no
+robot (:meth:`EventFeed.announce`, e.g. ``revision``). How many subscriptions may be open at
+once is bounded too (:class:`~slipkb.ontology.errors.CapacityError` beyond it), so streams
+opened for robots that never appear cannot pile up.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from slipkb.ontology.errors import ProtocolViolation
+from slipkb.ontology.errors import CapacityError, ProtocolViolation
 from slipkb.ontology.protocol import Ack, ActiveState, DecisionMessage
 
 #: How many sent-but-unacknowledged decisions a session remembers (older acks are refused).
@@ -26,6 +32,12 @@ OUTBOX_SIZE = 1024
 CLOSE_REPLACED = 4000
 #: Close code when the service shuts down.
 CLOSE_GOING_AWAY = 1001
+#: Event subscriptions (a robot's or the fleet's) open at once, by default.
+MAX_SUBSCRIBERS = 1024
+#: The types of a robot's events; a fleet event (robot None) must not take one of these names,
+#: nor ``state`` or ``lost``, which the event streams send themselves.
+ROBOT_EVENT_TYPES = frozenset({"decision", "slip", "action", "task", "worker"})
+STREAM_EVENT_TYPES = frozenset({"state", "lost"})
 
 
 @dataclass
@@ -126,24 +138,25 @@ class WorkerSession:
 
 @dataclass(frozen=True)
 class Event:
-    """One thing that happened to a robot, for planners and dashboards.
+    """One thing that happened to a robot or to the fleet, for planners and dashboards.
 
-    ``type`` is ``decision``, ``slip``, ``action``, ``task`` or ``worker``; ``data`` is JSON-ready.
-    ``seq`` grows across the whole hub, so a subscriber can tell the order of events.
+    ``type`` is ``decision``, ``slip``, ``action``, ``task`` or ``worker`` for a robot's event;
+    ``robot`` is None for a fleet event (``revision``, ...). ``data`` is JSON-ready. ``seq``
+    grows across the whole hub, so a subscriber can tell the order of events.
     """
 
     seq: int
-    robot: str
+    robot: str | None
     type: str
     data: Mapping[str, Any]
     t: float
 
 
 class Subscription:
-    """A bounded queue of one robot's events; the oldest event goes when it is full.
+    """A bounded queue of one robot's events, or of the fleet's; the oldest goes when it is full.
 
     Args:
-        robot: the robot followed.
+        robot: the robot followed; None follows the whole fleet.
         maxsize: capacity of the queue.
         stats: counts the events dropped here too.
         on_close: called once :meth:`close` is called (the feed forgets it).
@@ -151,7 +164,7 @@ class Subscription:
 
     def __init__(
         self,
-        robot: str,
+        robot: str | None,
         maxsize: int,
         stats: HubStats,
         on_close: Callable[[Subscription], None],
@@ -198,53 +211,99 @@ class Subscription:
 
 
 class EventFeed:
-    """Every robot's event subscriptions, and the publishing of events to them.
+    """Every event subscription, robots' and fleet-wide, and the publishing of events to them.
 
     Args:
         stats: where published and dropped events are counted.
         queue_size: capacity of each subscriber's queue.
+        max_subscribers: subscriptions open at once (robots' and fleet-wide together).
     """
 
-    def __init__(self, stats: HubStats, queue_size: int) -> None:
+    def __init__(
+        self, stats: HubStats, queue_size: int, max_subscribers: int = MAX_SUBSCRIBERS
+    ) -> None:
         self._stats = stats
         self._queue_size = queue_size
+        self._max_subscribers = max(1, max_subscribers)
+        #: Robot name -> its subscriptions; a name leaves once its last subscription closes.
         self._subscribers: dict[str, list[Subscription]] = {}
+        self._fleet: list[Subscription] = []
+        self._open = 0
         self._seq = itertools.count(1)
 
-    def subscribe(self, robot: str, *, closed: bool = False) -> Subscription:
-        """A new subscription to ``robot``'s events (ended at once when ``closed``)."""
-        sub = Subscription(robot, self._queue_size, self._stats, self._forget)
+    def subscribe(self, robot: str | None, *, closed: bool = False) -> Subscription:
+        """A new subscription to ``robot``'s events, or the fleet's when ``robot`` is None
+        (ended at once when ``closed``).
+
+        Raises:
+            CapacityError: ``max_subscribers`` subscriptions are open already.
+        """
         if closed:
+            # The service is shutting down: the reader sees the end at once; nothing is kept.
+            sub = Subscription(robot, self._queue_size, self._stats, lambda _: None)
             sub.close()
-        self._subscribers.setdefault(robot, []).append(sub)
+            return sub
+        if self._open >= self._max_subscribers:
+            raise CapacityError(
+                f"{self._open} event streams are open, the most this service keeps "
+                f"(max_event_streams = {self._max_subscribers}); close one or retry later"
+            )
+        sub = Subscription(robot, self._queue_size, self._stats, self._forget)
+        if robot is None:
+            self._fleet.append(sub)
+        else:
+            self._subscribers.setdefault(robot, []).append(sub)
+        self._open += 1
         return sub
 
     def count(self, robot: str | None = None) -> int:
-        """How many subscriptions follow ``robot`` (all robots when None)."""
+        """How many subscriptions follow ``robot`` (every subscription, fleet-wide ones
+        included, when None)."""
         if robot is None:
-            return sum(len(subs) for subs in self._subscribers.values())
+            return self._open
         return len(self._subscribers.get(robot, ()))
+
+    def fleet_count(self) -> int:
+        """How many subscriptions follow the whole fleet."""
+        return len(self._fleet)
 
     def listened(self, robot: str) -> bool:
         """Whether anyone follows ``robot`` (so an event need not even be built)."""
-        return bool(self._subscribers.get(robot))
+        return bool(self._fleet) or bool(self._subscribers.get(robot))
 
     def publish(self, robot: str, kind: str, data: Mapping[str, Any]) -> None:
+        """A robot's event, to the robot's subscribers and the fleet's."""
         self._stats.events += 1
         subs = self._subscribers.get(robot)
-        if not subs:
+        if not subs and not self._fleet:
             return
         event = Event(next(self._seq), robot, kind, data, time.time())
-        for sub in subs:
+        for sub in subs or ():
+            sub.offer(event)
+        for sub in self._fleet:
+            sub.offer(event)
+
+    def announce(self, kind: str, data: Mapping[str, Any]) -> None:
+        """A fleet event (no robot's), to the fleet's subscribers only."""
+        self._stats.events += 1
+        if not self._fleet:
+            return
+        event = Event(next(self._seq), None, kind, data, time.time())
+        for sub in self._fleet:
             sub.offer(event)
 
     def close(self) -> None:
         """End every subscription (their readers see ``EOFError``)."""
-        for subs in list(self._subscribers.values()):
+        for subs in [*self._subscribers.values(), self._fleet]:
             for sub in list(subs):
                 sub.close()
 
     def _forget(self, sub: Subscription) -> None:
-        subs = self._subscribers.get(sub.robot)
-        if subs is not None and sub in subs:
-            subs.remove(sub)
+        subs = self._fleet if sub.robot is None else self._subscribers.get(sub.robot)
+        if subs is None or sub not in subs:
+            return
+        subs.remove(sub)
+        self._open -= 1
+        if not subs and sub.robot is not None:
+            # A robot nobody follows any more leaves no trace here (it may never have existed).
+            del self._subscribers[sub.robot]

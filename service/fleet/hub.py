@@ -8,17 +8,23 @@ what the worker acknowledged as active (:mod:`.robots`). Every change goes throu
 when a robot's decision changes the hub builds a
 :class:`~slipkb.ontology.protocol.DecisionMessage` (:mod:`.messages`) and puts it in the
 outbox of that robot's worker session, and publishes an :class:`~.fanout.Event` to the robot's
-subscribers (:mod:`.fanout`). All of it runs on one asyncio event loop, so no locks are
-needed; nothing here awaits, so a change is applied completely or (on an error) not at all:
-each method decides first, through the snapshot (which also checks the names), and changes
-the robot only after that.
+subscribers and the fleet's (:mod:`.fanout`); :meth:`Hub.announce` publishes a fleet event
+(one that belongs to no robot, such as ``revision``) to the fleet's subscribers only. A
+subscription to a robot the hub has not seen yet is allowed and creates nothing: the robot
+exists once its task is set or its worker says hello. All of it runs on one asyncio event
+loop, so no locks are needed; nothing here awaits, so a change is applied completely or (on
+an error) not at all: each method decides first, through the snapshot (which also checks the
+names), and changes the robot only after that.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 import logging
+import re
 from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
 from slipkb.ontology.model import Decider, Decision
@@ -33,6 +39,9 @@ from slipkb.ontology.protocol import (
 from slipkb.service.fleet.fanout import (
     CLOSE_GOING_AWAY,
     CLOSE_REPLACED,
+    MAX_SUBSCRIBERS,
+    ROBOT_EVENT_TYPES,
+    STREAM_EVENT_TYPES,
     EventFeed,
     HubStats,
     Subscription,
@@ -43,6 +52,11 @@ from slipkb.service.fleet.robots import RobotRecord, Robots, RobotState
 
 log = logging.getLogger(__name__)
 
+#: What a fleet event's kind may be: it becomes the ``event:`` line of a server-sent event.
+FLEET_EVENT_KIND = re.compile(r"[a-z][a-z0-9_]{0,31}")
+#: Keys every event's data gets from the stream itself (which robot, when).
+RESERVED_KEYS = frozenset({"robot", "t"})
+
 
 class Hub:
     """Per-robot state and the push of decisions to workers and events to subscribers.
@@ -51,6 +65,7 @@ class Hub:
         snapshot: the compiled knowledge base that answers decisions.
         strategy: the selection strategy (``None`` = the snapshot's default).
         event_queue_size: capacity of each subscriber's queue.
+        max_subscribers: event subscriptions (robots' and fleet-wide) open at once.
         on_tasks: called with every robot's task whenever one changes (persistence).
     """
 
@@ -60,10 +75,11 @@ class Hub:
         *,
         strategy: str | None = None,
         event_queue_size: int = 256,
+        max_subscribers: int = MAX_SUBSCRIBERS,
         on_tasks: Callable[[Mapping[str, str]], None] | None = None,
     ) -> None:
         self.stats = HubStats()
-        self._events = EventFeed(self.stats, event_queue_size)
+        self._events = EventFeed(self.stats, event_queue_size, max_subscribers)
         self._push = Pusher(snapshot, strategy, self.stats, self._events)
         self._robots = Robots()
         self._session_ids = itertools.count(1)
@@ -92,12 +108,23 @@ class Hub:
         """The state of one robot; raises :class:`UnknownNameError` for a robot never seen."""
         return self._robots.get(name).view(self.strategy)
 
+    def robot_or_blank(self, name: str) -> RobotState:
+        """The state of one robot, or for a robot not seen yet the blank state it would start
+        with (no task, no motion, ``decision_seq`` 0); the robot is not created."""
+        record = self._robots.find(name) or RobotRecord(name)
+        return record.view(self.strategy)
+
     def robots(self) -> list[RobotState]:
         return [self._robots.get(n).view(self.strategy) for n in self._robots.names()]
 
     def subscribers(self, robot: str | None = None) -> int:
-        """How many event subscriptions follow ``robot`` (all robots when None)."""
+        """How many event subscriptions follow ``robot`` (every subscription, fleet-wide ones
+        included, when None)."""
         return self._events.count(robot)
+
+    def fleet_subscribers(self) -> int:
+        """How many event subscriptions follow the whole fleet."""
+        return self._events.fleet_count()
 
     def connected_workers(self) -> int:
         return self._robots.connected_workers()
@@ -257,9 +284,59 @@ class Hub:
     # --- subscribers ---------------------------------------------------------------------------
 
     def subscribe(self, robot: str) -> Subscription:
-        """Follow a robot's events; raises :class:`UnknownNameError` for an unknown robot."""
-        self._robots.get(robot)
+        """Follow a robot's events, also one not seen yet (its events arrive once it appears).
+
+        Subscribing creates no robot: ``robot_names()`` does not list it until its task is set
+        or its worker says hello.
+
+        Raises:
+            CapacityError: the bound on open subscriptions is reached.
+        """
         return self._events.subscribe(robot, closed=self._closed)
+
+    def subscribe_all(self) -> Subscription:
+        """Follow the whole fleet: every robot's events and every :meth:`announce`-d one.
+
+        Raises:
+            CapacityError: the bound on open subscriptions is reached.
+        """
+        return self._events.subscribe(None, closed=self._closed)
+
+    def announce(self, kind: str, data: Mapping[str, Any]) -> None:
+        """Publish a fleet event, one that belongs to no robot, to the fleet's subscribers.
+
+        Their streams show it as ``event: <kind>`` with ``data`` plus ``"robot": null`` and
+        ``"t"``. Call it on the hub's event loop, like every other method. ``data`` must be
+        JSON (no NaN or infinity) and is copied: a later change by the caller is not seen.
+
+        Raises:
+            ValueError: ``kind`` is not a lower-case word (``[a-z][a-z0-9_]*``, at most 32), is
+                a robot event's or a stream's own type, or ``data`` has a ``robot`` or ``t`` key.
+            TypeError: ``data`` is not JSON.
+        """
+        if not FLEET_EVENT_KIND.fullmatch(kind):
+            raise ValueError(
+                f"fleet event kind {kind!r} is not a lower-case word ([a-z][a-z0-9_]*, at most 32)"
+            )
+        taken = ROBOT_EVENT_TYPES | STREAM_EVENT_TYPES
+        if kind in taken:
+            raise ValueError(
+                f"fleet event kind {kind!r} is taken by robots' events and the streams' own "
+                f"({', '.join(sorted(taken))}); choose another"
+            )
+        reserved = sorted(RESERVED_KEYS & set(data))
+        if reserved:
+            raise ValueError(
+                f"fleet event {kind!r}: data keys {reserved} are set by the stream itself "
+                "(which robot, when); rename them"
+            )
+        try:
+            # Encoded here, so a bad payload fails its caller and not every open stream; the
+            # decoded copy is what subscribers get, whatever the caller changes later.
+            copy = json.loads(json.dumps(dict(data), allow_nan=False))
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"fleet event {kind!r}: data is not JSON-ready ({exc})") from exc
+        self._events.announce(kind, copy)
 
     def close(self) -> None:
         """Shut down: end every subscription and tell every worker connection to close."""

@@ -19,7 +19,14 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
-from slipkb.service.http import problems, routes_health, routes_kb, routes_robots, routes_worker
+from slipkb.service.http import (
+    problems,
+    routes_events,
+    routes_health,
+    routes_kb,
+    routes_robots,
+    routes_worker,
+)
 from slipkb.service.http.deps import Runtime
 from slipkb.service.http.settings import Settings
 
@@ -73,7 +80,10 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         snapshot = load(settings.kb_dir)
         runtime.hub = Hub(
-            snapshot, strategy=settings.strategy, event_queue_size=settings.event_queue_size
+            snapshot,
+            strategy=settings.strategy,
+            event_queue_size=settings.event_queue_size,
+            max_subscribers=settings.max_event_streams,
         )
         state_file = settings.state_file
         if state_file is not None:
@@ -102,7 +112,7 @@ def create_app(
     runtime.metrics.watch(lambda: runtime.hub)
     problems.install(app)
     app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_body_bytes)
-    for module in (routes_health, routes_kb, routes_robots, routes_worker):
+    for module in (routes_health, routes_kb, routes_robots, routes_events, routes_worker):
         app.include_router(module.router)
 
     @app.get("/metrics", include_in_schema=False)

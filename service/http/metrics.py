@@ -67,8 +67,13 @@ class _HubCollector(Collector):
         )
         yield GaugeMetricFamily(
             "slipkb_event_subscribers",
-            "Event streams open",
+            "Event streams open (robots' and the fleet's)",
             value=hub.subscribers() if hub else 0,
+        )
+        yield GaugeMetricFamily(
+            "slipkb_fleet_event_subscribers",
+            "Fleet event streams open (GET /v1/events)",
+            value=hub.fleet_subscribers() if hub else 0,
         )
         yield GaugeMetricFamily(
             "slipkb_robots", "Robots the service knows", value=len(hub.robot_names()) if hub else 0

@@ -2,8 +2,9 @@
 
 Every 4xx answer has ``type``, ``title``, ``status``, ``detail`` and ``instance``; validation
 errors add ``errors: [{field, message, valid}]`` naming the bad field and, where the set is
-known, the valid values. :class:`BodySizeLimit` refuses oversized bodies (413) before anything
-parses them.
+known, the valid values. A full bounded room (:class:`~slipkb.ontology.errors.CapacityError`,
+e.g. too many event streams open) is a 503 with ``Retry-After``. :class:`BodySizeLimit`
+refuses oversized bodies (413) before anything parses them.
 """
 
 from __future__ import annotations
@@ -14,13 +15,20 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
+from slipkb.ontology.errors import (
+    CapacityError,
+    KnowledgeBaseError,
+    UnknownNameError,
+    UnknownNamesError,
+)
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 PROBLEM_BASE = "https://slipkb.org/problems/"
 MEDIA_TYPE = "application/problem+json"
+#: Seconds a client refused for capacity is asked to wait (``Retry-After``).
+RETRY_AFTER_SECONDS = 5
 
 #: UnknownNameError.kind -> the request field that carries such a name.
 KIND_FIELDS = {
@@ -143,6 +151,18 @@ async def _unknown_name_handler(request: Request, exc: Exception) -> Response:
     return problem_response(request.url.path, p.status, p.slug, p.title, p.detail, p.errors)
 
 
+async def _capacity_handler(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, CapacityError)
+    return problem_response(
+        request.url.path,
+        503,
+        "at-capacity",
+        "At capacity",
+        str(exc),
+        headers={"Retry-After": str(RETRY_AFTER_SECONDS)},
+    )
+
+
 async def _kb_handler(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, KnowledgeBaseError)
     items = [field_error(p.location(), f"[{p.check}] {p.message}") for p in exc.problems]
@@ -182,6 +202,7 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(ProblemError, _problem_handler)
     app.add_exception_handler(UnknownNameError, _unknown_name_handler)
     app.add_exception_handler(KnowledgeBaseError, _kb_handler)
+    app.add_exception_handler(CapacityError, _capacity_handler)
     app.add_exception_handler(StarletteHTTPException, _http_handler)
 
 

@@ -1,18 +1,20 @@
-"""Robots: the planner sets the task, reads the state, and follows the events (SSE)."""
+"""Robots: the planner sets the task, reads the state, and follows the events (SSE).
+
+The event stream's shape is :mod:`slipkb.service.http.sse`'s; the fleet's is
+:mod:`slipkb.service.http.routes_events`.
+"""
 
 from __future__ import annotations
 
-import json
-from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 from slipkb.ontology.errors import UnknownNameError
-from slipkb.service.fleet.fanout import Event, Subscription
 from slipkb.service.http.deps import HubDep, RuntimeDep
 from slipkb.service.http.problems import unknown_name
+from slipkb.service.http.sse import AT_CAPACITY, EventStream, LimitQuery
 
 router = APIRouter(prefix="/v1/robots", tags=["robots"])
 
@@ -80,67 +82,33 @@ async def robot(robot: RobotName, hub: HubDep) -> dict[str, Any]:
         raise unknown_name(exc, status=404) from exc
 
 
-def _sse(event: str, data: Any, event_id: int | None = None) -> str:
-    head = f"id: {event_id}\n" if event_id is not None else ""
-    return f"{head}event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
-
-
 @router.get(
     "/{robot}/events",
-    summary="Server-sent events: state, decision, task, slip, action, worker, lost",
+    summary="Server-sent events of one robot, also one not seen yet: state, decision, task, "
+    "slip, action, worker, lost",
+    description="Opens for any valid robot name: a robot the service has not seen yet starts "
+    "with its blank `state` and streams its events once its task is set or its worker "
+    "connects (subscribing does not create it). The data of every event names its robot "
+    '(`"robot"`) and has a time `"t"`; ids grow across the service. At most '
+    "`max_event_streams` streams (this and `GET /v1/events` together) are open at once.",
     response_class=StreamingResponse,
     responses={
         200: {
             "content": {
                 "text/event-stream": {
-                    "example": 'id: 7\nevent: slip\ndata: {"robot":"cob3","kind":"slip_down"}\n\n'
+                    "example": "id: 7\nevent: slip\ndata: "
+                    '{"robot":"cob3","t":12.5,"type":"slip","detector":"force_slip_detector",'
+                    '"kind":"slip_down","value":1.7}\n\n'
                 }
             }
         },
-        404: {"description": "unknown robot"},
+        **AT_CAPACITY,
     },
 )
 async def events(
-    robot: RobotName,
-    hub: HubDep,
-    runtime: RuntimeDep,
-    limit: Annotated[
-        int | None, Query(ge=1, description="end the stream after this many events")
-    ] = None,
+    robot: RobotName, hub: HubDep, runtime: RuntimeDep, limit: LimitQuery = None
 ) -> StreamingResponse:
-    try:
-        sub = hub.subscribe(robot)
-    except UnknownNameError as exc:
-        raise unknown_name(exc, status=404) from exc
-    first = _sse("state", hub.robot(robot).to_json())
-    heartbeat = runtime.settings.heartbeat_seconds
-    return StreamingResponse(
-        _stream(sub, first, heartbeat, limit),
-        media_type="text/event-stream",
-        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
-    )
-
-
-async def _stream(
-    sub: Subscription, first: str, heartbeat: float, limit: int | None
-) -> AsyncIterator[str]:
-    # The generator is closed on client disconnect (Starlette cancels it) and ends when the
-    # hub shuts down (the subscription raises EOFError), so no stream outlives the service.
-    try:
-        yield "retry: 2000\n" + first
-        sent, reported = 0, 0
-        while limit is None or sent < limit:
-            try:
-                event: Event | None = await sub.get(timeout=heartbeat)
-            except EOFError:
-                return
-            if event is None:
-                yield ": heartbeat\n\n"
-                continue
-            if sub.dropped > reported:
-                yield _sse("lost", {"robot": sub.robot, "dropped": sub.dropped - reported})
-                reported = sub.dropped
-            yield _sse(event.type, {"robot": event.robot, "t": event.t, **event.data}, event.seq)
-            sent += 1
-    finally:
-        sub.close()
+    # The state first, then the subscription: nothing can fail once the stream owns it, and
+    # nothing awaits in between, so no event falls between the two.
+    state = hub.robot_or_blank(robot).to_json()
+    return EventStream(hub.subscribe(robot), state, runtime.settings.heartbeat_seconds, limit)

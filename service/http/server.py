@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType, TracebackType
+from typing import TypeVar
 
 import uvicorn
 from slipkb.ontology.model import Decider
@@ -33,6 +34,8 @@ from slipkb.service.http.settings import Settings
 ReadyCallback = Callable[[str, int], None]
 
 HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -114,6 +117,23 @@ class Server(uvicorn.Server):
         """The robots' hub; None before start-up."""
         hub: Hub | None = self.app.state.runtime.hub
         return hub
+
+    def call_on_hub(self, fn: Callable[[Hub], T], timeout: float = 5.0) -> T:
+        """Run ``fn(hub)`` on the server's event loop, where the hub lives, from another thread
+        (the hub has no locks); returns what ``fn`` returns, or raises what it raises.
+
+        Raises:
+            RuntimeError: the server is not running (before start-up or after it stopped).
+            TimeoutError: ``fn`` did not run within ``timeout`` seconds.
+        """
+        loop, hub = self._loop, self.hub
+        if loop is None or not loop.is_running() or hub is None:
+            raise RuntimeError("the server is not running: there is no hub to call")
+
+        async def call() -> T:
+            return fn(hub)
+
+        return asyncio.run_coroutine_threadsafe(call(), loop).result(timeout)
 
     def request_stop(self) -> None:
         """Ask the server to stop, from any thread; :meth:`run` then returns."""

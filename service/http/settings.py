@@ -32,6 +32,12 @@ class Settings(BaseSettings):
     event_queue_size: int = Field(
         default=256, ge=1, description="events buffered per subscriber before the oldest go"
     )
+    max_event_streams: int = Field(
+        default=1024,
+        ge=1,
+        description="event streams (a robot's or the fleet's) open at once; more are refused "
+        "with 503",
+    )
     heartbeat_seconds: float = Field(
         default=15.0, gt=0, description="server-sent-event heartbeat interval"
     )

@@ -1,0 +1,101 @@
+"""Server-sent event streams, shared by a robot's stream and the fleet's.
+
+A stream starts with ``retry: 2000`` and one ``state`` event, then sends every event of its
+subscription as it happens::
+
+    id: 7
+    event: slip
+    data: {"robot":"cob3","t":1718000000.25,"kind":"slip_down",...}
+
+The data of every event, on either stream, names its robot in ``"robot"`` (``null`` for a
+fleet event such as ``revision``, and for the fleet stream's ``state``) and has a time
+``"t"`` (the Unix time the hub published it; for ``slip`` and ``action``, the worker's own
+``t``), besides the event's own fields. ``id`` is the hub's event counter: it grows
+across the whole service, so ids on one stream only grow. A reader that fell behind by more
+than the queue holds gets ``event: lost`` (``{"robot", "dropped"}``, no id) before the next
+event; a quiet stream gets a ``: heartbeat`` comment every ``heartbeat_seconds``; ``limit``
+ends the stream after that many events (``state`` and ``lost`` not counted).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import AsyncIterator
+from typing import Annotated, Any
+
+from fastapi import Query
+from fastapi.responses import StreamingResponse
+from slipkb.service.fleet.fanout import Event, Subscription
+from starlette.types import Receive, Scope, Send
+
+#: The ``limit`` query option of every event stream.
+LimitQuery = Annotated[
+    int | None, Query(ge=1, description="end the stream after this many events")
+]
+
+#: What the OpenAPI schema says of a refused stream (more than ``max_event_streams`` open).
+AT_CAPACITY: dict[int | str, dict[str, Any]] = {
+    503: {"description": "too many event streams open (`max_event_streams`); retry later"}
+}
+
+
+def sse(event: str, data: Any, event_id: int | None = None) -> str:
+    """One server-sent event, its data as compact JSON."""
+    head = f"id: {event_id}\n" if event_id is not None else ""
+    return f"{head}event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+class EventStream(StreamingResponse):
+    """A ``text/event-stream`` of one subscription, which it closes whatever happens.
+
+    Closing in :meth:`__call__` too, not only in the generator, matters because the generator
+    never runs (so its ``finally`` neither) when the client left before the first byte; a
+    subscription left open would count against the bound on streams for ever.
+
+    Args:
+        sub: the subscription to follow (this response owns it from now on).
+        state: the data of the first event, ``state``.
+        heartbeat: seconds of quiet before a heartbeat comment.
+        limit: end after this many events (None: follow until the client or the hub ends).
+    """
+
+    def __init__(
+        self, sub: Subscription, state: Any, heartbeat: float, limit: int | None
+    ) -> None:
+        super().__init__(
+            _events(sub, sse("state", state), heartbeat, limit),
+            media_type="text/event-stream",
+            headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+        )
+        self.subscription = sub
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            self.subscription.close()
+
+
+async def _events(
+    sub: Subscription, first: str, heartbeat: float, limit: int | None
+) -> AsyncIterator[str]:
+    # The generator is closed on client disconnect (Starlette cancels it) and ends when the
+    # hub shuts down (the subscription raises EOFError), so no stream outlives the service.
+    try:
+        yield "retry: 2000\n" + first
+        sent, reported = 0, 0
+        while limit is None or sent < limit:
+            try:
+                event: Event | None = await sub.get(timeout=heartbeat)
+            except EOFError:
+                return
+            if event is None:
+                yield ": heartbeat\n\n"
+                continue
+            if sub.dropped > reported:
+                yield sse("lost", {"robot": sub.robot, "dropped": sub.dropped - reported})
+                reported = sub.dropped
+            yield sse(event.type, {"robot": event.robot, "t": event.t, **event.data}, event.seq)
+            sent += 1
+    finally:
+        sub.close()
