@@ -27,6 +27,7 @@ from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 from slipkb.service.http import (
     problems,
     routes_edits,
+    routes_events,
     routes_health,
     routes_kb,
     routes_robots,
@@ -105,7 +106,10 @@ def create_app(
         else:
             snapshot = load(settings.kb_dir)
         runtime.hub = Hub(
-            snapshot, strategy=settings.strategy, event_queue_size=settings.event_queue_size
+            snapshot,
+            strategy=settings.strategy,
+            event_queue_size=settings.event_queue_size,
+            max_subscribers=settings.max_event_streams,
         )
         watching = None
         if store is not None:
@@ -151,7 +155,8 @@ def create_app(
         max_bytes=settings.max_body_bytes,
         larger={"/v1/kb/files/": settings.max_file_bytes},
     )
-    for module in (routes_health, routes_kb, routes_edits, routes_robots, routes_worker):
+    routes = (routes_health, routes_kb, routes_edits, routes_robots, routes_events, routes_worker)
+    for module in routes:
         app.include_router(module.router)
 
     @app.get("/metrics", include_in_schema=False)
