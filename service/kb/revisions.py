@@ -161,6 +161,25 @@ class GitRevisionStore:
     # --- opening -------------------------------------------------------------------------------
 
     @classmethod
+    def read(cls, root: Path) -> GitRevisionStore:
+        """The history of ``root`` for reading only (no lock, no repair: a service may hold
+        the directory; ``slipkb kb log --kb DIR`` and friends read it beside the service).
+
+        Raises:
+            RevisionError: ``root`` has no slipkb history.
+        """
+        root = Path(root).resolve()
+        if not (root / ".git").is_dir():
+            raise RevisionError(
+                f"{root} has no revision history (no .git folder): a directory gets one the "
+                "first time `slipkb serve --kb DIR` serves it"
+            )
+        store = cls(root, Repo(str(root)), -1)
+        if not store._commits:
+            raise RevisionError(f"{root}/.git has no commit on main: not a slipkb history")
+        return store
+
+    @classmethod
     def open(
         cls, root: Path, *, kb_hash: str | None = None, author: str = "slipkb"
     ) -> GitRevisionStore:
@@ -241,6 +260,8 @@ class GitRevisionStore:
     def commit(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
     ) -> Revision:
+        if self._lock < 0:
+            raise RevisionError("this history was opened for reading only")
         head = len(self._commits)
         if expect != head:
             raise StaleRevision(expect, head)
