@@ -22,6 +22,7 @@ from slipkb.service.editing.editor import KbEditor, Outcome, Rejected, file_edit
 from slipkb.service.editing.history import compare_revisions
 from slipkb.service.http.deps import HubDep, RuntimeDep
 from slipkb.service.http.problems import ProblemError, field_error
+from slipkb.service.kb.changes import ChangeList, apply_changes
 from slipkb.service.kb.revisions import (
     VALID_PATHS,
     Revision,
@@ -210,6 +211,20 @@ async def delete_file(
     path = _path(path)
     return await _write(editor, file_edit({path: None}), if_match=if_match, author=author,
                         message=message or f"delete {path}", dry_run=dry_run)
+
+
+@router.post("/changes", summary="Structured edits (ranks, parameters, prototypes, task contexts, "
+             "cases) applied as one revision", responses=_WRITE_RESPONSES)
+async def changes(
+    body: ChangeList, runtime: RuntimeDep, if_match: IfMatch = None, author: Author = None,
+    message: Message = "", dry_run: DryRun = False,
+) -> Response:
+    editor = _editor(runtime)
+    edits = list(body.changes)
+    ops = ", ".join(sorted({c.op for c in edits}))
+    return await _write(editor, lambda root: apply_changes(root, edits), if_match=if_match,
+                        author=author, message=message or f"{len(edits)} changes: {ops}",
+                        dry_run=dry_run)
 
 
 @router.post("/rollback", summary="Make a new revision with the content of an earlier one",
