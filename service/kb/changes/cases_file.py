@@ -8,11 +8,20 @@ existing text (comments included) unchanged in front.
 from __future__ import annotations
 
 import json
+import re
 import tomllib
 from pathlib import Path
 
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.service.kb.changes.models import AddCase
+
+_TABLE = re.compile(r"^[ \t]*\[\[case\]\][ \t]*(?:#.*)?$", re.MULTILINE)
+
+
+def _names_case(table: str, name: str) -> bool:
+    line = rf'^\s*name\s*=\s*"{re.escape(name)}"\s*(?:#.*)?$'
+    return re.search(line, table, re.MULTILINE) is not None
+
 
 #: A case's detector or controller when nothing may be selected (the engine's ``cases.NONE``).
 NONE = "none"
@@ -30,6 +39,7 @@ class CasesFile:
         self._path = path
         self._text: str | None = None  # read on first use: most changes leave the file alone
         self._added: list[str] = []
+        self._removed = False
         self._names: set[str] = set()
 
     def names(self) -> set[str]:
@@ -55,9 +65,28 @@ class CasesFile:
         self._added.append("\n".join(lines) + "\n")
         self._names.add(case.name)
 
+    def remove(self, name: str) -> bool:
+        """Take the ``[[case]]`` table named ``name`` out (its lines, up to the next table);
+        False when there is none."""
+        self._read()
+        for i, table in enumerate(self._added):
+            if _names_case(table, name):
+                del self._added[i]
+                self._names.discard(name)
+                return True
+        text = self._text or ""
+        starts = [m.start() for m in _TABLE.finditer(text)]
+        for start, end in zip(starts, [*starts[1:], len(text)], strict=True):
+            if _names_case(text[start:end], name):
+                self._text = text[:start] + text[end:]
+                self._names.discard(name)
+                self._removed = True
+                return True
+        return False
+
     def changed(self) -> bytes | None:
-        """The new text, or None when no case was appended."""
-        if not self._added:
+        """The new text, or None when no case was appended or removed."""
+        if not self._added and not self._removed:
             return None
         text = self._text or ""
         if text and not text.endswith("\n"):

@@ -16,6 +16,7 @@ from slipkb.service.kb.changes.models import (
     AddMotionPrototype,
     AddTaskContext,
     Change,
+    RemoveCase,
     RemoveControllerRank,
     RemoveDetectorRank,
     RemoveMotionPrototype,
@@ -59,6 +60,11 @@ def apply_edit(ed: Editor, index: int, change: Change) -> None:
             add_task(ed, change)
         case AddCase():
             add_case(ed, change)
+        case RemoveCase():
+            if not ed.cases.remove(change.name):
+                valid = ", ".join(sorted(ed.cases.names())) or "none"
+                ed.fail("name", "unknown_name",
+                        f"no case {change.name!r} in {ed.cases.key}; valid: {valid}")
 
 
 # --- rankings ----------------------------------------------------------------------------

@@ -174,6 +174,14 @@ class AddCase(_Op):
     strategy: StrategySpec | None = None
 
 
+class RemoveCase(_Op):
+    """A decision case taken out of ``rules/cases.toml`` (with ``add_case`` in the same list:
+    a case changed along with the ranking it pins)."""
+
+    op: Literal["remove_case"]
+    name: Name
+
+
 Change = Annotated[
     SetDetectorRank
     | RemoveDetectorRank
@@ -183,7 +191,8 @@ Change = Annotated[
     | AddMotionPrototype
     | RemoveMotionPrototype
     | AddTaskContext
-    | AddCase,
+    | AddCase
+    | RemoveCase,
     Field(discriminator="op"),
 ]
 
