@@ -93,9 +93,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    from slipkb.ontology.model import Decider
+    from slipkb.service.editing.editor import open_history
     from slipkb.service.fleet.hub import Hub
     from slipkb.service.fleet.robot_store import load_tasks
-    from slipkb.service.http.app import default_loader
+    from slipkb.service.http.app import default_gate, default_loader
     from slipkb.service.http.server import Server, ServerOptions
     from slipkb.service.http.settings import Settings
 
@@ -112,7 +114,14 @@ def _serve(args: argparse.Namespace) -> int:
     # Load once before binding the port, so a broken knowledge base or an unknown strategy is
     # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
     # takes this snapshot.
-    snapshot = default_loader(settings)(settings.kb_dir)
+    history = None
+    if settings.kb_dir is not None and settings.kb_history:
+        # The directory's history (made on first use; repaired after a crash) and its newest
+        # revision; another service holding the directory is a clear message too.
+        history = open_history(settings.kb_dir, default_gate(settings))
+        snapshot: Decider = history[1]
+    else:
+        snapshot = default_loader(settings)(settings.kb_dir)
     Hub(snapshot, strategy=settings.strategy)
     if settings.state_file is not None:
         load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
@@ -127,7 +136,8 @@ def _serve(args: argparse.Namespace) -> int:
         )
 
     options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level)
-    server = Server(settings, snapshot=snapshot, options=options, on_ready=listening)
+    server = Server(settings, snapshot=None if history else snapshot, history=history,
+                    options=options, on_ready=listening)
     server.run()
     why = f" ({server.received[0].name})" if server.received else ""
     print(f"slipkb serve: stopped{why}", flush=True)

@@ -53,6 +53,9 @@ Gate = Callable[[Path], GateResult]
 
 DISK_AUTHOR = "disk"
 
+#: A served directory's history, opened, and the snapshot of its newest revision.
+History = tuple[GitRevisionStore, Snapshot]
+
 
 @dataclass(frozen=True)
 class RobotChange:
@@ -275,10 +278,10 @@ class KbEditor:
                 wanted = edit(root)
             except KnowledgeBaseError as exc:
                 raise Rejected(exc.problems) from None
-            changes = {check_path(p): c for p, c in wanted.items() if files.get(p) != c}
-            for path, content in changes.items():
-                if content is None and path not in files:
+            for path, content in wanted.items():
+                if content is None and check_path(path) not in files:
                     raise RevisionError(f"there is no file {path} in revision {head.number}")
+            changes = {check_path(p): c for p, c in wanted.items() if files.get(p) != c}
             _write_tree(root, changes)
             try:
                 result = self._gate(root)
@@ -337,7 +340,7 @@ def _robot_problem(robot: str, motion: str, task: str, exc: SlipkbError) -> Prob
                    f"{task}, which this change leaves without a decision: {exc}")
 
 
-def open_history(kb_dir: Path, gate: Gate) -> tuple[GitRevisionStore, Snapshot]:
+def open_history(kb_dir: Path, gate: Gate) -> History:
     """Open the history of a served directory and the snapshot of its newest revision.
 
     A directory without a history gets one: its files, once they pass the gate, become

@@ -19,7 +19,7 @@ from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
-from slipkb.service.editing.editor import Gate, KbEditor, open_history
+from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
 from slipkb.service.engine.gate import GateResult
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
@@ -84,14 +84,21 @@ def _limits(settings: Settings) -> EngineLimits:
 
 
 def create_app(
-    settings: Settings | None = None, *, loader: SnapshotLoader | None = None
+    settings: Settings | None = None,
+    *,
+    loader: SnapshotLoader | None = None,
+    history: History | None = None,
 ) -> FastAPI:
     """Build the service.
 
     Args:
         settings: how to run (``Settings()`` reads ``SLIPKB_*`` environment variables).
         loader: loads the knowledge base at start-up; default
-            ``slipkb.service.engine.snapshot.load_snapshot``.
+            ``slipkb.service.engine.snapshot.load_snapshot``. A loader given serves the
+            knowledge base without history (read-only, reloaded by ``POST /v1/kb/reload``).
+        history: the history of ``settings.kb_dir`` opened already, with the snapshot of
+            its newest revision (``slipkb serve`` opens it before it binds the port); without
+            it, a ``kb_dir`` with ``kb_history`` is opened at start-up.
     """
     settings = settings or Settings()
     load = loader or default_loader(settings)
@@ -100,8 +107,10 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = None
-        if settings.kb_dir is not None and settings.kb_history and loader is None:
-            gate = default_gate(settings)
+        gate = default_gate(settings)
+        if history is not None:
+            store, snapshot = history
+        elif settings.kb_dir is not None and settings.kb_history and loader is None:
             store, snapshot = open_history(settings.kb_dir, gate)
         else:
             snapshot = load(settings.kb_dir)

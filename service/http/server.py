@@ -26,6 +26,7 @@ from typing import TypeVar
 
 import uvicorn
 from slipkb.ontology.model import Decider
+from slipkb.service.editing.editor import History
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.app import SnapshotLoader, create_app, default_loader
 from slipkb.service.http.settings import Settings
@@ -76,6 +77,7 @@ class Server(uvicorn.Server):
         *,
         loader: SnapshotLoader | None = None,
         snapshot: Decider | None = None,
+        history: History | None = None,
         options: ServerOptions | None = None,
         on_ready: ReadyCallback | None = None,
     ) -> None:
@@ -87,13 +89,15 @@ class Server(uvicorn.Server):
                 ``slipkb.service.engine.snapshot.load_snapshot``.
             snapshot: a knowledge base already loaded and checked: start-up takes it instead of
                 loading again; a reload still reads the files through ``loader``.
+            history: the knowledge base's history, opened already, and the snapshot of its
+                newest revision (:func:`slipkb.service.editing.editor.open_history`).
             options: uvicorn's choices (default :class:`ServerOptions`).
             on_ready: called with the bound host and port once the server listens.
         """
         opts = options or ServerOptions()
         if snapshot is not None:
             loader = _first_then(snapshot, loader or default_loader(settings))
-        self.app = create_app(settings, loader=loader)
+        self.app = create_app(settings, loader=loader, history=history)
         config = uvicorn.Config(
             self.app,
             host=settings.host,
