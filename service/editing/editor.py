@@ -240,10 +240,12 @@ class KbEditor:
             return None  # refused already, and unchanged since
         names = ", ".join(sorted(changes))
         try:
-            return await self.apply(
+            outcome = await self.apply(
                 lambda _root: changes, expect=None, author=DISK_AUTHOR,
                 message=f"edited on disk: {names}",
             )
+            self.disk = DiskState()
+            return outcome
         except Rejected as exc:
             self.disk = DiskState(tuple(sorted(changes)), exc.problems, key)
             log.warning("hand edit of %s refused, not applied:\n%s", names, exc)
