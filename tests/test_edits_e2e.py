@@ -28,7 +28,7 @@ HOLD_TACTILE = [
 def acknowledged(client: PlannerClient, detector: str) -> bool:
     state = client.robot(ROBOT)
     ack = state.acknowledged
-    return (state.worker_connected and state.decision is not None
+    return (state.worker_connected and state.motion == "hold" and state.decision is not None
             and state.decision.detector == detector and ack is not None
             and ack.decision_seq == state.decision_seq and ack.detector == detector)
 
