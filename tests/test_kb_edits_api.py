@@ -181,7 +181,8 @@ def test_two_editors_racing_on_one_revision_exactly_one_wins(kb_dir: Path) -> No
             results: list[int] = []
             barrier = threading.Barrier(2)
 
-            def edit(who: str, tag: str = tag, race: int = race) -> None:
+            def edit(who: str, tag: str = tag, race: int = race,
+                     barrier: threading.Barrier = barrier, results: list[int] = results) -> None:
                 with httpx.Client(base_url=service.url, timeout=30) as mine:
                     barrier.wait()
                     response = mine.put("/v1/kb/files/rules/race.lp",
@@ -238,9 +239,10 @@ def test_a_restart_serves_the_last_revision_and_one_service_holds_a_directory(
 ) -> None:
     with TestClient(create_app(settings(kb_dir))) as c:
         assert change(c, HOLD_TACTILE).status_code == 200
-        with pytest.raises(StoreLocked, match="in use by slipkb service pid"):
-            with TestClient(create_app(settings(kb_dir))):
-                pass
+        with pytest.raises(StoreLocked, match="in use by slipkb service pid"), TestClient(
+            create_app(settings(kb_dir))
+        ):
+            pass
     with TestClient(create_app(settings(kb_dir))) as c:
         assert c.get("/v1/ready").json()["kb_revision"] == 2
         assert detector(c, "hold", "carry") == "tactile_slip_detector"

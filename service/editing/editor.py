@@ -268,7 +268,7 @@ class KbEditor:
         head: Revision,
         old: object,
         strategy: str,
-        questions: list[Question],
+        questions: Sequence[Question],
         robots: list[tuple[str, str | None, str | None, tuple[str, ...] | None,
                            Decision | None, bool]],
     ) -> _Candidate:
@@ -429,8 +429,11 @@ def _relative(problems: Sequence[Problem], root: Path) -> list[Problem]:
 
 
 def _parameter_changes(old: KnowledgeBase, new: KnowledgeBase) -> tuple[str, ...]:
-    before = {c.name: dict(c.parameters) for c in (*old.detectors, *old.controllers)}
-    after = {c.name: dict(c.parameters) for c in (*new.detectors, *new.controllers)}
+    def parameters(kb: KnowledgeBase) -> dict[str, dict[str, object]]:
+        return {**{d.name: dict(d.parameters) for d in kb.detectors},
+                **{c.name: dict(c.parameters) for c in kb.controllers}}
+
+    before, after = parameters(old), parameters(new)
     return tuple(sorted(n for n in before.keys() & after.keys() if before[n] != after[n]))
 
 

@@ -107,6 +107,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = None
+        snapshot: Decider
         gate = default_gate(settings)
         if history is not None:
             store, snapshot = history

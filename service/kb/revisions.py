@@ -36,7 +36,8 @@ from typing import Protocol
 
 from dulwich.index import commit_tree
 from dulwich.object_store import iter_tree_contents
-from dulwich.objects import Blob, Commit
+from dulwich.objects import Blob, Commit, ObjectID
+from dulwich.refs import Ref
 from dulwich.repo import Repo
 from slipkb.ontology.errors import SlipkbError
 
@@ -47,7 +48,7 @@ _FILE = re.compile(
     r"|rules/[A-Za-z0-9_.-]+\.toml)$"
 )
 VALID_PATHS = "ontology/NAME.ttl, rules/NAME.lp, rules/SUB/NAME.lp or rules/NAME.toml"
-_BRANCH = b"refs/heads/main"
+_BRANCH = Ref(b"refs/heads/main")
 _JOURNAL = "slipkb-pending.json"
 _LOCK = "slipkb.lock"
 
@@ -142,6 +143,10 @@ class RevisionStore(Protocol):
         """
         ...
 
+    def working_changes(self) -> dict[str, bytes | None]:
+        """Files of the served directory that differ from the newest revision (hand edits)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -155,7 +160,7 @@ class GitRevisionStore:
         self.root = root
         self._repo = repo
         self._lock = lock
-        self._commits: list[bytes] = self._first_parent_chain()
+        self._commits: list[ObjectID] = self._first_parent_chain()
         self._revisions: dict[int, Revision] = {}
 
     # --- opening -------------------------------------------------------------------------------
@@ -197,10 +202,6 @@ class GitRevisionStore:
             if kb_hash is None:
                 raise RevisionError(f"{root} has no revision history yet")
             repo = Repo.init(str(root), default_branch=b"main")
-            config = repo.get_config()
-            # Loose objects fsync'ed too, so an acknowledged revision survives a power cut.
-            config.set((b"core",), b"fsyncObjectFiles", True)
-            config.write_to_path()
         else:
             repo = Repo(str(root))
         lock = _lock(git_dir / _LOCK, root)
@@ -282,10 +283,15 @@ class GitRevisionStore:
         kb_hash: str,
         author: str,
         message: str,
-        parent: bytes | None,
+        parent: ObjectID | None,
     ) -> Revision:
         number = len(self._commits) + 1
         store = self._repo.object_store
+        # Loose objects fsync'ed as they are written, so an acknowledged revision survives a
+        # power cut, not only a killed process (set here, not in .git/config, where git would
+        # warn about the old name dulwich reads).
+        if hasattr(store, "fsync_object_files"):
+            store.fsync_object_files = True
         blobs = []
         for path, content in sorted(files.items()):
             blob = Blob.from_string(content)
@@ -306,14 +312,14 @@ class GitRevisionStore:
         _write_atomic(self._repo.controldir(), _JOURNAL, json.dumps(
             {"commit": commit.id.decode(), "files": touched}).encode())
         for path in touched:
-            content = files.get(path)
+            new = files.get(path)
             target = self.root / path
-            if content is None:
+            if new is None:
                 with contextlib.suppress(FileNotFoundError):
                     target.unlink()
             else:
                 target.parent.mkdir(parents=True, exist_ok=True)
-                _write_atomic(str(target.parent), target.name, content)
+                _write_atomic(str(target.parent), target.name, new)
         if not self._repo.refs.set_if_equals(_BRANCH, parent, commit.id):
             _undo(self.root, self._repo, touched)
             raise RevisionError("the branch moved while committing (another writer?)")
@@ -329,12 +335,12 @@ class GitRevisionStore:
         # Keeps `git status` clean: the index follows the branch.
         self._repo.get_worktree().stage(paths)
 
-    def _first_parent_chain(self) -> list[bytes]:
+    def _first_parent_chain(self) -> list[ObjectID]:
         try:
             sha = self._repo.refs[_BRANCH]
         except KeyError:
             return []
-        chain = []
+        chain: list[ObjectID] = []
         while True:
             chain.append(sha)
             commit = self._repo[sha]
@@ -345,7 +351,7 @@ class GitRevisionStore:
         chain.reverse()
         return chain
 
-    def _tree_files(self, commit_id: bytes) -> dict[str, bytes]:
+    def _tree_files(self, commit_id: ObjectID) -> dict[str, bytes]:
         return _tree_files(self._repo, commit_id)
 
     def _revision(self, number: int) -> Revision:
@@ -373,7 +379,7 @@ class GitRevisionStore:
         )
 
 
-def _tree_files(repo: Repo, commit_id: bytes) -> dict[str, bytes]:
+def _tree_files(repo: Repo, commit_id: ObjectID) -> dict[str, bytes]:
     commit = repo[commit_id]
     assert isinstance(commit, Commit)
     out = {}
