@@ -31,6 +31,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="keep the robots' tasks in FILE (JSON), so a restarted service remembers them",
     )
     serve.add_argument(
+        "--watch",
+        action="store_true",
+        default=None,
+        help="pick up files edited by hand in the --kb DIR (through the same gate as an edit)",
+    )
+    serve.add_argument(
+        "--watch-seconds",
+        type=positive_seconds,
+        default=None,
+        metavar="S",
+        help="how often --watch looks at DIR (default: $SLIPKB_WATCH_SECONDS or 1)",
+    )
+    serve.add_argument(
         "--rules-timeout",
         type=positive_seconds,
         default=None,
@@ -93,9 +106,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from slipkb.service.fleet.hub import Hub
     from slipkb.service.fleet.robot_store import load_tasks
-    from slipkb.service.http.app import default_loader
     from slipkb.service.http.server import Server, ServerOptions
     from slipkb.service.http.settings import Settings
 
@@ -106,32 +117,83 @@ def _serve(args: argparse.Namespace) -> int:
         "strategy": args.strategy,
         "state_file": args.state,
         "rules_timeout": args.rules_timeout,
+        "watch": args.watch,
+        "watch_seconds": args.watch_seconds,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
-    # Load once before binding the port, so a broken knowledge base or an unknown strategy is
-    # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
-    # takes this snapshot.
-    snapshot = default_loader(settings)(settings.kb_dir)
-    Hub(snapshot, strategy=settings.strategy)
+    if settings.watch and (settings.kb_dir is None or not settings.kb_history):
+        from slipkb.ontology.errors import SlipkbError
+
+        raise SlipkbError(
+            "--watch needs a knowledge-base directory with a history (--kb DIR, "
+            "SLIPKB_KB_HISTORY not false): the packaged knowledge base is never edited"
+        )
+    # Load once before binding the port, so a broken knowledge base, a directory another
+    # service holds or an unknown strategy is reported as a clear message (exit 2) instead of
+    # a start-up traceback.
+    snapshot = _check_kb(settings)
     if settings.state_file is not None:
         load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
 
     def listening(host: str, port: int) -> None:
         hub = server.hub
         assert hub is not None  # the server listens only after start-up made the hub
+        revision = getattr(hub.snapshot, "kb_revision", None)
+        history = f"revision {revision}, " if revision is not None else ""
+        watching = "; watching for hand edits" if settings.watch else ""
         print(
             f"slipkb service listening on http://{host}:{port} "
-            f"(kb {hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}); Ctrl-C stops it",
+            f"(kb {history}{hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}){watching}; "
+            "Ctrl-C stops it",
             flush=True,
         )
 
     options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level)
+    # A served history is opened by the app itself (it holds the directory's lock and gates
+    # every edit); only a read-only knowledge base is handed over already loaded.
     server = Server(settings, snapshot=snapshot, options=options, on_ready=listening)
     server.run()
     why = f" ({server.received[0].name})" if server.received else ""
     print(f"slipkb serve: stopped{why}", flush=True)
     return 0 if server.started else 1
+
+
+def _check_kb(settings: Any) -> Any:
+    """Check what ``settings`` would serve, as start-up will; the snapshot to hand the server
+    (None when the app opens a history itself).
+
+    Raises:
+        SlipkbError: a knowledge base that fails its checks (every problem), a directory
+            another service holds, or an unknown strategy.
+    """
+    from slipkb.service.editing.history import snapshot_of
+    from slipkb.service.engine.limits import EngineLimits
+    from slipkb.service.fleet.hub import Hub
+    from slipkb.service.http.app import default_loader
+    from slipkb.service.kb.revisions import GitRevisionStore
+
+    kb_dir = settings.kb_dir
+    if kb_dir is None or not settings.kb_history:
+        snapshot = default_loader(settings)(kb_dir)
+        Hub(snapshot, strategy=settings.strategy)
+        return snapshot
+    if not (kb_dir / ".git").exists():
+        # Its files become revision 1 once they pass the gate: check them now.
+        Hub(default_loader(settings)(kb_dir), strategy=settings.strategy)
+        return None
+    # Opened and closed: another service holding it is a clear message (StoreLocked), and a
+    # commit that a crash interrupted is finished before anything reads the history.
+    GitRevisionStore.open(kb_dir).close()
+    store = GitRevisionStore.read(kb_dir)
+    try:
+        files = store.files(store.head().number)
+    finally:
+        store.close()
+    limits = EngineLimits(rules_timeout=settings.rules_timeout, full_table=settings.full_table,
+                          cache_size=settings.decision_cache_size)
+    Hub(snapshot_of(files, limits), strategy=settings.strategy)
+    return None
 
 
 def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
@@ -145,9 +207,8 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         bad = []
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
-            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout"}.get(
-                name, name
-            )
+            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
+                      "watch_seconds": "watch-seconds"}.get(name, name)
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
