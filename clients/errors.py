@@ -5,6 +5,9 @@
     SlipkbError                 (slipkb.ontology.errors; the CLI prints these as one message)
     └── ClientError             anything the client could not do
         ├── ProblemError        the service answered with an RFC 9457 problem detail (4xx/5xx)
+        │   ├── ChangeConflict  412: another change of the knowledge base came first
+        │   └── ChangeRejected  422: the change fails the gate; every problem located, and
+        │                       the impact when it got as far as being compared
         ├── ServiceUnavailable  no answer: connection refused, timeout, or 503 (not ready)
         └── BadResponse         an answer the client cannot read (not the slipkb API?)
 
@@ -53,6 +56,48 @@ class ProblemError(ClientError):
             parts.append(text)
         detail = "; ".join(parts) or self.detail
         return f"{self.method} {self.url} -> {self.status} {self.title}: {detail}"
+
+
+class ChangeConflict(ProblemError):
+    """A write made against a knowledge-base revision that is no longer the newest (412).
+
+    ``current_etag`` is the ETag the service is at now (None if it did not say); fetch the
+    knowledge base again and redo the change.
+    """
+
+    def __init__(
+        self, method: str, url: str, status: int, problem: Mapping[str, Any],
+        current_etag: str | None = None,
+    ) -> None:
+        self.current_etag = current_etag
+        super().__init__(method, url, status, problem)
+
+    def _message(self) -> str:
+        now = f" (the ETag is {self.current_etag} now)" if self.current_etag else ""
+        return (
+            f"{self.method} {self.url} -> {self.status}: another change of the knowledge base "
+            f"came first{now}: {self.detail}"
+        )
+
+
+class ChangeRejected(ProblemError):
+    """A change of the knowledge base that cannot go live (422); nothing changed.
+
+    ``errors`` holds every problem, each located (``field`` is ``file:line`` or the edit's
+    ``changes.N.field``); ``impact`` is what the change would do (the wire form of the
+    Outcome's ``impact``), or None when it failed before the decisions could be compared.
+    The message lists each problem on a line of its own.
+    """
+
+    @property
+    def impact(self) -> dict[str, Any] | None:
+        impact = self.problem.get("impact")
+        return dict(impact) if isinstance(impact, Mapping) else None
+
+    def _message(self) -> str:
+        lines = [f"{self.method} {self.url} -> {self.status} {self.title}: {self.detail}"]
+        lines.extend(f"  {err.get('field')}: {err.get('message')}" for err in self.errors)
+        return "\n".join(lines)
 
 
 class ServiceUnavailable(ClientError):

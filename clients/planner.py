@@ -8,6 +8,16 @@
 ...     print(event.type, event.data)
 >>> for event in client.fleet_events(limit=3):  # every robot's, and fleet events (revision)
 ...     print(event.type, event.data["robot"], event.data)
+>>> kb = client.kb()  # a served history: its revision and ETag
+>>> change = {"op": "set_parameter", "component": "force_slip_detector", "name": "threshold",
+...           "value": 2.0}
+>>> client.change([change], etag=kb.etag, dry_run=True).impact.parameters
+('force_slip_detector',)
+
+Every write of the knowledge base names the ETag it was made against: when another change
+came first it raises :class:`~slipkb.clients.errors.ChangeConflict` (412) and changes
+nothing; a change that fails the gate raises :class:`~slipkb.clients.errors.ChangeRejected`
+(422) with every problem and the impact.
 
 The HTTP layer is injectable (``http=httpx.Client(transport=...)``), so tests can hand the
 clients the service's in-process transport. Errors: see :mod:`slipkb.clients.errors`.
@@ -22,7 +32,14 @@ from typing import Any
 from urllib.parse import quote
 
 import httpx
-from slipkb.clients.errors import BadResponse, ClientError, ProblemError, ServiceUnavailable
+from slipkb.clients.errors import (
+    BadResponse,
+    ChangeConflict,
+    ChangeRejected,
+    ClientError,
+    ProblemError,
+    ServiceUnavailable,
+)
 
 # --- results -----------------------------------------------------------------------------------
 
@@ -157,6 +174,265 @@ class KbReload:
     changed: tuple[str, ...]  # robots whose decision changed (and got a push)
 
 
+# --- the served knowledge base's history and edits ---------------------------------------------
+
+#: (detector, controller) of one decision; None where there is none (no decision, or the
+#: context is gone).
+Choice = tuple[str | None, str | None] | None
+
+
+def _choice(data: Mapping[str, Any] | None) -> Choice:
+    return None if data is None else (data.get("detector"), data.get("controller"))
+
+
+@dataclass(frozen=True)
+class LocatedProblem:
+    """A problem of the knowledge base: its check, its message, ``file:line`` (or None)."""
+
+    check: str
+    message: str
+    location: str | None
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> LocatedProblem:
+        return cls(str(data.get("check", "")), str(data.get("message", "")),
+                   data.get("location") or data.get("file"))
+
+
+@dataclass(frozen=True)
+class DecisionChangeResult:
+    """A (motion, task, sensors) scenario whose detector or controller changes."""
+
+    motion: str
+    task: str
+    sensors: tuple[str, ...]
+    before: Choice
+    after: Choice
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> DecisionChangeResult:
+        return cls(data["motion"], data["task"], tuple(data.get("sensors") or ()),
+                   _choice(data.get("before")), _choice(data.get("after")))
+
+
+def _decision_changes(data: Mapping[str, Any] | None) -> tuple[DecisionChangeResult, ...] | None:
+    if data is None:
+        return None
+    return tuple(DecisionChangeResult.from_json(c) for c in data.get("changed", ()))
+
+
+@dataclass(frozen=True)
+class RobotChangeResult:
+    """A robot that gets a new decision from a change, and whether its worker got it pushed."""
+
+    robot: str
+    before: Choice
+    after: Choice
+    pushed: bool
+    worker_connected: bool
+
+
+@dataclass(frozen=True)
+class Impact:
+    """What a change of the knowledge base changes (applied or a dry run); ``raw`` is the
+    JSON object.
+
+    ``decisions`` is None when the decisions were not compared.
+    """
+
+    files: tuple[str, ...]
+    decisions: tuple[DecisionChangeResult, ...] | None
+    parameters: tuple[str, ...]  # detectors and controllers whose parameters change
+    robots: tuple[RobotChangeResult, ...]
+    cases_passed: int
+    cases_failed: tuple[LocatedProblem, ...]
+    raw: Mapping[str, Any] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Impact:
+        try:
+            cases = data.get("cases") or {}
+            return cls(
+                files=tuple(data.get("files") or ()),
+                decisions=_decision_changes(data.get("decisions")),
+                parameters=tuple(data.get("parameters") or ()),
+                robots=tuple(
+                    RobotChangeResult(r["robot"], _choice(r.get("before")),
+                                      _choice(r.get("after")), bool(r.get("pushed")),
+                                      bool(r.get("worker_connected")))
+                    for r in data.get("robots") or ()
+                ),
+                cases_passed=int(cases.get("passed", 0)),
+                cases_failed=tuple(LocatedProblem.from_json(f) for f in cases.get("failed", ())),
+                raw=data,
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise BadResponse(f"not a slipkb impact: {exc!r} in {data!r:.200}") from exc
+
+
+@dataclass(frozen=True)
+class FileDiff:
+    """One file that differs: ``added``, ``removed`` or ``modified``, and a unified diff."""
+
+    path: str
+    status: str
+    diff: str
+
+
+@dataclass(frozen=True)
+class KbDiff:
+    """Files and decisions that differ between two revisions; ``raw`` is the JSON object.
+
+    ``decisions`` is None when they were not compared (from the empty revision 0).
+    """
+
+    files: tuple[FileDiff, ...]
+    decisions: tuple[DecisionChangeResult, ...] | None
+    raw: Mapping[str, Any] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> KbDiff:
+        try:
+            return cls(
+                files=tuple(FileDiff(f["path"], f["status"], f.get("diff", ""))
+                            for f in data.get("files") or ()),
+                decisions=_decision_changes(data.get("decisions")),
+                raw=data,
+            )
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise BadResponse(f"not a slipkb diff: {exc!r} in {data!r:.200}") from exc
+
+
+@dataclass(frozen=True)
+class KbRevision:
+    """One revision of the served knowledge base; ``raw`` is the JSON object.
+
+    ``diff`` (what it changed from the revision before) only from :meth:`PlannerClient.revision`.
+    """
+
+    kb_revision: int
+    kb_hash: str
+    time: str
+    author: str
+    message: str
+    files: tuple[str, ...]  # the paths this revision changed
+    commit: str
+    raw: Mapping[str, Any] = field(repr=False, compare=False)
+    diff: KbDiff | None = None
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> KbRevision:
+        try:
+            diff = data.get("diff")
+            return cls(
+                kb_revision=int(data["kb_revision"]),
+                kb_hash=data["kb_hash"],
+                time=data["time"],
+                author=data["author"],
+                message=data["message"],
+                files=tuple(data.get("files") or ()),
+                commit=data["commit"],
+                raw=data,
+                diff=KbDiff.from_json(diff) if diff is not None else None,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadResponse(f"not a slipkb revision: {exc!r} in {data!r:.200}") from exc
+
+
+@dataclass(frozen=True)
+class RevisionPage:
+    """Revisions newest first; ``next_before`` pages on (None: this page has the first)."""
+
+    kb_revision: int  # the newest revision
+    revisions: tuple[KbRevision, ...]
+    next_before: int | None
+
+
+@dataclass(frozen=True)
+class KbFile:
+    path: str
+    size: int
+    sha256: str
+
+
+@dataclass(frozen=True)
+class KbState:
+    """The served knowledge base (``GET /v1/kb``); ``etag`` names it in a write's If-Match.
+
+    ``disk_problems`` are those of files edited by hand in the directory that the gate refused
+    (``disk_status`` ``rejected``; ``clean`` otherwise).
+    """
+
+    kb_revision: int
+    kb_hash: str
+    strategy: str
+    etag: str
+    revision: KbRevision
+    files: tuple[KbFile, ...]
+    disk_status: str
+    disk_problems: tuple[LocatedProblem, ...]
+    raw: Mapping[str, Any] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], etag: str) -> KbState:
+        try:
+            disk = data.get("disk") or {}
+            return cls(
+                kb_revision=int(data["kb_revision"]),
+                kb_hash=data["kb_hash"],
+                strategy=data["strategy"],
+                etag=etag,
+                revision=KbRevision.from_json(data["revision"]),
+                files=tuple(KbFile(f["path"], int(f["size"]), f["sha256"])
+                            for f in data.get("files") or ()),
+                disk_status=str(disk.get("status", "clean")),
+                disk_problems=tuple(LocatedProblem.from_json(p)
+                                    for p in disk.get("problems") or ()),
+                raw=data,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadResponse(f"not a slipkb knowledge base: {exc!r} in {data!r:.200}") from exc
+
+
+@dataclass(frozen=True)
+class EditOutcome:
+    """The answer to a write: the revision live afterwards and the change's impact.
+
+    ``applied`` is False for a dry run and for a change that changes no file; then
+    ``kb_revision`` and ``etag`` are still the live ones. ``pushed`` are the robots whose
+    worker got a new decision.
+    """
+
+    applied: bool
+    dry_run: bool
+    kb_revision: int
+    kb_hash: str
+    etag: str
+    previous: int  # the revision the change was made on
+    revision: KbRevision
+    impact: Impact
+    pushed: tuple[str, ...]
+    raw: Mapping[str, Any] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], etag: str) -> EditOutcome:
+        try:
+            return cls(
+                applied=bool(data["applied"]),
+                dry_run=bool(data["dry_run"]),
+                kb_revision=int(data["kb_revision"]),
+                kb_hash=data["kb_hash"],
+                etag=etag,
+                previous=int(data["previous"]["kb_revision"]),
+                revision=KbRevision.from_json(data["revision"]),
+                impact=Impact.from_json(data["impact"]),
+                pushed=tuple(data.get("pushed") or ()),
+                raw=data,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadResponse(f"not a slipkb edit outcome: {exc!r} in {data!r:.200}") from exc
+
+
 @dataclass(frozen=True)
 class Event:
     """One server-sent event: ``type`` is state, decision, task, slip, action, worker or lost,
@@ -228,26 +504,73 @@ def _unreachable(method: str, url: str, exc: Exception) -> ServiceUnavailable:
     )
 
 
-def _read(response: httpx.Response) -> Any:
+def _check(response: httpx.Response) -> None:
+    """Raise the client error of an answer with a problem (4xx/5xx); nothing for a success."""
+    if response.status_code < 400:
+        return
     method, url = response.request.method, str(response.request.url)
-    if response.status_code >= 400:
-        try:
-            problem = response.json()
-            if not isinstance(problem, dict):
-                raise ValueError("not an object")
-        except ValueError:
-            problem = {"title": response.reason_phrase, "detail": response.text[:200]}
-        if response.status_code == 503:
-            raise ServiceUnavailable(
-                f"{method} {url} -> 503: {problem.get('detail', 'not ready')}; retry shortly"
-            )
-        raise ProblemError(method, url, response.status_code, problem)
+    try:
+        problem = response.json()
+        if not isinstance(problem, dict):
+            raise ValueError("not an object")
+    except ValueError:
+        problem = {"title": response.reason_phrase, "detail": response.text[:200]}
+    if response.status_code == 503:
+        raise ServiceUnavailable(
+            f"{method} {url} -> 503: {problem.get('detail', 'not ready')}; retry shortly"
+        )
+    if response.status_code == 412:
+        raise ChangeConflict(method, url, 412, problem, response.headers.get("ETag"))
+    if response.status_code == 422 and str(problem.get("type", "")).endswith("/change-rejected"):
+        raise ChangeRejected(method, url, 422, problem)
+    raise ProblemError(method, url, response.status_code, problem)
+
+
+def _read(response: httpx.Response) -> Any:
+    _check(response)
     try:
         return response.json()
     except ValueError as exc:
         raise BadResponse(
-            f"{method} {url}: the answer is not JSON: {response.text[:200]!r}"
+            f"{response.request.method} {response.request.url}: the answer is not JSON: "
+            f"{response.text[:200]!r}"
         ) from exc
+
+
+def _etag(response: httpx.Response) -> str:
+    tag = response.headers.get("ETag")
+    if not tag:
+        raise BadResponse(
+            f"{response.request.method} {response.request.url}: the answer has no ETag "
+            "(not a slipkb service with a knowledge-base history?)"
+        )
+    return tag
+
+
+def _file_path(path: str) -> str:
+    return "/v1/kb/files/" + quote(path, safe="/")
+
+
+def _write_options(
+    etag: str, message: str, dry_run: bool, author: str | None
+) -> tuple[dict[str, str], dict[str, str]]:
+    """The query and headers of a knowledge-base write."""
+    params = {"message": message} if message else {}
+    if dry_run:
+        params["dry_run"] = "true"
+    headers = {"If-Match": etag}
+    if author is not None:
+        headers["X-Slipkb-Author"] = author
+    return params, headers
+
+
+def _revision_page(data: Mapping[str, Any]) -> RevisionPage:
+    try:
+        return RevisionPage(int(data["kb_revision"]),
+                            tuple(KbRevision.from_json(r) for r in data["revisions"]),
+                            data.get("next_before"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BadResponse(f"not a slipkb revision list: {exc!r} in {data!r:.200}") from exc
 
 
 def _strategies(data: Mapping[str, Any]) -> Strategies:
@@ -298,15 +621,27 @@ class PlannerClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _call(self, method: str, path: str, body: Any = None) -> Any:
+    def _send(self, method: str, path: str, **request: Any) -> httpx.Response:
         url = self.base_url + path
         try:
-            response = self._http.request(method, url, json=body)
+            return self._http.request(method, url, **request)
         except (httpx.TransportError, httpx.TimeoutException) as exc:
             raise _unreachable(method, url, exc) from exc
         except httpx.HTTPError as exc:
             raise ClientError(f"{method} {url}: {exc}") from exc
-        return _read(response)
+
+    def _call(self, method: str, path: str, body: Any = None) -> Any:
+        return _read(self._send(method, path, json=body))
+
+    def _write(
+        self, method: str, path: str, *, etag: str | None, message: str, dry_run: bool,
+        author: str | None, **request: Any,
+    ) -> EditOutcome:
+        if etag is None:
+            etag = self.kb().etag
+        params, headers = _write_options(etag, message, dry_run, author)
+        response = self._send(method, path, params=params, headers=headers, **request)
+        return EditOutcome.from_json(_read(response), _etag(response))
 
     def health(self) -> dict[str, Any]:
         return dict(self._call("GET", "/v1/health"))
@@ -359,6 +694,80 @@ class PlannerClient:
     def reload_kb(self) -> KbReload:
         """Make the service load its knowledge base again (after edits) and swap it in."""
         return _reload(self._call("POST", "/v1/kb/reload"))
+
+    # --- the served knowledge base: history and edits ----------------------------------------
+    #
+    # A write's ``etag`` is the ETag of the knowledge base the change was made against (from
+    # :meth:`kb`, :meth:`kb_file` or the previous write): when another change came first the
+    # write raises ChangeConflict and changes nothing. ``etag=None`` fetches the current one
+    # first, which gives that protection up: fine for a person at a terminal who reads the
+    # impact, not for a program that decided the change from what it read earlier.
+
+    def kb(self) -> KbState:
+        """The served knowledge base: its revision, hash, files, ETag, refused hand edits."""
+        response = self._send("GET", "/v1/kb")
+        return KbState.from_json(_read(response), _etag(response))
+
+    def kb_file(self, path: str) -> tuple[bytes, str]:
+        """One file of the newest revision (``ontology/care_o_bot3.ttl``) and the ETag."""
+        response = self._send("GET", _file_path(path))
+        _check(response)
+        return response.content, _etag(response)
+
+    def put_file(
+        self, path: str, content: bytes | str, *, etag: str | None, message: str = "",
+        dry_run: bool = False, author: str | None = None,
+    ) -> EditOutcome:
+        """Write one file (a new revision once it passes the gate).
+
+        Raises:
+            ChangeConflict: another change came first (``etag`` is stale).
+            ChangeRejected: the change fails the gate; nothing changed.
+        """
+        body = content.encode("utf-8") if isinstance(content, str) else content
+        return self._write("PUT", _file_path(path), etag=etag, message=message,
+                           dry_run=dry_run, author=author, content=body)
+
+    def delete_file(
+        self, path: str, *, etag: str | None, message: str = "", dry_run: bool = False,
+        author: str | None = None,
+    ) -> EditOutcome:
+        """Delete one file (a new revision once the rest passes the gate)."""
+        return self._write("DELETE", _file_path(path), etag=etag, message=message,
+                           dry_run=dry_run, author=author)
+
+    def change(
+        self, changes: list[dict[str, Any]], *, etag: str | None, message: str = "",
+        dry_run: bool = False, author: str | None = None,
+    ) -> EditOutcome:
+        """Structured edits as one revision (``{"op": "set_parameter", ...}``: see
+        ``slipkb.service.kb.changes.models``)."""
+        return self._write("POST", "/v1/kb/changes", etag=etag, message=message,
+                           dry_run=dry_run, author=author, json={"changes": changes})
+
+    def rollback(
+        self, kb_revision: int, *, etag: str | None, message: str = "", dry_run: bool = False,
+        author: str | None = None,
+    ) -> EditOutcome:
+        """A new revision with the content of revision ``kb_revision`` (history is kept)."""
+        return self._write("POST", "/v1/kb/rollback", etag=etag, message=message,
+                           dry_run=dry_run, author=author, json={"kb_revision": kb_revision})
+
+    def revisions(self, before: int | None = None, limit: int = 50) -> RevisionPage:
+        """The history newest first: up to ``limit`` revisions below ``before``."""
+        params: dict[str, int] = {"limit": limit}
+        if before is not None:
+            params["before"] = before
+        return _revision_page(_read(self._send("GET", "/v1/kb/revisions", params=params)))
+
+    def revision(self, kb_revision: int) -> KbRevision:
+        """One revision with its ``diff`` from the one before (files and decisions)."""
+        return KbRevision.from_json(self._call("GET", f"/v1/kb/revisions/{int(kb_revision)}"))
+
+    def kb_diff(self, a: int, b: int) -> KbDiff:
+        """Files and decisions that differ from revision ``a`` to revision ``b``."""
+        response = self._send("GET", "/v1/kb/diff", params={"from": a, "to": b})
+        return KbDiff.from_json(_read(response))
 
     def events(self, robot: str, *, limit: int | None = None) -> Iterator[Event]:
         """Follow the robot's events: first its ``state``, then each event as it happens.
@@ -418,15 +827,27 @@ class AsyncPlannerClient:
     async def __aexit__(self, *exc: object) -> None:
         await self.aclose()
 
-    async def _call(self, method: str, path: str, body: Any = None) -> Any:
+    async def _send(self, method: str, path: str, **request: Any) -> httpx.Response:
         url = self.base_url + path
         try:
-            response = await self._http.request(method, url, json=body)
+            return await self._http.request(method, url, **request)
         except (httpx.TransportError, httpx.TimeoutException) as exc:
             raise _unreachable(method, url, exc) from exc
         except httpx.HTTPError as exc:
             raise ClientError(f"{method} {url}: {exc}") from exc
-        return _read(response)
+
+    async def _call(self, method: str, path: str, body: Any = None) -> Any:
+        return _read(await self._send(method, path, json=body))
+
+    async def _write(
+        self, method: str, path: str, *, etag: str | None, message: str, dry_run: bool,
+        author: str | None, **request: Any,
+    ) -> EditOutcome:
+        if etag is None:
+            etag = (await self.kb()).etag
+        params, headers = _write_options(etag, message, dry_run, author)
+        response = await self._send(method, path, params=params, headers=headers, **request)
+        return EditOutcome.from_json(_read(response), _etag(response))
 
     async def health(self) -> dict[str, Any]:
         return dict(await self._call("GET", "/v1/health"))
@@ -476,6 +897,61 @@ class AsyncPlannerClient:
 
     async def reload_kb(self) -> KbReload:
         return _reload(await self._call("POST", "/v1/kb/reload"))
+
+    # --- the served knowledge base (see PlannerClient: etag=None gives up the race check) ----
+
+    async def kb(self) -> KbState:
+        response = await self._send("GET", "/v1/kb")
+        return KbState.from_json(_read(response), _etag(response))
+
+    async def kb_file(self, path: str) -> tuple[bytes, str]:
+        response = await self._send("GET", _file_path(path))
+        _check(response)
+        return response.content, _etag(response)
+
+    async def put_file(
+        self, path: str, content: bytes | str, *, etag: str | None, message: str = "",
+        dry_run: bool = False, author: str | None = None,
+    ) -> EditOutcome:
+        body = content.encode("utf-8") if isinstance(content, str) else content
+        return await self._write("PUT", _file_path(path), etag=etag, message=message,
+                                 dry_run=dry_run, author=author, content=body)
+
+    async def delete_file(
+        self, path: str, *, etag: str | None, message: str = "", dry_run: bool = False,
+        author: str | None = None,
+    ) -> EditOutcome:
+        return await self._write("DELETE", _file_path(path), etag=etag, message=message,
+                                 dry_run=dry_run, author=author)
+
+    async def change(
+        self, changes: list[dict[str, Any]], *, etag: str | None, message: str = "",
+        dry_run: bool = False, author: str | None = None,
+    ) -> EditOutcome:
+        return await self._write("POST", "/v1/kb/changes", etag=etag, message=message,
+                                 dry_run=dry_run, author=author, json={"changes": changes})
+
+    async def rollback(
+        self, kb_revision: int, *, etag: str | None, message: str = "", dry_run: bool = False,
+        author: str | None = None,
+    ) -> EditOutcome:
+        return await self._write("POST", "/v1/kb/rollback", etag=etag, message=message,
+                                 dry_run=dry_run, author=author,
+                                 json={"kb_revision": kb_revision})
+
+    async def revisions(self, before: int | None = None, limit: int = 50) -> RevisionPage:
+        params: dict[str, int] = {"limit": limit}
+        if before is not None:
+            params["before"] = before
+        return _revision_page(_read(await self._send("GET", "/v1/kb/revisions", params=params)))
+
+    async def revision(self, kb_revision: int) -> KbRevision:
+        data = await self._call("GET", f"/v1/kb/revisions/{int(kb_revision)}")
+        return KbRevision.from_json(data)
+
+    async def kb_diff(self, a: int, b: int) -> KbDiff:
+        response = await self._send("GET", "/v1/kb/diff", params={"from": a, "to": b})
+        return KbDiff.from_json(_read(response))
 
     def events(self, robot: str, *, limit: int | None = None) -> AsyncIterator[Event]:
         """Follow the robot's events (see :meth:`PlannerClient.events`)."""

@@ -35,6 +35,11 @@ COMMANDS: tuple[Command, ...] = (
     Command("decide", "kb", "the detector and controller for a context, explained"),
     Command("table", "kb", "the whole decision table of a strategy"),
     Command("strategies", "kb", "list the selection strategies"),
+    Command(
+        "kb",
+        "history",
+        "a served knowledge base's history and edits: init, log, show, diff, set-rank, ...",
+    ),
     Command("detect", "detect", "run a slip detector over a recording and print its slip events"),
     Command(
         "calibrate", "detect", "noise floor and recommended threshold from a recording without slip"

@@ -5,6 +5,8 @@ function that adds its sub-commands, each with ``func`` set to a callable ``(arg
 exit code):
 
 * ``kb``        validate, test, decide, table, strategies (the knowledge base)
+* ``history``   kb init, log, show, diff, rollback, set-rank, set-param, put (its history and
+  edits through a service)
 * ``detect``    detect, calibrate, prototypes (recordings and detectors)
 * ``sim``       simulate, evaluate (the simulated experiment and the paper's tables)
 * ``service``   serve, task, robot, robots, events, strategy (the service and its clients)

@@ -1,16 +1,18 @@
-"""How the ``slipkb`` command shows its answers: aligned tables, decisions, robots, events.
+"""How the ``slipkb`` command shows its answers: aligned tables, decisions, robots, events,
+and the knowledge base's history (revisions, diffs, the impact of a change).
 
 The command modules gather the data and print what these functions return; nothing here
 prints or talks to a service. A decision renders from plain fields, so the local answer (the
 knowledge base's ``Decision``) and the service's (the client's ``DecisionResult``) print the
-same without one being rebuilt as the other.
+same without one being rebuilt as the other; the history renders from its JSON (a revision,
+a diff, an impact), which the service sends and the offline helpers return alike.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Collection, Iterable, Sequence
-from typing import TYPE_CHECKING, Protocol
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
     from slipkb.clients.planner import Event, RobotState
@@ -93,6 +95,118 @@ def decision_table(strategy: str, kb_hash: str, decisions: Collection[Decision])
         rows.append((d.motion, d.task, ",".join(sorted(d.sensors)) or "(none)",
                      d.detector or "-", d.controller or "-"))
     lines.extend(format_rows(rows))
+    return lines
+
+
+# --- the knowledge base's history: revisions, diffs, the impact of a change ---------------------
+
+
+def _choice(choice: Mapping[str, Any] | None) -> str:
+    if choice is None:
+        return "(no decision)"
+    return f"{choice.get('detector') or '(none)'} + {choice.get('controller') or '(none)'}"
+
+
+def decision_changes(decisions: Mapping[str, Any] | None) -> list[str]:
+    """Which decisions a change changes: a summary line, then motion, task, sensors, before ->
+    after (``decisions`` is the JSON of a decision diff; None: not compared)."""
+    if decisions is None:
+        return ["decisions:  not compared"]
+    changed = list(decisions.get("changed") or ())
+    scope = "whole table" if decisions.get("scope") == "all" else "the scenarios asked"
+    compared = (f"{decisions.get('compared')} compared ({scope}), "
+                f"strategy {decisions.get('strategy')}")
+    if not changed:
+        return [f"decisions:  none changes; {compared}"]
+    lines = [f"decisions:  {len(changed)} change; {compared}"]
+    rows = [("  motion", "task", "sensors", "before -> after")]
+    for c in changed:
+        rows.append((f"  {c['motion']}", c["task"], ",".join(c.get("sensors") or ()) or "(none)",
+                     f"{_choice(c.get('before'))} -> {_choice(c.get('after'))}"))
+    lines.extend(format_rows(rows))
+    return lines
+
+
+def impact_lines(impact: Mapping[str, Any]) -> list[str]:
+    """What a change does: files, parameters, decisions, robots, decision cases."""
+    lines = [f"files:      {', '.join(impact.get('files') or ()) or '(none changes)'}"]
+    if impact.get("parameters"):
+        lines.append(f"parameters: {', '.join(impact['parameters'])}")
+    lines.extend(decision_changes(impact.get("decisions")))
+    robots = list(impact.get("robots") or ())
+    if not robots:
+        lines.append("robots:     none gets a new decision")
+    else:
+        lines.append(f"robots:     {len(robots)} get a new decision")
+        rows = [("  robot", "before -> after", "worker")]
+        for r in robots:
+            worker = ("pushed" if r.get("pushed") else "not pushed") if r.get(
+                "worker_connected") else "not connected (gets it when it connects)"
+            rows.append((f"  {r['robot']}", f"{_choice(r.get('before'))} -> "
+                         f"{_choice(r.get('after'))}", worker))
+        lines.extend(format_rows(rows))
+    cases = impact.get("cases") or {}
+    failed = list(cases.get("failed") or ())
+    lines.append(f"cases:      {cases.get('passed', 0)} passed, {len(failed)} failed")
+    lines.extend(f"  {f.get('location') or '-'}: [{f.get('check')}] {f.get('message')}"
+                 for f in failed)
+    return lines
+
+
+def edit_outcome(outcome: Mapping[str, Any], etag: str) -> list[str]:
+    """The answer to a write of the knowledge base: the revision live now, then the impact."""
+    rev = outcome["revision"]
+    if outcome.get("applied"):
+        head = (f"revision {outcome['kb_revision']} ({outcome['kb_hash']}) by {rev['author']}: "
+                f"{rev['message']}; was revision {outcome['previous']['kb_revision']}")
+    elif outcome.get("dry_run"):
+        head = (f"dry run, nothing changed: the knowledge base stays at revision "
+                f"{outcome['kb_revision']} ({outcome['kb_hash']})")
+    else:
+        head = (f"no file changes: the knowledge base stays at revision "
+                f"{outcome['kb_revision']} ({outcome['kb_hash']})")
+    lines = [head, *impact_lines(outcome["impact"])]
+    if outcome.get("pushed"):
+        lines.append(f"pushed to:  {', '.join(outcome['pushed'])}")
+    lines.append(f"ETag:       {etag}")
+    return lines
+
+
+def revision_log(revisions: Sequence[Mapping[str, Any]]) -> list[str]:
+    """``slipkb kb log``: one row per revision, newest first."""
+    if not revisions:
+        return ["no revisions"]
+    rows = [("rev", "time", "author", "files", "message")]
+    for r in revisions:
+        files = list(r.get("files") or ())
+        shown = ", ".join(files) if len(files) <= 2 else f"{len(files)} files"
+        rows.append((str(r["kb_revision"]), r["time"], r["author"], shown,
+                     r["message"].splitlines()[0] if r["message"] else ""))
+    return format_rows(rows)
+
+
+def kb_diff(diff: Mapping[str, Any]) -> list[str]:
+    """``slipkb kb diff`` and the diff of ``kb show``: files, decisions, the unified diffs."""
+    files = list(diff.get("files") or ())
+    lines = [f"files:      {len(files)} differ"]
+    lines.extend(f"  {f['status']:<9} {f['path']}" for f in files)
+    lines.extend(decision_changes(diff.get("decisions")))
+    for f in files:
+        lines.append("")
+        lines.extend(f.get("diff", "").rstrip("\n").splitlines())
+    return lines
+
+
+def revision_lines(revision: Mapping[str, Any]) -> list[str]:
+    """``slipkb kb show N``: who, when and why, then what it changed."""
+    lines = [
+        f"revision {revision['kb_revision']} ({revision['kb_hash']}), {revision['time']}, "
+        f"by {revision['author']}",
+        *(f"    {line}" for line in (revision.get("message") or "").splitlines()),
+        f"commit      {revision.get('commit', '')}",
+    ]
+    if revision.get("diff") is not None:
+        lines.extend(kb_diff(revision["diff"]))
     return lines
 
 
