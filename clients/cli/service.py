@@ -31,6 +31,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="keep the robots' tasks in FILE (JSON), so a restarted service remembers them",
     )
     serve.add_argument(
+        "--watch",
+        action="store_true",
+        default=None,
+        help="pick up files edited by hand in the --kb DIR (through the same gate as an edit)",
+    )
+    serve.add_argument(
+        "--watch-seconds",
+        type=positive_seconds,
+        default=None,
+        metavar="S",
+        help="how often --watch looks at DIR (default: $SLIPKB_WATCH_SECONDS or 1)",
+    )
+    serve.add_argument(
         "--rules-timeout",
         type=positive_seconds,
         default=None,
@@ -108,16 +121,25 @@ def _serve(args: argparse.Namespace) -> int:
         "strategy": args.strategy,
         "state_file": args.state,
         "rules_timeout": args.rules_timeout,
+        "watch": args.watch,
+        "watch_seconds": args.watch_seconds,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
-    # Load once before binding the port, so a broken knowledge base or an unknown strategy is
-    # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
-    # takes this snapshot.
+    if settings.watch and (settings.kb_dir is None or not settings.kb_history):
+        from slipkb.ontology.errors import SlipkbError
+
+        raise SlipkbError(
+            "--watch needs a knowledge-base directory with a history (--kb DIR, "
+            "SLIPKB_KB_HISTORY not false): the packaged knowledge base is never edited"
+        )
+    # Load once before binding the port, so a broken knowledge base, a directory another
+    # service holds or an unknown strategy is reported as a clear message (exit 2) instead of
+    # a start-up traceback; the app then takes what was opened here.
     history = None
     if settings.kb_dir is not None and settings.kb_history:
         # The directory's history (made on first use; repaired after a crash) and its newest
-        # revision; another service holding the directory is a clear message too.
+        # revision; the app holds its lock from here on and gates every edit.
         history = open_history(settings.kb_dir, default_gate(settings))
         snapshot: Decider = history[1]
     else:
@@ -129,9 +151,13 @@ def _serve(args: argparse.Namespace) -> int:
     def listening(host: str, port: int) -> None:
         hub = server.hub
         assert hub is not None  # the server listens only after start-up made the hub
+        revision = getattr(hub.snapshot, "kb_revision", None)
+        history = f"revision {revision}, " if revision is not None else ""
+        watching = "; watching for hand edits" if settings.watch else ""
         print(
             f"slipkb service listening on http://{host}:{port} "
-            f"(kb {hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}); Ctrl-C stops it",
+            f"(kb {history}{hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}){watching}; "
+            "Ctrl-C stops it",
             flush=True,
         )
 
@@ -155,9 +181,8 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         bad = []
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
-            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout"}.get(
-                name, name
-            )
+            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
+                      "watch_seconds": "watch-seconds"}.get(name, name)
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
