@@ -3,6 +3,7 @@ rollback, hand edits, races, restarts."""
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
 from collections.abc import Iterator
@@ -253,3 +254,16 @@ def test_the_packaged_knowledge_base_is_read_only() -> None:
         response = c.put("/v1/kb/files/rules/x.lp", content=b"% x\n", headers={"If-Match": "x"})
         assert response.status_code == 409
         assert "slipkb kb init DIR" in response.json()["detail"]
+
+
+@pytest.mark.skipif(shutil.which("java") is None, reason="HermiT needs java on PATH")
+def test_where_java_is_the_gate_runs_the_owl_check(kb_dir: Path) -> None:
+    with TestClient(create_app(settings(kb_dir).model_copy(update={"owl_check": True}))) as c:
+        path = "ontology/care_o_bot3.ttl"
+        text = c.get(f"/v1/kb/files/{path}").content
+        # A port both in and out: SHACL and the rules accept it, OWL does not (disjoint).
+        bad = text + b"\ncob:wrench_sensor_out a slip:InPort .\n"
+        refused = c.put(f"/v1/kb/files/{path}", content=bad, headers={"If-Match": etag(c)})
+        assert refused.status_code == 422, refused.text
+        assert any("[owl]" in e["message"] for e in refused.json()["errors"]), refused.text
+        assert c.get("/v1/kb").json()["kb_revision"] == 1

@@ -167,7 +167,10 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(
     assert code == 0, out
 
 
-def test_serve_reload_reads_the_edited_knowledge_base_from_disk(tmp_path: Path) -> None:
+def test_serve_reload_reads_the_edited_knowledge_base_from_disk(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("SLIPKB_OWL_CHECK", "false")  # the gate's HermiT run: test_kb_edits_api
     kb = copy_kb(tmp_path)
     with (
         serving(tmp_path / "serve.log", "--kb", str(kb)) as service,
