@@ -345,7 +345,7 @@ FORCE_THRESHOLD = '[ a slip:Parameter ; slip:parameterName "threshold" ; slip:va
 def test_kb_reload_swaps_an_edited_kb_and_refuses_a_broken_one(tmp_path: Path) -> None:
     kb_dir = copy_kb(tmp_path)
     robot_ttl = kb_dir / "ontology" / "care_o_bot3.ttl"
-    with TestClient(create_app(Settings(kb_dir=kb_dir))) as c:
+    with TestClient(create_app(Settings(kb_dir=kb_dir, owl_check=False))) as c:
         before = c.get("/v1/ready").json()["kb_hash"]
         text = robot_ttl.read_text()
         robot_ttl.write_text(text.replace(FORCE_THRESHOLD, FORCE_THRESHOLD.replace("1.5", "2.5")))
@@ -368,7 +368,7 @@ def test_kb_reload_swaps_an_edited_kb_and_refuses_a_broken_one(tmp_path: Path) -
 
 def test_rules_over_their_budget_are_refused_and_the_old_kb_stays_live(tmp_path: Path) -> None:
     kb_dir = copy_kb(tmp_path)
-    settings = Settings(kb_dir=kb_dir, rules_timeout=0.2)
+    settings = Settings(kb_dir=kb_dir, rules_timeout=0.2, owl_check=False)
     with TestClient(create_app(settings)) as c:
         before = c.get("/v1/ready").json()["kb_hash"]
         asked = c.post("/v1/decide", json={"motion": "hold", "task": "pick"}).json()
