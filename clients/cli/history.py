@@ -80,6 +80,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     set_rank.add_argument("context", metavar="CONTEXT",
                           help="its motion context (a detector) or task context (a controller)")
     set_rank.add_argument("rank", type=_positive_int, metavar="RANK", help="1 is the best")
+    set_rank.add_argument("--also", nargs=2, action="append", default=[],
+                          metavar=("COMPONENT", "RANK"),
+                          help="rank another component for the same context in the same "
+                          "revision (a swap: `set-rank A hold 1 --also B 3`); repeatable")
     set_rank.add_argument("--source", default=None,
                           help="where the rank comes from (replaces the ranking's provenance)")
     _write_options(set_rank)
@@ -357,24 +361,34 @@ def _rollback(args: argparse.Namespace) -> int:
 def _set_rank(args: argparse.Namespace) -> int:
     from slipkb.ontology.errors import SlipkbError
 
+    ranks = [(args.component, args.rank)]
+    for component, rank in args.also:
+        try:
+            ranks.append((component, _positive_int(rank)))
+        except argparse.ArgumentTypeError as exc:
+            raise SlipkbError(f"--also {component} {rank}: {exc}") from None
+
     def make(client: Any, options: dict[str, Any]) -> Any:
         detectors = sorted(d["name"] for d in client.detectors())
         controllers = sorted(c["name"] for c in client.controllers())
-        if args.component in detectors:
-            change = {"op": "set_detector_rank", "detector": args.component,
-                      "motion": args.context, "rank": args.rank}
-        elif args.component in controllers:
-            change = {"op": "set_controller_rank", "controller": args.component,
-                      "task": args.context, "rank": args.rank}
-        else:
-            raise SlipkbError(
-                f"unknown component {args.component!r}: not a detector (valid: "
-                f"{', '.join(detectors)}) nor a controller (valid: {', '.join(controllers)}) "
-                "of the served knowledge base"
-            )
-        if args.source is not None:
-            change["source"] = args.source
-        return client.change([change], **options)
+        changes = []
+        for component, rank in ranks:
+            if component in detectors:
+                change = {"op": "set_detector_rank", "detector": component,
+                          "motion": args.context, "rank": rank}
+            elif component in controllers:
+                change = {"op": "set_controller_rank", "controller": component,
+                          "task": args.context, "rank": rank}
+            else:
+                raise SlipkbError(
+                    f"unknown component {component!r}: not a detector (valid: "
+                    f"{', '.join(detectors)}) nor a controller (valid: "
+                    f"{', '.join(controllers)}) of the served knowledge base"
+                )
+            if args.source is not None:
+                change["source"] = args.source
+            changes.append(change)
+        return client.change(changes, **options)
 
     return _write(args, make)
 
