@@ -18,7 +18,14 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
-from slipkb.service.editing.editor import KbEditor, Outcome, Rejected, file_edit, rollback_edit
+from slipkb.service.editing.editor import (
+    Edit,
+    KbEditor,
+    Outcome,
+    Rejected,
+    file_edit,
+    rollback_edit,
+)
 from slipkb.service.editing.history import compare_revisions
 from slipkb.service.http.deps import HubDep, RuntimeDep
 from slipkb.service.http.problems import ProblemError, field_error
@@ -111,7 +118,7 @@ def _author(author: str | None) -> str:
 
 
 async def _write(
-    editor: KbEditor, edit: Any, *, if_match: str | None, author: str | None, message: str,
+    editor: KbEditor, edit: Edit, *, if_match: str | None, author: str | None, message: str,
     dry_run: bool,
 ) -> Response:
     expect = _expect(editor, if_match)
