@@ -109,11 +109,15 @@ def _serve(args: argparse.Namespace) -> int:
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
-    # Load once before binding the port, so a broken knowledge base or an unknown strategy is
-    # reported as a clear message (exit 2) instead of a start-up traceback; the lifespan then
-    # takes this snapshot.
-    snapshot = default_loader(settings)(settings.kb_dir)
-    Hub(snapshot, strategy=settings.strategy)
+    snapshot = None
+    if settings.kb_dir is None or not settings.kb_history:
+        # Load once before binding the port, so a broken knowledge base or an unknown strategy
+        # is reported as a clear message (exit 2) instead of a start-up traceback; the lifespan
+        # then takes this snapshot. A directory with a history is not pre-loaded: a snapshot
+        # given to the server turns the history off, and the files on disk may be those of a
+        # commit a crash interrupted, which only opening the history repairs.
+        snapshot = default_loader(settings)(settings.kb_dir)
+        Hub(snapshot, strategy=settings.strategy)
     if settings.state_file is not None:
         load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
 
