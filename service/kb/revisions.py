@@ -14,8 +14,10 @@ Durability. A commit is acknowledged only once the branch points at it; the work
 follows. A journal (``.git/slipkb-pending.json``, written before any file of the working tree
 is touched) names the commit being made and the files it changes, so after a ``kill -9`` at any
 moment :meth:`GitRevisionStore.open` finishes a commit the branch already points at, or puts
-back the files of one it does not: files and history always move together. One process at a
-time may write a directory (an exclusive ``flock`` held while the store is open).
+back the files of one it does not: files and history always move together. It first removes
+the lock files a killed writer leaves (dulwich's ``NAME.lock``), which would refuse every later
+write of that object, the branch or the index. One process at a time may write a directory (an
+exclusive ``flock`` held while the store is open).
 """
 
 from __future__ import annotations
@@ -205,6 +207,7 @@ class GitRevisionStore:
             repo = Repo(str(root))
         lock = _lock(git_dir / _LOCK, root)
         try:
+            _clear_stale_locks(root, git_dir)
             _recover(root, repo)
             store = cls(root, repo, lock)
             if new:
@@ -383,6 +386,28 @@ def _tree_files(repo: Repo, commit_id: bytes) -> dict[str, bytes]:
         assert isinstance(blob, Blob)
         out[entry.path.decode()] = blob.data
     return out
+
+
+def _clear_stale_locks(root: Path, git_dir: Path) -> None:
+    """Remove what a killed writer left half-made: dulwich's ``*.lock`` files and ours.
+
+    dulwich writes a loose object, the branch and the index through ``NAME.lock`` (created
+    exclusively, renamed over ``NAME`` when complete); after a ``kill -9`` in between, the lock
+    stays and every later write of that object, of the branch or of the index fails with
+    ``FileLocked``. Holding the directory's flock, nobody else of ours is writing, so any such
+    lock is a dead writer's, and what it guarded never took effect (a rename is the commit
+    point). Partly written files of :func:`_write_atomic` (``.NAME.slipkb-tmp``) go the same
+    way.
+    """
+    stale = [git_dir / "index.lock", git_dir / "HEAD.lock", git_dir / "packed-refs.lock"]
+    stale += git_dir.glob("objects/??/*.lock")
+    stale += git_dir.glob("refs/**/*.lock")
+    stale += git_dir.glob(".*.slipkb-tmp")
+    for folder in ("ontology", "rules"):
+        stale += (root / folder).glob("**/.*.slipkb-tmp")
+    for path in stale:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
 
 
 def _recover(root: Path, repo: Repo) -> None:
