@@ -27,10 +27,11 @@ Service -> worker::
 
 ``decision_seq`` counts this robot's decisions and only ever grows; ``kb_hash`` is the content
 hash of the knowledge base the decision came from and ``kb_revision`` its number in the
-knowledge base's history (null for a knowledge base served without one). ``activate`` never names what the worker
-has acknowledged as active (§3.3 of the paper: a detector is activated only if it is not
-already active). A worker that acknowledges a decision the service never sent, or sends a
-message that does not parse, is closed with code 1008 (policy violation) and a reason.
+knowledge base's history (null for a knowledge base served without one). ``activate`` never
+names what the worker has acknowledged as active (§3.3 of the paper: a detector is activated
+only if it is not already active). A worker that acknowledges a decision the service never
+sent, or sends a message that does not parse, is closed with code 1008 (policy violation) and a
+reason.
 
 How the service (:mod:`slipkb.service.fleet`) fills this in:
 

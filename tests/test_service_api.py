@@ -85,7 +85,8 @@ def test_decide_answers_what_the_engine_decides_for_every_context(
         for t in snapshot.kb.task_contexts:
             response = client.post("/v1/decide", json={"motion": m.name, "task": t.name})
             assert response.status_code == 200, response.text
-            assert response.json() == {**snapshot.decide(m.name, t.name).to_json(), "kb_revision": None}
+            expected = {**snapshot.decide(m.name, t.name).to_json(), "kb_revision": None}
+            assert response.json() == expected
             # The answer comes from a cache the second time; it must be the same.
             assert client.post("/v1/decide", json={"motion": m.name, "task": t.name}).json() == (
                 response.json()
@@ -107,7 +108,8 @@ def test_decide_with_sensors_and_strategy(client: TestClient, snapshot: Any) -> 
         "/v1/decide", json={"motion": "grasp", "task": "pick", "strategy": "fixed"}
     ).json()
     assert fixed["strategy"] == "fixed"
-    assert fixed == {**snapshot.decide("grasp", "pick", None, "fixed").to_json(), "kb_revision": None}
+    expected = {**snapshot.decide("grasp", "pick", None, "fixed").to_json(), "kb_revision": None}
+    assert fixed == expected
 
 
 @pytest.mark.parametrize(
