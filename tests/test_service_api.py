@@ -108,8 +108,8 @@ def test_decide_with_sensors_and_strategy(client: TestClient, snapshot: Any) -> 
         "/v1/decide", json={"motion": "grasp", "task": "pick", "strategy": "fixed"}
     ).json()
     assert fixed["strategy"] == "fixed"
-    expected = {**snapshot.decide("grasp", "pick", None, "fixed").to_json(), "kb_revision": None}
-    assert fixed == expected
+    expected = snapshot.decide("grasp", "pick", None, "fixed").to_json()
+    assert fixed == {**expected, "kb_revision": None}
 
 
 @pytest.mark.parametrize(

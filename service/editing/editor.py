@@ -53,6 +53,9 @@ Gate = Callable[[Path], GateResult]
 
 DISK_AUTHOR = "disk"
 
+#: A served directory's history, opened, and the snapshot of its newest revision.
+History = tuple[GitRevisionStore, Snapshot]
+
 
 @dataclass(frozen=True)
 class RobotChange:
@@ -237,10 +240,12 @@ class KbEditor:
             return None  # refused already, and unchanged since
         names = ", ".join(sorted(changes))
         try:
-            return await self.apply(
+            outcome = await self.apply(
                 lambda _root: changes, expect=None, author=DISK_AUTHOR,
                 message=f"edited on disk: {names}",
             )
+            self.disk = DiskState()
+            return outcome
         except Rejected as exc:
             self.disk = DiskState(tuple(sorted(changes)), exc.problems, key)
             log.warning("hand edit of %s refused, not applied:\n%s", names, exc)
@@ -263,7 +268,7 @@ class KbEditor:
         head: Revision,
         old: object,
         strategy: str,
-        questions: list[Question],
+        questions: Sequence[Question],
         robots: list[tuple[str, str | None, str | None, tuple[str, ...] | None,
                            Decision | None, bool]],
     ) -> _Candidate:
@@ -275,10 +280,10 @@ class KbEditor:
                 wanted = edit(root)
             except KnowledgeBaseError as exc:
                 raise Rejected(exc.problems) from None
-            changes = {check_path(p): c for p, c in wanted.items() if files.get(p) != c}
-            for path, content in changes.items():
-                if content is None and path not in files:
+            for path, content in wanted.items():
+                if content is None and check_path(path) not in files:
                     raise RevisionError(f"there is no file {path} in revision {head.number}")
+            changes = {check_path(p): c for p, c in wanted.items() if files.get(p) != c}
             _write_tree(root, changes)
             try:
                 result = self._gate(root)
@@ -337,7 +342,7 @@ def _robot_problem(robot: str, motion: str, task: str, exc: SlipkbError) -> Prob
                    f"{task}, which this change leaves without a decision: {exc}")
 
 
-def open_history(kb_dir: Path, gate: Gate) -> tuple[GitRevisionStore, Snapshot]:
+def open_history(kb_dir: Path, gate: Gate) -> History:
     """Open the history of a served directory and the snapshot of its newest revision.
 
     A directory without a history gets one: its files, once they pass the gate, become
@@ -424,8 +429,11 @@ def _relative(problems: Sequence[Problem], root: Path) -> list[Problem]:
 
 
 def _parameter_changes(old: KnowledgeBase, new: KnowledgeBase) -> tuple[str, ...]:
-    before = {c.name: dict(c.parameters) for c in (*old.detectors, *old.controllers)}
-    after = {c.name: dict(c.parameters) for c in (*new.detectors, *new.controllers)}
+    def parameters(kb: KnowledgeBase) -> dict[str, dict[str, object]]:
+        return {**{d.name: dict(d.parameters) for d in kb.detectors},
+                **{c.name: dict(c.parameters) for c in kb.controllers}}
+
+    before, after = parameters(old), parameters(new)
     return tuple(sorted(n for n in before.keys() & after.keys() if before[n] != after[n]))
 
 
