@@ -7,6 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from dulwich.objects import Blob
 from kb_fixtures import copy_kb
 from slipkb.service.kb.revisions import (
     GitRevisionStore,
@@ -147,5 +148,33 @@ def test_a_crash_after_the_commit_point_finishes_the_revision(
         assert kb_files(root) == reopened.files(2)
         assert not (root / ".git" / "slipkb-pending.json").exists()
         assert git(root, "status", "--porcelain", "--untracked-files=no") == ""
+    finally:
+        reopened.close()
+
+
+def test_a_crash_inside_dulwich_leaves_no_lock_that_refuses_later_writes(store) -> None:
+    # dulwich writes through NAME.lock, renamed over NAME when complete; a SIGKILL in between
+    # left the lock, and every later write of the same object (a client retrying the same
+    # content), of the branch or of the index failed with FileLocked.
+    root = store.root
+    store.close()
+    git_dir = root / ".git"
+    blob = Blob.from_string(b"% retried\n").id.decode()
+    stale = [
+        git_dir / "objects" / blob[:2] / f"{blob[2:]}.lock",
+        git_dir / "refs" / "heads" / "main.lock",
+        git_dir / "index.lock",
+        root / "rules" / ".new.lp.slipkb-tmp",
+    ]
+    for path in stale:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"half")
+    reopened = GitRevisionStore.open(root)
+    try:
+        assert [p for p in stale if p.exists()] == []
+        revision = reopened.commit({"rules/new.lp": b"% retried\n"}, expect=1, kb_hash="x",
+                                   author="a", message="after a crash")
+        assert revision.number == 2 and (root / "rules/new.lp").read_bytes() == b"% retried\n"
+        assert reopened.working_changes() == {}
     finally:
         reopened.close()
