@@ -47,6 +47,10 @@ def has_module(name: str) -> bool:
     return importlib.util.find_spec(name) is not None
 
 
+class NotReady(RuntimeError):
+    """A ``slipkb serve`` that exited or did not answer ``/v1/ready`` in time."""
+
+
 class Server:
     """``python -m slipkb.clients serve`` on 127.0.0.1 (one uvicorn worker)."""
 
@@ -69,21 +73,47 @@ class Server:
         return " ".join(["slipkb", *self.args[3:]])
 
     def __enter__(self) -> Server:
+        try:
+            self.start()
+        except NotReady as exc:
+            raise SystemExit(str(exc)) from None
+        return self
+
+    def start(self, timeout: float = 60.0) -> float:
+        """Start the server; the seconds until ``/v1/ready`` answered 200.
+
+        Raises:
+            NotReady: it exited, or was not ready within ``timeout`` (then it is killed).
+        """
+        began = time.perf_counter()
         self.proc = subprocess.Popen(
             self.args, env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         )
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:  # bounded wait for readiness
             if self.proc.poll() is not None:
                 err = self.proc.stderr.read().decode() if self.proc.stderr else ""
-                raise SystemExit(f"slipkb serve exited: {err}")
+                self._close_pipe()
+                raise NotReady(f"slipkb serve exited: {err}")
             try:
                 with urllib.request.urlopen(self.url + "/v1/ready", timeout=1) as r:
                     if r.status == 200:
-                        return self
+                        return time.perf_counter() - began
             except OSError:
-                time.sleep(0.1)
-        raise SystemExit("slipkb serve did not become ready in 60 s")
+                time.sleep(0.02)
+        self.kill()
+        raise NotReady(f"slipkb serve did not become ready in {timeout:g} s")
+
+    def kill(self) -> None:
+        """SIGKILL at once (no shutdown of any kind), and reap it: a crash."""
+        assert self.proc is not None
+        self.proc.kill()
+        self.proc.wait()
+        self._close_pipe()
+
+    def _close_pipe(self) -> None:
+        if self.proc is not None and self.proc.stderr is not None:
+            self.proc.stderr.close()
 
     def cpu_seconds(self) -> float:
         """User + system CPU the server process used so far (Linux ``/proc``)."""
@@ -99,3 +129,4 @@ class Server:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self._close_pipe()
