@@ -42,16 +42,25 @@ def test_a_worker_switches_detector_after_a_ranking_change_and_back_after_the_ro
         service.url, timeout=10.0
     ) as client, httpx.Client(base_url=service.url, timeout=30) as http:
         revisions: list[dict[str, Any]] = []
+        motions: list[str] = []  # of the robot's decisions, in order
         listening = threading.Event()
 
         def follow() -> None:
             with PlannerClient(service.url, timeout=30.0) as stream:
-                for event in stream.fleet_events(limit=200):
+                for event in stream.fleet_events(limit=500):
                     listening.set()
+                    if event.type == "decision" and event.data["robot"] == ROBOT:
+                        motions.append(event.data["motion"])
                     if event.type == "revision":
                         revisions.append(event.data)
                         if len(revisions) == 2:
                             return
+
+        def holding_after_the_pick() -> bool:
+            # sim:hold waits (hold), grasps, lifts, then holds for good: the ranking changed
+            # is hold's, so the robot must be in that last phase.
+            return (any(m != "hold" for m in motions) and motions[-1] == "hold"
+                    and acknowledged(client, "force_slip_detector"))
 
         follower = threading.Thread(target=follow, daemon=True)
         follower.start()
@@ -60,9 +69,9 @@ def test_a_worker_switches_detector_after_a_ranking_change_and_back_after_the_ro
              "--realtime", "--duration", "90"], tmp_path / "worker.log")
         with worker:
             worker.start()
-            client.set_task(ROBOT, "carry")
-            wait_for("force on hold/carry", lambda: acknowledged(client, "force_slip_detector"))
             listening.wait(10)
+            client.set_task(ROBOT, "carry")
+            wait_for("force on hold/carry after the pick", holding_after_the_pick)
 
             tag = http.get("/v1/kb").headers["etag"]
             applied = http.post("/v1/kb/changes", json={"changes": HOLD_TACTILE},

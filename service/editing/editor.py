@@ -196,6 +196,13 @@ class KbEditor:
             Rejected: the change fails the gate (nothing changed).
             RevisionError: a path that is no knowledge-base file, or a file that is not there.
         """
+        # Shielded: a request cancelled half way (its client gone, a shutdown) cannot stop a
+        # write between its prepared commit and its commit point; it finishes or undoes.
+        return await asyncio.shield(self._apply(edit, expect, author, message, dry_run))
+
+    async def _apply(
+        self, edit: Edit, expect: int | None, author: str, message: str, dry_run: bool
+    ) -> Outcome:
         async with self._lock:
             head = self.store.head()
             if expect is not None and expect != head.number:
@@ -209,21 +216,26 @@ class KbEditor:
             )
             if dry_run or not candidate.changes:
                 return Outcome(False, dry_run, head, head, candidate.impact)
+            # The slow part of the commit (objects, journal, files: fsyncs) off the event loop,
+            # so that decisions are answered meanwhile; nothing is acknowledged yet.
+            pending = await asyncio.to_thread(
+                self.store.prepare, candidate.changes, expect=head.number,
+                kb_hash=candidate.snapshot.kb_hash, author=author, message=message,
+            )
             # Nothing awaits from here on: the robots are checked again (they may have moved
-            # while the gate ran), and the revision is committed, stamped and swapped in for
-            # every robot in one step of the event loop, so no robot moves in between.
+            # while the gate ran), and the commit point (the branch moves, half a millisecond)
+            # and the swap for every robot happen in one step of the event loop.
             moved = _unanswered(candidate.snapshot, hub.strategy, hub.robots())
             if moved:
+                await asyncio.to_thread(self.store.abandon, pending)
                 raise Rejected(moved, candidate.impact)
-            revision = self.store.commit(
-                candidate.changes, expect=head.number, kb_hash=candidate.snapshot.kb_hash,
-                author=author, message=message,
-            )
+            revision = self.store.publish(pending)
             pushed = hub.swap_snapshot(candidate.snapshot.at_revision(revision.number))
             outcome = Outcome(True, False, revision, head, candidate.impact, tuple(pushed))
             hub.announce("revision", outcome.to_json())
             log.info("revision %d (%s) by %s: %s", revision.number, revision.kb_hash,
                      revision.author, revision.message)
+            await asyncio.to_thread(self.store.finish, pending)
             return outcome
 
     async def pick_up_disk_edits(self) -> Outcome | None:

@@ -78,6 +78,15 @@ class StoreLocked(RevisionError):
 
 
 @dataclass(frozen=True)
+class PendingRevision:
+    """A commit prepared but not yet the branch's (see :meth:`GitRevisionStore.prepare`)."""
+
+    revision: Revision
+    commit: ObjectID
+    parent: ObjectID | None
+
+
+@dataclass(frozen=True)
 class Revision:
     """One accepted change: its number, content hash, when, who, why and which files."""
 
@@ -138,12 +147,26 @@ class RevisionStore(Protocol):
     def commit(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
     ) -> Revision:
-        """Make a revision of the newest one with ``changes``.
+        """Make a revision of the newest one with ``changes`` (prepare, publish, finish).
 
         Raises:
             StaleRevision: the newest revision is not ``expect`` (nothing changed).
         """
         ...
+
+    def prepare(
+        self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
+    ) -> PendingRevision:
+        """A commit made ready (the slow part), to :meth:`publish` or :meth:`abandon`."""
+        ...
+
+    def publish(self, pending: PendingRevision) -> Revision:
+        """The commit point: quick enough for the event loop."""
+        ...
+
+    def finish(self, pending: PendingRevision) -> None: ...
+
+    def abandon(self, pending: PendingRevision) -> None: ...
 
     def working_changes(self) -> dict[str, bytes | None]:
         """Files of the served directory that differ from the newest revision (hand edits)."""
@@ -212,8 +235,11 @@ class GitRevisionStore:
             _recover(root, repo)
             store = cls(root, repo, lock)
             if new:
-                store._write_commit(kb_files(root), {}, kb_hash or "", author,
-                                    "revision 1: the knowledge base as found on disk", None)
+                files = kb_files(root)
+                first = store._prepare(files, sorted(files), kb_hash or "", author,
+                                       "revision 1: the knowledge base as found on disk", None)
+                store.publish(first)
+                store.finish(first)
             elif not store._commits:
                 raise RevisionError(f"{root}/.git has no commit on main: not a slipkb history")
         except BaseException:
@@ -264,6 +290,21 @@ class GitRevisionStore:
     def commit(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
     ) -> Revision:
+        pending = self.prepare(changes, expect=expect, kb_hash=kb_hash, author=author,
+                               message=message)
+        revision = self.publish(pending)
+        self.finish(pending)
+        return revision
+
+    def prepare(
+        self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
+    ) -> PendingRevision:
+        """Everything of a commit but its commit point (the slow part: objects, journal and
+        working-tree files, each fsync'ed); :meth:`publish` or :meth:`abandon` it next.
+
+        Raises:
+            StaleRevision: the newest revision is not ``expect`` (nothing changed).
+        """
         if self._lock < 0:
             raise RevisionError("this history was opened for reading only")
         head = len(self._commits)
@@ -272,22 +313,43 @@ class GitRevisionStore:
         for path in changes:
             check_path(path)
         files = self.files(head)
+        touched = sorted(p for p in changes if files.get(p) != changes[p])
         for path, content in changes.items():
             if content is None:
                 files.pop(path, None)
             else:
                 files[path] = content
-        return self._write_commit(files, changes, kb_hash, author, message, self._commits[-1])
+        return self._prepare(files, touched, kb_hash, author, message, self._commits[-1])
 
-    def _write_commit(
+    def publish(self, pending: PendingRevision) -> Revision:
+        """The commit point: the branch moves to the prepared commit (one small file, about
+        half a millisecond); from here the revision is acknowledged and survives any crash."""
+        if not self._repo.refs.set_if_equals(_BRANCH, pending.parent, pending.commit):
+            self.abandon(pending)
+            raise RevisionError("the branch moved while committing (another writer?)")
+        self._commits.append(pending.commit)
+        self._revisions[pending.revision.number] = pending.revision
+        return pending.revision
+
+    def finish(self, pending: PendingRevision) -> None:
+        """After :meth:`publish`: the index follows (``git status`` clean), the journal goes."""
+        self._stage(list(pending.revision.files))
+        os.unlink(os.path.join(self._repo.controldir(), _JOURNAL))
+
+    def abandon(self, pending: PendingRevision) -> None:
+        """Instead of :meth:`publish`: the working tree's files back to the newest revision."""
+        _undo(self.root, self._repo, list(pending.revision.files))
+        os.unlink(os.path.join(self._repo.controldir(), _JOURNAL))
+
+    def _prepare(
         self,
         files: Mapping[str, bytes],
-        changes: FileChanges,
+        touched: list[str],
         kb_hash: str,
         author: str,
         message: str,
         parent: ObjectID | None,
-    ) -> Revision:
+    ) -> PendingRevision:
         number = len(self._commits) + 1
         store = self._repo.object_store
         # Loose objects fsync'ed as they are written, so an acknowledged revision survives a
@@ -303,14 +365,12 @@ class GitRevisionStore:
         commit = Commit()
         commit.tree = commit_tree(store, blobs)
         commit.parents = [parent] if parent is not None else []
-        person = _person(author)
-        commit.author = commit.committer = person
+        commit.author = commit.committer = _person(author)
         commit.author_time = commit.commit_time = int(time.time())
         commit.author_timezone = commit.commit_timezone = 0
         commit.encoding = b"UTF-8"
         commit.message = _message(message, number, kb_hash, author)
         store.add_object(commit)
-        touched = sorted(changes) if parent is not None else sorted(files)
         # The journal first: from here a crash is repaired by _recover, one way or the other.
         _write_atomic(self._repo.controldir(), _JOURNAL, json.dumps(
             {"commit": commit.id.decode(), "files": touched}).encode())
@@ -323,14 +383,12 @@ class GitRevisionStore:
             else:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 _write_atomic(str(target.parent), target.name, new)
-        if not self._repo.refs.set_if_equals(_BRANCH, parent, commit.id):
-            _undo(self.root, self._repo, touched)
-            raise RevisionError("the branch moved while committing (another writer?)")
-        # The commit point is behind us: the revision is acknowledged.
-        self._commits.append(commit.id)
-        self._stage(touched)
-        os.unlink(os.path.join(self._repo.controldir(), _JOURNAL))
-        return self.get(number)
+        revision = Revision(
+            number=number, kb_hash=kb_hash, time=_iso(commit.commit_time),
+            author=_author(author), message=message.strip() or f"revision {number}",
+            files=tuple(touched), commit=commit.id.decode(),
+        )
+        return PendingRevision(revision, commit.id, parent)
 
     # --- helpers -------------------------------------------------------------------------------
 
@@ -370,7 +428,7 @@ class GitRevisionStore:
             after = self._tree_files(commit.id)
             touched = tuple(sorted(p for p in before.keys() | after.keys()
                                    if before.get(p) != after.get(p)))
-        when = datetime.fromtimestamp(commit.commit_time, UTC).isoformat().replace("+00:00", "Z")
+        when = _iso(commit.commit_time)
         return Revision(
             number=number,
             kb_hash=trailers.get("Slipkb-Kb-Hash", ""),
@@ -481,9 +539,17 @@ def _person(author: str) -> bytes:
     return f"{name} <{name}@slipkb>".encode()
 
 
+def _iso(seconds: int) -> str:
+    return datetime.fromtimestamp(seconds, UTC).isoformat().replace("+00:00", "Z")
+
+
+def _author(author: str) -> str:
+    return re.sub(r"\s+", " ", author).strip() or "anonymous"
+
+
 def _message(message: str, number: int, kb_hash: str, author: str) -> bytes:
     text = message.strip() or f"revision {number}"
-    author = re.sub(r"\s+", " ", author).strip() or "anonymous"
+    author = _author(author)
     return (f"{text}\n\nSlipkb-Revision: {number}\nSlipkb-Kb-Hash: {kb_hash}\n"
             f"Slipkb-Author: {author}\n").encode()
 
