@@ -11,6 +11,7 @@ import contextlib
 import gc
 import logging
 import shutil
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -37,6 +38,9 @@ from slipkb.service.http.deps import Runtime
 from slipkb.service.http.settings import Settings
 
 log = logging.getLogger(__name__)
+
+#: How long a thread may hold the GIL before the event loop gets it (see the lifespan).
+GIL_SWITCH_SECONDS = 0.0005
 
 #: Loads a knowledge base from a directory (None: the packaged one) into a Decider.
 SnapshotLoader = Callable[[Path | None], Decider]
@@ -138,6 +142,11 @@ def create_app(
         # again and again (a full collection would stall every push for milliseconds).
         gc.collect()
         gc.freeze()
+        # An edit's gate is CPU-bound Python in a thread; with the default 5 ms switch
+        # interval it keeps a decide waiting for the GIL that long. 0.5 ms bounds the wait
+        # (decide p99 under back-to-back edits 10.4 -> 3.6 ms, bench/bench_edits.py part 2).
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_SECONDS)
         log.info("knowledge base %s loaded, strategy %s", snapshot.kb_hash, runtime.hub.strategy)
         try:
             yield
@@ -149,6 +158,7 @@ def create_app(
             runtime.hub.close()
             if store is not None:
                 store.close()
+            sys.setswitchinterval(switch)
 
     app = FastAPI(
         title="slipkb",
