@@ -7,6 +7,7 @@ would run afterwards, not which triples were written.
 
 from __future__ import annotations
 
+import difflib
 import json
 import os
 import subprocess
@@ -15,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from kb_fixtures import copy_kb
+from kb_fixtures import copy_kb, edit
 from pydantic import ValidationError
 from slipkb.ontology.errors import KnowledgeBaseError
 from slipkb.service.engine.cases import load_cases, run_cases
@@ -381,6 +382,232 @@ def test_another_process_writes_the_same_bytes(kb: Path) -> None:
     )
     there = {k: v.encode() for k, v in json.loads(run.stdout).items()}
     assert there == here and set(here) == {ABOX, SPACE}
+
+
+# --- the file's own text is kept -----------------------------------------------------------------
+
+
+def diff(kb: Path, *items: dict[str, Any], key: str = ABOX) -> tuple[list[str], list[str]]:
+    """Apply the edits and write them; the lines of ``key`` removed and added (difflib)."""
+    old = (kb / key).read_text(encoding="utf-8").splitlines()
+    out = applied(kb, *items)
+    assert key in out
+    new = (kb / key).read_text(encoding="utf-8").splitlines()
+    lines = list(difflib.ndiff(old, new))
+    return [x[2:] for x in lines if x.startswith("- ")], [
+        x[2:] for x in lines if x.startswith("+ ")
+    ]
+
+
+def test_a_rank_change_changes_one_line_and_keeps_the_comments(kb: Path) -> None:
+    comments = [x for x in (kb / ABOX).read_text().splitlines() if x.startswith("#")]
+    removed, added = diff(kb, rank("tactile_slip_detector", "move_base", 4))
+    assert (removed, added) == (["    slip:rank 2 ;"], ["    slip:rank 4 ;"])
+    assert [x for x in (kb / ABOX).read_text().splitlines() if x.startswith("#")] == comments
+    tactile = next(
+        r
+        for r in load_snapshot(kb, cache=False).kb.detector_rankings
+        if (r.subject, r.context) == ("tactile_slip_detector", "move_base")
+    )
+    assert (tactile.rank, tactile.false_positives) == (4, 1)
+
+
+def test_a_parameter_in_a_blank_node_changes_one_line(kb: Path) -> None:
+    removed, added = diff(
+        kb,
+        {
+            "op": "set_parameter",
+            "component": "force_slip_detector",
+            "name": "threshold",
+            "value": 2.5,
+        },
+        {
+            "op": "set_parameter",
+            "component": "force_slip_detector",
+            "name": "direction",
+            "value": [0, 1, 0],
+        },
+    )
+    assert removed == [
+        '        [ a slip:Parameter ; slip:parameterName "threshold" ; slip:value 1.5 ] ,',
+        '        [ a slip:Parameter ; slip:parameterName "direction" ; '
+        "slip:value ( 1.0 0.0 0.0 ) ] ,",
+    ]
+    assert added == [
+        '        [ a slip:Parameter ; slip:parameterName "threshold" ; slip:value 2.5 ] ,',
+        '        [ a slip:Parameter ; slip:parameterName "direction" ; '
+        "slip:value ( 0.0 1.0 0.0 ) ] ,",
+    ]
+    force = next(
+        d for d in load_snapshot(kb, cache=False).kb.detectors if d.name == "force_slip_detector"
+    )
+    assert (force.parameters["threshold"], force.parameters["direction"]) == (2.5, (0.0, 1.0, 0.0))
+
+
+def test_a_new_source_and_counts_change_only_the_ranking_s_lines(kb: Path) -> None:
+    removed, added = diff(
+        kb,
+        rank(
+            "tactile_slip_detector",
+            "move_arm",
+            2,
+            true_positives=7,
+            positive_trials=9,
+            source="bench",
+        ),
+    )
+    assert removed == [
+        '    dcterms:source "assumed (no measurement in Sanchez et al., Tables 1-2)" ;',
+        '    dcterms:created "2026-12-13"^^xsd:date ;',
+        '    slip:provenance "assumed like move_base: no measurement for arm motion in the '
+        'paper" .',
+    ]
+    assert added == [
+        '    dcterms:source "bench" ;',
+        "    slip:positiveTrials 9 ;",
+        "    slip:truePositives 7 .",
+    ]
+    ranking = next(
+        r
+        for r in load_snapshot(kb, cache=False).kb.detector_rankings
+        if (r.subject, r.context) == ("tactile_slip_detector", "move_arm")
+    )
+    assert (ranking.source, ranking.true_positives, ranking.rank) == ("bench", 7, 2)
+
+
+def test_a_new_ranking_is_a_new_block_after_the_component_s_others(kb: Path) -> None:
+    old = (kb / ABOX).read_text()
+    change = {
+        "op": "set_controller_rank",
+        "controller": "hand_over_controller",
+        "task": "pick",
+        "rank": 3,
+        "source": "bench",
+    }
+    removed, added = diff(kb, change)
+    assert removed == []
+    assert added == [
+        "cob:ranking_hand_over_controller_pick a slip:ContextRanking ;",
+        "    slip:rankedComponent cob:hand_over_controller ;",
+        "    slip:forContext cob:pick ;",
+        "    slip:rank 3 ;",
+        '    dcterms:source "bench" .',
+        "",
+    ]
+    # Right after the hand-over controller's only ranking.
+    after = 'releases on slip_up; tighten-on-slip is the safe fallback that never releases" .\n'
+    at = old.index(after) + len(after)
+    assert (kb / ABOX).read_text() == old[:at] + "\n" + "\n".join(added[:-1]) + "\n" + old[at:]
+    assert ("hand_over_controller", "pick", 3) in {
+        (r.subject, r.context, r.rank)
+        for r in load_snapshot(kb, cache=False).kb.controller_rankings
+    }
+
+
+def test_a_removed_ranking_takes_only_its_block_s_lines(kb: Path) -> None:
+    old = (kb / ABOX).read_text().splitlines()
+    start = old.index("cob:ranking_force_slip_detector_release a slip:ContextRanking ;")
+    removed, added = diff(
+        kb, {"op": "remove_detector_rank", "detector": "force_slip_detector", "motion": "release"}
+    )
+    assert added == []
+    assert removed == old[start : start + 13]
+    assert old[start - 1].startswith("# release:")  # the comment above the block is kept
+    assert ("force_slip_detector", "release") not in {
+        (r.subject, r.context) for r in load_snapshot(kb, cache=False).kb.detector_rankings
+    }
+
+
+def test_a_new_prototype_and_task_context_keep_every_old_line(kb: Path) -> None:
+    removed, added = diff(
+        kb,
+        {
+            "op": "add_motion_prototype",
+            "motion": "move_base",
+            "name": "move_base_sideways",
+            "label": "the base drives sideways",
+            "values": {"base_y": 0.2, "base_x": 0.1},
+        },
+        key=SPACE,
+    )
+    assert removed == []
+    assert added == [
+        'ms:move_base_sideways a slip:Prototype ; rdfs:label "the base drives sideways" ;',
+        "    slip:prototypeOf cob:move_base ;",
+        "    slip:coordinate",
+        "        [ slip:dimension ms:base_x ; slip:value 0.1 ] ,",
+        "        [ slip:dimension ms:base_y ; slip:value 0.2 ] .",
+        "",
+    ]
+    removed, added = diff(
+        kb,
+        {
+            "op": "add_task_context",
+            "name": "wipe",
+            "label": "wipe a table",
+            "miss_cost": 4,
+            "false_alarm_cost": 2,
+        },
+        {
+            "op": "set_controller_rank",
+            "controller": "tighten_on_slip_controller",
+            "task": "wipe",
+            "rank": 1,
+            "source": "bench",
+        },
+    )
+    assert removed == []
+    # One to a line, right after the other task contexts, as they are written.
+    wipe_line = (
+        'cob:wipe a slip:TaskContext ; rdfs:label "wipe a table" ; slip:missCost 4 ; '
+        "slip:falseAlarmCost 2 ."
+    )
+    assert added[0] == wipe_line
+    lines = (kb / ABOX).read_text().splitlines()
+    assert lines[lines.index(wipe_line) - 1].startswith("cob:place a slip:TaskContext")
+    assert "cob:ranking_tighten_on_slip_controller_wipe a slip:ContextRanking ;" in added
+    snapshot = load_snapshot(kb, cache=False)
+    assert snapshot.kb.conceptual_space is not None
+    sideways = next(
+        p for p in snapshot.kb.conceptual_space.prototypes if p.name == "move_base_sideways"
+    )
+    assert dict(sideways.values) == {"base_x": 0.1, "base_y": 0.2}
+    wipe = next(t for t in snapshot.kb.task_contexts if t.name == "wipe")
+    assert (wipe.miss_cost, wipe.false_alarm_cost) == (4, 2)
+
+
+def test_a_removed_prototype_takes_its_lines(kb: Path) -> None:
+    removed, added = diff(
+        kb,
+        {"op": "remove_motion_prototype", "motion": "move_base", "name": "move_base_turn"},
+        key=SPACE,
+    )
+    assert added == []
+    assert removed == [
+        'ms:move_base_turn a slip:Prototype ; rdfs:label "the base turns on the spot" ;',
+        "    slip:prototypeOf cob:move_base ;",
+        "    slip:coordinate",
+        "        [ slip:dimension ms:base_theta ; slip:value 0.3 ] .",
+        "",
+    ]
+
+
+def test_what_cannot_be_patched_is_written_whole_and_still_right(kb: Path) -> None:
+    # Two statements on one line: cutting one of them out is not done by guessing.
+    edit(
+        kb / ABOX,
+        'arm motion in the paper" .\n\ncob:ranking_tactile_slip_detector_move_arm',
+        'arm motion in the paper" . cob:ranking_tactile_slip_detector_move_arm',
+    )
+    out = applied(
+        kb,
+        {"op": "remove_detector_rank", "detector": "combined_slip_detector", "motion": "move_arm"},
+    )
+    assert b"# " not in out[ABOX]  # the fallback: rdflib's serializer, without the comments
+    rankings = {(r.subject, r.context) for r in load_snapshot(kb, cache=False).kb.detector_rankings}
+    assert ("combined_slip_detector", "move_arm") not in rankings
+    assert ("tactile_slip_detector", "move_arm") in rankings
+    assert len(rankings) == 14
 
 
 # --- what cannot be applied --------------------------------------------------------------------

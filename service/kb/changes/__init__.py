@@ -3,7 +3,8 @@
 :mod:`.models` holds the edits (a union on ``op``) and :func:`apply_changes` (:mod:`.apply`)
 applies them: :mod:`.edits` says what each edit does, on an :mod:`.editor` that looks names
 up and locates Problems; :mod:`.turtle` keeps one graph per Turtle file and writes it back
-deterministically, :mod:`.values` turns parameter values into RDF and :mod:`.cases_file`
+deterministically, as a patch of the file's own text (:mod:`.textpatch`) where it can,
+:mod:`.values` turns parameter values into RDF and :mod:`.cases_file`
 appends to ``rules/cases.toml``.
 """
 

@@ -25,9 +25,16 @@ from slipkb.service.kb.writer import CASES_FILE
 def apply_changes(kb_dir: Path, changes: Sequence[Change]) -> dict[str, bytes | None]:
     """Apply ``changes`` in order to the knowledge base in ``kb_dir``, in memory.
 
-    An edited Turtle file is parsed, changed as triples and serialized back as a whole
-    (deterministically: the same files and edits give the same bytes). It keeps its triples
-    and prefixes but **loses its comments and layout**. ``rules/cases.toml`` keeps its text;
+    An edited Turtle file is parsed and changed as triples, and its text is then patched
+    where the triples changed (:mod:`.textpatch`): a changed rank, count, source or parameter
+    value is replaced where it is written, a new ranking, prototype or task context is a new
+    statement in the file's style, a removed one loses its lines; the comments and layout of
+    the rest are kept, and the patch is checked to parse back to the edited triples. Only when
+    the difference cannot be patched with certainty (a statement about a blank node, a
+    ``_:label``, two statements sharing a line that one edit must cut, ...) is the file
+    serialized back as a whole: it keeps its triples and prefixes but then **loses its
+    comments and layout**. Either way the output is deterministic (the same files and edits
+    give the same bytes). ``rules/cases.toml`` keeps its text;
     a new case is appended as a ``[[case]]`` table. New triples go to the file where the same
     kind of thing already is: a ranking next to that component's other rankings (else its
     definition), a prototype next to that motion's (else any) prototypes, a task context next

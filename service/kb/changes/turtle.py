@@ -4,11 +4,15 @@ Each file keeps its own graph so that an edit lands in one file and only that fi
 back; names are looked up across all of them, in their current (edited) state, so a later edit
 can use what an earlier one added.
 
-A file is written back by rdflib's Turtle serializer: its triples and prefixes survive, its
-comments and layout do not. The output is deterministic: subjects are in IRI order, rdflib
-orders predicates and objects by their text, and blank nodes (parameters, coordinates, lists)
-are renamed first after their content, because rdflib's own blank-node ids are random on
-every parse.
+A file is written back as a patch of its own text (:mod:`.textpatch`): the objects that
+changed are replaced where they are written, new subjects are new statements in the file's
+style, removed ones lose their lines, and the comments and layout of everything else are kept.
+When the difference is not one that module patches with certainty (or its patch does not
+parse back to the edited graph), the whole file is written by rdflib's Turtle serializer
+instead: its triples and prefixes survive, its comments and layout do not. Both outputs are
+deterministic. The serializer's: subjects are in IRI order, rdflib orders predicates and
+objects by their text, and blank nodes (parameters, coordinates, lists) are renamed first
+after their content, because rdflib's own blank-node ids are random on every parse.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from rdflib.namespace import DCTERMS, OWL, RDF, RDFS, XSD
 from rdflib.plugins.serializers.turtle import TurtleSerializer
 from rdflib.term import BNode, Node, URIRef
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
+from slipkb.service.kb.changes.textpatch import patch_text, same_graph
 from slipkb.service.kb.loader import SHAPES_SUFFIX, local_name, ontology_files
 from slipkb.service.kb.vocab import SLIP
 
@@ -46,21 +51,26 @@ class TurtleFiles:
 
     def __init__(self, kb_dir: Path, ontology_dir: Path) -> None:
         self.graphs: dict[str, Graph] = {}
-        self._before: dict[str, bytes] = {}  # a file's canonical text before its first edit
+        self._text: dict[str, tuple[str, str]] = {}  # the file's text and base IRI, as read
+        self._before: dict[str, Graph] = {}  # a copy of a file's graph before its first edit
         files, _ = ontology_files(ontology_dir)  # refused files are the gate's to report
         for path in files:
             if path.name.endswith(SHAPES_SUFFIX):
                 continue  # shapes are not data: no name lives there
             key = path.relative_to(kb_dir).as_posix()
             graph = Graph(bind_namespaces="none")
+            # The loader's base IRI, so relative IRIs resolve as the loader resolves them.
+            base = path.resolve().as_uri()
             try:
-                # The loader's base IRI, so relative IRIs resolve as the loader resolves them.
-                graph.parse(path, format="turtle", publicID=path.resolve().as_uri())
+                # Bytes decoded as they are (no newline translation): a patch keeps them.
+                text = path.read_bytes().decode("utf-8")
+                graph.parse(data=text, format="turtle", publicID=base)
             except Exception as exc:  # rdflib raises BadSyntax and assorted others
                 raise KnowledgeBaseError(
                     [Problem("turtle", f"cannot read the current file: {exc}", file=key)]
                 ) from exc
             self.graphs[key] = graph
+            self._text[key] = (text, base)
 
     def instances(self, *classes: URIRef) -> dict[str, URIRef]:
         """Local name -> IRI of every individual typed with one of ``classes`` (asserted)."""
@@ -100,9 +110,16 @@ class TurtleFiles:
 
     def edit(self, key: str) -> Graph:
         """The graph of file ``key``, to be changed (and written back if it then differs)."""
+        graph = self.graphs[key]
         if key not in self._before:
-            self._before[key] = serialize(self.graphs[key])
-        return self.graphs[key]
+            # The same node objects, blank nodes too: the patch maps them onto the text.
+            before = Graph(bind_namespaces="none")
+            for prefix, namespace in graph.namespaces():
+                before.bind(prefix, namespace)
+            for triple in graph:
+                before.add(triple)
+            self._before[key] = before
+        return graph
 
     def remove(self, node: URIRef) -> None:
         """Remove every statement about ``node``, with the blank nodes only it refers to."""
@@ -111,12 +128,27 @@ class TurtleFiles:
                 remove_tree(self.edit(key), node)
 
     def changed(self) -> dict[str, bytes]:
-        """The new text of every edited file whose triples (or prefixes) changed."""
+        """The new text of every edited file whose triples (or prefixes) changed.
+
+        A file is patched where the edits changed it (comments and layout kept), else
+        written whole by :func:`serialize` (see the module docstring).
+        """
         result = {}
         for key, before in self._before.items():
-            after = serialize(self.graphs[key])
-            if after != before:
-                result[key] = after
+            after = self.graphs[key]
+            same_prefixes = sorted(before.namespaces()) == sorted(after.namespaces())
+            if same_prefixes and len(before) == len(after) and all(t in before for t in after):
+                continue
+            if same_prefixes and same_graph(before, after):
+                continue  # other blank nodes for the same content (a list set to itself)
+            text, base = self._text[key]
+            patched = patch_text(text, base, before, after, _PREFIXES) if same_prefixes else None
+            if patched is not None:
+                result[key] = patched.encode("utf-8")
+                continue
+            after_text = serialize(after)
+            if after_text != serialize(before):
+                result[key] = after_text
         return result
 
 
