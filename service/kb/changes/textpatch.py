@@ -1,9 +1,9 @@
 """Write an edited graph back as a small patch of its file's own text, comments kept.
 
-:func:`patch_text` reads the Turtle text of a file with a small parser that keeps the span of
-every statement, predicate and object, maps what it read onto the file's graph before the
-edits (blank nodes by their content), and turns the difference between that graph and the
-edited one into text edits:
+:func:`patch_text` reads the Turtle text of a file with :class:`.turtle_text.Reader`, which
+keeps the span of every statement, predicate and object, maps what it read onto the file's
+graph before the edits (blank nodes by their content), and turns the difference between that
+graph and the edited one into text edits:
 
 * a triple whose object changed (one object of a subject and predicate replaced by one new
   object: a rank, a count, a parameter's value, a source) has that object's text replaced,
@@ -23,273 +23,30 @@ back to exactly the edited graph (checked with :func:`rdflib.compare.isomorphic`
 
 from __future__ import annotations
 
-import re
 from bisect import bisect_right
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from urllib.parse import urljoin
 
 from rdflib import Graph
 from rdflib.compare import isomorphic
 from rdflib.namespace import RDF, XSD
 from rdflib.term import BNode, Literal, Node, URIRef
+from slipkb.service.kb.changes.turtle_text import (
+    DECIMAL,
+    DOUBLE,
+    INTEGER,
+    LOCAL,
+    Item,
+    Obj,
+    PList,
+    Reader,
+    Statement,
+    TextEdit,
+    Unsure,
+)
 
 #: A new statement is written on one line, like the one it is placed after, up to this width.
 LINE_WIDTH = 100
-
-_TOKEN = re.compile(
-    r'''
-    (?P<comment>\#[^\n]*)
-  | (?P<string>(?:"""(?:[^"\\]|\\.|"(?!""))*"""|\'\'\'(?:[^'\\]|\\.|'(?!''))*\'\'\'
-                |"(?:[^"\\\n]|\\.)*"|'(?:[^'\\\n]|\\.)*')
-               (?:@[A-Za-z]+(?:-[A-Za-z0-9]+)*|\^\^(?:<[^<>"{}|^`\\\s]*>|[^\s\[\]()<>"';,\#]+))?)
-  | (?P<iri><[^<>"{}|^`\\\s]*>)
-  | (?P<open>[\[(])
-  | (?P<close>[\])])
-  | (?P<word>[^\s\[\]()<>"';,\#]+)
-  | (?P<punct>[;,])
-  | (?P<space>\s+)
-  | (?P<other>.)
-    ''',
-    re.VERBOSE | re.DOTALL,
-)
-_INTEGER = re.compile(r"[+-]?[0-9]+")
-_DECIMAL = re.compile(r"[+-]?[0-9]*\.[0-9]+")
-_DOUBLE = re.compile(r"[+-]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)[eE][+-]?[0-9]+")
-_LOCAL = re.compile(r"(?:[A-Za-z0-9_](?:[A-Za-z0-9_.-]*[A-Za-z0-9_-])?)?")
-_ESCAPES = {"t": "\t", "b": "\b", "n": "\n", "r": "\r", "f": "\f", '"': '"', "'": "'", "\\": "\\"}
-
-
-class _Unsure(Exception):
-    """The text or the difference is not one this module patches with certainty."""
-
-
-@dataclass
-class _Tok:
-    kind: str
-    text: str
-    start: int
-    end: int
-
-
-@dataclass
-class _Obj:
-    """An object (or a subject) as written: a term, ``[ ... ]`` or ``( ... )``."""
-
-    start: int
-    end: int
-    term: Node | None = None  # an IRI or a literal (rdf:nil for "()")
-    plist: _PList | None = None  # [ ... ]
-    items: list[_Obj] | None = None  # ( ... )
-    label: bool = False  # _:x, which this module does not map onto the graph
-
-
-@dataclass
-class _Item:
-    """``verb object, object`` inside a statement or a ``[ ... ]``."""
-
-    start: int
-    end: int
-    verb: URIRef
-    objects: list[_Obj]
-
-
-@dataclass
-class _PList:
-    items: list[_Item] = field(default_factory=list)
-
-
-@dataclass
-class _Statement:
-    start: int
-    end: int  # just after its "."
-    subject: _Obj
-    plist: _PList
-
-
-@dataclass
-class _Edit:
-    start: int
-    end: int
-    text: str
-    order: int = 0  # among insertions at one place: objects before items before statements
-
-
-# --- reading the text ------------------------------------------------------------------------
-
-
-class _Reader:
-    """A Turtle reader of statement structure and spans, for text rdflib has parsed."""
-
-    def __init__(self, text: str, base: str) -> None:
-        self.text = text
-        self.base = base
-        self.prefixes: dict[str, str] = {}
-        self.directives_end = -1  # just after the last @prefix / @base directive
-        self.tokens: list[_Tok] = []  # everything but spaces, comments included
-        for match in _TOKEN.finditer(text):
-            kind = match.lastgroup or "other"
-            if kind == "space":
-                continue
-            if kind == "other":
-                raise _Unsure(f"unexpected character {match.group()!r}")
-            token, start = match.group(), match.start()
-            trimmed = token.rstrip(".") if kind in ("word", "string") else token
-            if kind == "string" and (trimmed.endswith(("'", '"', ">")) or "^^" not in trimmed):
-                trimmed = token  # the dots were inside the literal, not after it
-            if trimmed:
-                self.tokens.append(_Tok(kind, trimmed, start, start + len(trimmed)))
-            for i in range(len(trimmed), len(token)):
-                self.tokens.append(_Tok("dot", ".", start + i, start + i + 1))
-        self.starts = [t.start for t in self.tokens]
-        self.code = [t for t in self.tokens if t.kind != "comment"]
-        self.at = 0
-
-    # tokens
-
-    def peek(self) -> _Tok | None:
-        return self.code[self.at] if self.at < len(self.code) else None
-
-    def take(self) -> _Tok:
-        token = self.peek()
-        if token is None:
-            raise _Unsure("the text ends inside a statement")
-        self.at += 1
-        return token
-
-    def expect(self, text: str) -> _Tok:
-        token = self.take()
-        if token.text != text:
-            raise _Unsure(f"expected {text!r}, read {token.text!r}")
-        return token
-
-    def is_next(self, text: str) -> bool:
-        token = self.peek()
-        return token is not None and token.text == text and token.kind != "string"
-
-    def after(self, position: int) -> int:
-        """Where the first token (a comment too) at or after ``position`` starts."""
-        i = bisect_right(self.starts, position - 1)
-        return self.tokens[i].start if i < len(self.tokens) else len(self.text)
-
-    # grammar
-
-    def statements(self) -> list[_Statement]:
-        found: list[_Statement] = []
-        while self.peek() is not None:
-            token = self.take()
-            keyword = token.text.lower() if token.kind == "word" else ""
-            if keyword in ("@prefix", "prefix"):
-                name, iri = self.take(), self.take()
-                if not name.text.endswith(":") or iri.kind != "iri":
-                    raise _Unsure("a prefix directive of an unexpected form")
-                self.prefixes[name.text[:-1]] = self.iri(iri.text)
-                end = self.expect(".").end if keyword == "@prefix" else iri.end
-                self.directives_end = end
-                continue
-            if keyword in ("@base", "base"):
-                iri = self.take()
-                self.base = self.iri(iri.text)
-                self.directives_end = self.expect(".").end if keyword == "@base" else iri.end
-                continue
-            self.at -= 1
-            subject = self.object()
-            plist = _PList() if subject.plist is not None and self.is_next(".") else self.plist()
-            dot = self.expect(".")
-            found.append(_Statement(subject.start, dot.end, subject, plist))
-        return found
-
-    def plist(self) -> _PList:
-        plist = _PList()
-        while True:
-            token = self.take()
-            verb = RDF.type if token.text == "a" and token.kind == "word" else self.term(token)
-            if not isinstance(verb, URIRef):
-                raise _Unsure(f"not a predicate: {token.text!r}")
-            objects = [self.object()]
-            while self.is_next(","):
-                self.take()
-                objects.append(self.object())
-            plist.items.append(_Item(token.start, objects[-1].end, verb, objects))
-            if not self.is_next(";"):
-                return plist
-            while self.is_next(";"):
-                self.take()
-            if self.is_next(".") or self.is_next("]"):
-                return plist
-
-    def object(self) -> _Obj:
-        token = self.take()
-        if token.kind == "open" and token.text == "[":
-            plist = _PList() if self.is_next("]") else self.plist()
-            return _Obj(token.start, self.expect("]").end, plist=plist)
-        if token.kind == "open":
-            items = []
-            while not self.is_next(")"):
-                items.append(self.object())
-            end = self.expect(")").end
-            if not items:
-                return _Obj(token.start, end, term=RDF.nil)
-            return _Obj(token.start, end, items=items)
-        if token.kind == "word" and token.text.startswith("_:"):
-            return _Obj(token.start, token.end, label=True)
-        return _Obj(token.start, token.end, term=self.term(token))
-
-    def term(self, token: _Tok) -> Node:
-        if token.kind == "iri":
-            return URIRef(self.iri(token.text))
-        if token.kind == "string":
-            return self.literal(token.text)
-        if token.kind != "word":
-            raise _Unsure(f"not a term: {token.text!r}")
-        text = token.text
-        for pattern, datatype in ((_INTEGER, XSD.integer), (_DECIMAL, XSD.decimal)):
-            if pattern.fullmatch(text):
-                return Literal(text, datatype=datatype)
-        if _DOUBLE.fullmatch(text):
-            return Literal(text, datatype=XSD.double)
-        if text in ("true", "false"):
-            return Literal(text, datatype=XSD.boolean)
-        return URIRef(self.pname(text))
-
-    def pname(self, text: str) -> str:
-        prefix, colon, local = text.partition(":")
-        if not colon or prefix not in self.prefixes:
-            raise _Unsure(f"not a prefixed name of this file: {text!r}")
-        return self.prefixes[prefix] + re.sub(r"\\(.)", r"\1", local)
-
-    def iri(self, text: str) -> str:
-        inner = text[1:-1]
-        if "\\" in inner:
-            raise _Unsure("an escaped IRI")
-        # As the loader resolves it (an absolute IRI is kept as written).
-        if re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", inner):
-            return inner
-        return urljoin(self.base, inner)
-
-    def literal(self, text: str) -> Literal:
-        quote = text[:3] if text[:3] in ('"""', "'''") else text[0]
-        close = text.rindex(quote)
-        body, suffix = text[len(quote) : close], text[close + len(quote) :]
-        value = re.sub(r"\\(u[0-9A-Fa-f]{4}|U[0-9A-Fa-f]{8}|.)", _unescape, body, flags=re.DOTALL)
-        if suffix.startswith("@"):
-            return Literal(value, lang=suffix[1:])
-        if suffix.startswith("^^"):
-            kind = suffix[2:]
-            datatype = self.iri(kind) if kind.startswith("<") else self.pname(kind)
-            return Literal(value, datatype=URIRef(datatype))
-        return Literal(value)
-
-
-def _unescape(match: re.Match[str]) -> str:
-    code = match.group(1)
-    if code[0] in "uU" and len(code) > 1:
-        return chr(int(code[1:], 16))
-    if code not in _ESCAPES:
-        raise _Unsure(f"an unknown escape \\{code}")
-    return _ESCAPES[code]
-
 
 # --- the patch -------------------------------------------------------------------------------
 
@@ -319,7 +76,7 @@ def patch_text(
     """
     try:
         patched = _Patch(text, base, before, after, known_prefixes).run()
-    except _Unsure:
+    except Unsure:
         return None
     except (ValueError, IndexError, KeyError):
         # Text this reader misreads (it follows rdflib, but is no full parser) is a file
@@ -400,16 +157,16 @@ class _Patch:
         self.text = text
         self.before, self.after = before, after
         self.before_nodes = set(before.all_nodes())
-        self.reader = _Reader(text, base)
+        self.reader = Reader(text, base)
         self.statements = self.reader.statements()
         self.prefixes = dict(self.reader.prefixes)
         self.known = {p: ns for p, ns in known_prefixes.items() if p not in self.prefixes}
         self.new_prefixes: dict[str, str] = {}
-        self.edits: list[_Edit] = []
+        self.edits: list[TextEdit] = []
         # Where each triple of `before` is written, and the text of each blank node.
-        self.at: dict[tuple[Node, Node, Node], tuple[_PList, _Item, _Obj]] = {}
-        self.blank: dict[Node, _Obj] = {}
-        self.of: dict[Node, list[_Statement]] = {}
+        self.at: dict[tuple[Node, Node, Node], tuple[PList, Item, Obj]] = {}
+        self.blank: dict[Node, Obj] = {}
+        self.of: dict[Node, list[Statement]] = {}
         self._keys: dict[Node, str] = {}
         for statement in self.statements:
             subject = statement.subject.term
@@ -420,13 +177,13 @@ class _Patch:
 
     # mapping the text onto `before`
 
-    def locate(self, node: Node, plist: _PList) -> None:
+    def locate(self, node: Node, plist: PList) -> None:
         for item in plist.items:
             for obj in item.objects:
                 if obj.term is not None and obj.items is None:
                     target: Node = obj.term
                     if (node, item.verb, target) not in self.before:
-                        raise _Unsure(f"the text says {target} where the graph does not")
+                        raise Unsure(f"the text says {target} where the graph does not")
                 else:
                     key = self.text_key(obj)
                     target = next(
@@ -440,15 +197,15 @@ class _Patch:
                         BNode(),
                     )
                     if target not in self.before_nodes:
-                        raise _Unsure("a blank node of the text is not in the graph")
+                        raise Unsure("a blank node of the text is not in the graph")
                     self.blank[target] = obj
                     if obj.plist is not None:
                         self.locate(target, obj.plist)
                 self.at[(node, item.verb, target)] = (plist, item, obj)
 
-    def text_key(self, obj: _Obj) -> str:
+    def text_key(self, obj: Obj) -> str:
         if obj.label:
-            raise _Unsure("a labelled blank node")
+            raise Unsure("a labelled blank node")
         if obj.plist is not None:
             inner = (
                 f"{i.verb.n3()} {self.text_key(o)}" for i in obj.plist.items for o in i.objects
@@ -468,7 +225,7 @@ class _Patch:
             return node.n3()
         if node not in self._keys:
             if depth > 64:
-                raise _Unsure("blank nodes nested too deep (a cycle?)")
+                raise Unsure("blank nodes nested too deep (a cycle?)")
             inner = (
                 f"{p.n3()} {self.graph_key(o, depth + 1)}"
                 for p, o in self.before.predicate_objects(node)
@@ -502,7 +259,7 @@ class _Patch:
                 assert plist is not None
                 self.change(subject, [plist], gone, new)
             else:
-                raise _Unsure(f"a change of a blank node not written as [ ... ]: {subject}")
+                raise Unsure(f"a change of a blank node not written as [ ... ]: {subject}")
         self.add_subjects(new_subjects)
         if self.new_prefixes:
             self.add_prefixes()
@@ -511,38 +268,38 @@ class _Patch:
     def change(
         self,
         node: Node,
-        plists: list[_PList],
+        plists: list[PList],
         gone: set[tuple[Node, Node]],
         new: set[tuple[Node, Node]],
     ) -> None:
         """Replace, cut and add the objects of ``node`` that changed, inside its text."""
         if not plists:
-            raise _Unsure(f"{node} has no statement to change")
-        cut: list[tuple[_PList, _Item, _Obj]] = []
+            raise Unsure(f"{node} has no statement to change")
+        cut: list[tuple[PList, Item, Obj]] = []
         added: list[tuple[URIRef, Node]] = []
         for predicate in sorted({p for p, _ in gone | new}, key=str):
             olds = sorted((o for p, o in gone if p == predicate), key=str)
             news = sorted((o for p, o in new if p == predicate), key=str)
             spots = [s for s in (self.at.get((node, predicate, o)) for o in olds) if s]
             if len(spots) != len(olds):
-                raise _Unsure(f"a triple of {node} that is not written in its statement")
+                raise Unsure(f"a triple of {node} that is not written in its statement")
             if len(olds) == 1 and len(news) == 1:
                 obj = spots[0][2]
-                self.edits.append(_Edit(obj.start, obj.end, self.obj_text(news[0])))
+                self.edits.append(TextEdit(obj.start, obj.end, self.obj_text(news[0])))
                 continue
             cut.extend(spots)
             added.extend((URIRef(str(predicate)), o) for o in news)
         self.cut(plists, cut)
         self.insert(plists, cut, added)
 
-    def cut(self, plists: list[_PList], cut: list[tuple[_PList, _Item, _Obj]]) -> None:
+    def cut(self, plists: list[PList], cut: list[tuple[PList, Item, Obj]]) -> None:
         gone = {id(obj) for _, _, obj in cut}
         for plist in plists:
             items = plist.items
             kept_items = [i for i in items if any(id(o) not in gone for o in i.objects)]
             if not kept_items:
                 if any(id(o) in gone for i in items for o in i.objects):
-                    raise _Unsure("every triple of a statement cut, the subject kept")
+                    raise Unsure("every triple of a statement cut, the subject kept")
                 continue
             last = items.index(kept_items[-1])
             for index, item in enumerate(items):
@@ -552,16 +309,16 @@ class _Patch:
                     self.cut_span(item.start, item.end, ";")
             if last < len(items) - 1:
                 # The items after the last one kept go with the ";" before them.
-                self.edits.append(_Edit(kept_items[-1].end, items[-1].end, ""))
+                self.edits.append(TextEdit(kept_items[-1].end, items[-1].end, ""))
 
-    def cut_objects(self, item: _Item, gone: set[int]) -> None:
+    def cut_objects(self, item: Item, gone: set[int]) -> None:
         kept = [o for o in item.objects if id(o) not in gone]
         last = item.objects.index(kept[-1])
         for index, obj in enumerate(item.objects):
             if id(obj) in gone and index < last:
                 self.cut_span(obj.start, obj.end, ",")
         if last < len(item.objects) - 1:
-            self.edits.append(_Edit(kept[-1].end, item.objects[-1].end, ""))
+            self.edits.append(TextEdit(kept[-1].end, item.objects[-1].end, ""))
 
     def cut_span(self, start: int, end: int, separator: str) -> None:
         """Cut ``text[start:end]`` with the ``separator`` after it (its line, if its own)."""
@@ -572,23 +329,23 @@ class _Patch:
                 break
             sep_end = token.end
         if sep_end == end:
-            raise _Unsure(f"no {separator!r} after the text cut")
+            raise Unsure(f"no {separator!r} after the text cut")
         line_start = text.rfind("\n", 0, start) + 1
         line_end = text.find("\n", sep_end)
         line_end = len(text) if line_end < 0 else line_end
         rest_blank = not text[sep_end:line_end].strip()
         if rest_blank and not text[line_start:start].strip():
-            self.edits.append(_Edit(line_start, min(line_end + 1, len(text)), ""))
+            self.edits.append(TextEdit(line_start, min(line_end + 1, len(text)), ""))
         elif rest_blank:
             previous = max(t.end for t in reader.code if t.end <= start)
-            self.edits.append(_Edit(previous, sep_end, ""))
+            self.edits.append(TextEdit(previous, sep_end, ""))
         else:
-            self.edits.append(_Edit(start, reader.after(sep_end), ""))
+            self.edits.append(TextEdit(start, reader.after(sep_end), ""))
 
     def insert(
         self,
-        plists: list[_PList],
-        cut: list[tuple[_PList, _Item, _Obj]],
+        plists: list[PList],
+        cut: list[tuple[PList, Item, Obj]],
         added: list[tuple[URIRef, Node]],
     ) -> None:
         gone = {id(obj) for _, _, obj in cut}
@@ -614,16 +371,16 @@ class _Patch:
             item = items[key]
             kept = [o for o in item.objects if id(o) not in gone]
             sep = self.separator(kept[-1].start, ",")
-            self.edits.append(_Edit(kept[-1].end, kept[-1].end, "".join(sep + t for t in texts)))
+            self.edits.append(TextEdit(kept[-1].end, kept[-1].end, "".join(sep + t for t in texts)))
         if at_plist:
             plist = plists[0]
             kept_items = [i for i in plist.items if any(id(o) not in gone for o in i.objects)]
             if not kept_items:
-                raise _Unsure("no triple left to add a triple after")
+                raise Unsure("no triple left to add a triple after")
             last = kept_items[-1]
             sep = self.separator(last.start, ";")
             text = "".join(sep + t for t in at_plist)
-            self.edits.append(_Edit(last.end, last.end, text, order=1))
+            self.edits.append(TextEdit(last.end, last.end, text, order=1))
 
     def separator(self, start: int, mark: str) -> str:
         """``" ;"`` and a new line with the indent of the line at ``start``, if it begins it."""
@@ -637,7 +394,7 @@ class _Patch:
         statements = self.of.get(subject, [])
         located = {(p, o) for (s, p, o) in self.at if s == subject}
         if not statements or gone - located:
-            raise _Unsure(f"{subject} has triples outside its statements")
+            raise Unsure(f"{subject} has triples outside its statements")
         text = self.text
         for statement in statements:
             start = text.rfind("\n", 0, statement.start) + 1
@@ -645,7 +402,7 @@ class _Patch:
             end = len(text) if end < 0 else end + 1
             rest = text[statement.end : end].strip()
             if text[start : statement.start].strip() or (rest and not rest.startswith("#")):
-                raise _Unsure(f"{subject}'s statement shares its lines")
+                raise Unsure(f"{subject}'s statement shares its lines")
             # A blank line on both sides: one of them goes too.
             before_blank = (
                 start == 0 or not text[text.rfind("\n", 0, start - 1) + 1 : start].strip()
@@ -656,7 +413,7 @@ class _Patch:
                 end = next_end
             elif before_blank and end == len(text) and start > 0:
                 start = text.rfind("\n", 0, start - 1) + 1  # the file ends as it did
-            self.edits.append(_Edit(start, end, ""))
+            self.edits.append(TextEdit(start, end, ""))
 
     # new statements
 
@@ -698,9 +455,9 @@ class _Patch:
                 text = "".join("\n" + b + "\n" for b in blocks)
                 if position == len(self.text) and not self.text.endswith("\n"):
                     text = "\n" + text
-            self.edits.append(_Edit(position, position, text, order=2))
+            self.edits.append(TextEdit(position, position, text, order=2))
 
-    def anchor(self, subject: URIRef) -> _Statement | None:
+    def anchor(self, subject: URIRef) -> Statement | None:
         """The last statement of the same class with the most IRIs in common, if any."""
         types = set(self.after.objects(subject, RDF.type))
         links = {
@@ -757,9 +514,9 @@ class _Patch:
         if isinstance(node, URIRef):
             return self.qname(node)
         if not isinstance(node, BNode) or depth > 64:
-            raise _Unsure(f"cannot write {node!r}")
+            raise Unsure(f"cannot write {node!r}")
         if node in self.before_nodes or len(set(self.after.subject_predicates(node))) != 1:
-            raise _Unsure("a blank node that is not new or is referred to twice")
+            raise Unsure("a blank node that is not new or is referred to twice")
         items = self.list_items(node)
         if items is not None:
             inner = " ".join(self.obj_text(i, depth + 1) for i in items)
@@ -793,7 +550,7 @@ class _Patch:
 
     def literal_text(self, literal: Literal) -> str:
         lexical, datatype = str(literal), literal.datatype
-        bare = {XSD.integer: _INTEGER, XSD.decimal: _DECIMAL, XSD.double: _DOUBLE}
+        bare = {XSD.integer: INTEGER, XSD.decimal: DECIMAL, XSD.double: DOUBLE}
         if datatype in bare and bare[datatype].fullmatch(lexical):
             return lexical
         if datatype == XSD.boolean and lexical in ("true", "false"):
@@ -817,7 +574,7 @@ class _Patch:
                 (
                     (len(ns), prefix)
                     for prefix, ns in table.items()
-                    if text.startswith(ns) and _LOCAL.fullmatch(text[len(ns) :])
+                    if text.startswith(ns) and LOCAL.fullmatch(text[len(ns) :])
                 ),
                 key=lambda f: (-f[0], f[1]),
             )
@@ -829,13 +586,13 @@ class _Patch:
                     self.new_prefixes[prefix] = table[prefix]
                 return f"{prefix}:{text[len(table[prefix]) :]}"
         if any(c in text for c in '<>"{}|^`\\ '):
-            raise _Unsure(f"an IRI that cannot be written: {text!r}")
+            raise Unsure(f"an IRI that cannot be written: {text!r}")
         return f"<{text}>"
 
     def add_prefixes(self) -> None:
         at = self.reader.directives_end
         lines = "".join(f"\n@prefix {p}: <{ns}> ." for p, ns in sorted(self.new_prefixes.items()))
-        self.edits.append(_Edit(at, at, lines))
+        self.edits.append(TextEdit(at, at, lines))
 
     # applying the edits
 
@@ -844,7 +601,7 @@ class _Patch:
         out, at = [], 0
         for edit in edits:
             if edit.start < at:
-                raise _Unsure("two changes of the same text")
+                raise Unsure("two changes of the same text")
             out.append(self.text[at : edit.start])
             out.append(edit.text)
             at = edit.end
