@@ -7,6 +7,7 @@ prototypes, a task context beside the other task contexts.
 
 from __future__ import annotations
 
+from rdflib import Graph
 from rdflib.namespace import DCTERMS, RDF, RDFS
 from rdflib.term import BNode, Literal, Node, URIRef
 from slipkb.service.kb.changes.cases_file import NONE
@@ -209,14 +210,10 @@ def add_prototype(ed: Editor, change: AddMotionPrototype) -> None:
         )
     if motion is None or near is None or not ed.ok():
         return
-    node = URIRef(namespace(near) + change.name)
-    if ed.files.used(node):
-        ed.fail("name", "name_taken", f"{change.name!r} ({node}) is in use already")
+    found = new_subject(ed, near, change.name, SLIP.Prototype, change.label)
+    if found is None:
         return
-    graph = ed.files.edit(ed.files.home(near))
-    graph.add((node, RDF.type, SLIP.Prototype))
-    if change.label:
-        graph.add((node, RDFS.label, Literal(change.label)))
+    graph, node = found
     graph.add((node, SLIP.prototypeOf, motion))
     for dimension, value in change.values.items():
         coordinate = BNode()
@@ -275,16 +272,28 @@ def add_task(ed: Editor, change: AddTaskContext) -> None:
             "the knowledge base has no task or motion context to put a new task context beside",
         )
         return
-    node = URIRef(namespace(near) + change.name)
-    if ed.files.used(node):
-        ed.fail("name", "name_taken", f"{change.name!r} ({node}) is in use already")
+    found = new_subject(ed, near, change.name, SLIP.TaskContext, change.label)
+    if found is None:
         return
-    graph = ed.files.edit(ed.files.home(near))
-    graph.add((node, RDF.type, SLIP.TaskContext))
-    if change.label:
-        graph.add((node, RDFS.label, Literal(change.label)))
+    graph, node = found
     graph.add((node, SLIP.missCost, Literal(change.miss_cost)))
     graph.add((node, SLIP.falseAlarmCost, Literal(change.false_alarm_cost)))
+
+
+def new_subject(
+    ed: Editor, near: URIRef, name: str, kind: URIRef, label: str
+) -> tuple[Graph, URIRef] | None:
+    """A new individual ``name`` of ``kind`` in the namespace and file of ``near`` (its graph
+    and IRI), labelled when a label is given; None (a Problem) when the IRI is in use."""
+    node = URIRef(namespace(near) + name)
+    if ed.files.used(node):
+        ed.fail("name", "name_taken", f"{name!r} ({node}) is in use already")
+        return None
+    graph = ed.files.edit(ed.files.home(near))
+    graph.add((node, RDF.type, kind))
+    if label:
+        graph.add((node, RDFS.label, Literal(label)))
+    return graph, node
 
 
 def add_case(ed: Editor, change: AddCase) -> None:
