@@ -144,7 +144,8 @@ def create_app(
         gc.freeze()
         # An edit's gate is CPU-bound Python in a thread; with the default 5 ms switch
         # interval it keeps a decide waiting for the GIL that long. 0.5 ms bounds the wait
-        # (decide p99 under back-to-back edits 10.4 -> 3.6 ms, bench/bench_edits.py part 2).
+        # (bench/bench_edits.py part 2, decide p99 under back-to-back edits: 9.8 -> 1.3 ms; each
+        # edit takes longer meanwhile, 0.9 -> 1.7 s, as the loop gets the GIL more often).
         switch = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_SECONDS)
         log.info("knowledge base %s loaded, strategy %s", snapshot.kb_hash, runtime.hub.strategy)
