@@ -4,6 +4,7 @@ rollback, hand edits, races, restarts."""
 from __future__ import annotations
 
 import shutil
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -267,3 +268,19 @@ def test_where_java_is_the_gate_runs_the_owl_check(kb_dir: Path) -> None:
         assert refused.status_code == 422, refused.text
         assert any("[owl]" in e["message"] for e in refused.json()["errors"]), refused.text
         assert c.get("/v1/kb").json()["kb_revision"] == 1
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs git to commit by hand")
+def test_a_commit_made_by_hand_beside_the_service_refuses_its_next_write(
+    client: TestClient, kb_dir: Path
+) -> None:
+    subprocess.run(["git", "-C", str(kb_dir), "-c", "user.name=hand", "-c",
+                    "user.email=hand@example.org", "commit", "-q", "--allow-empty", "-m",
+                    "by hand"], check=True)
+    before = (kb_dir / "rules" / "ranked.lp").read_bytes()
+    response = client.put("/v1/kb/files/rules/ranked.lp", content=before + b"% more\n",
+                          headers={"If-Match": etag(client)})
+    assert response.status_code == 409, response.text
+    assert "restart the service" in response.json()["detail"]
+    assert (kb_dir / "rules" / "ranked.lp").read_bytes() == before  # the prepared write undone
+    assert not (kb_dir / ".git" / "slipkb-pending.json").exists()

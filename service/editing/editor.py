@@ -35,10 +35,10 @@ from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.messages import DecisionMessages
 from slipkb.service.fleet.robots import RobotState
 from slipkb.service.kb.revisions import (
+    BadPath,
     FileChanges,
     GitRevisionStore,
     Revision,
-    RevisionError,
     RevisionStore,
     StaleRevision,
     check_path,
@@ -194,7 +194,8 @@ class KbEditor:
         Raises:
             StaleRevision: ``expect`` is not the newest revision (nothing changed).
             Rejected: the change fails the gate (nothing changed).
-            RevisionError: a path that is no knowledge-base file, or a file that is not there.
+            BadPath: a path that is no knowledge-base file, or a file that is not there.
+            RevisionError: the history moved under the service (nothing changed).
         """
         # Shielded: a request cancelled half way (its client gone, a shutdown) cannot stop a
         # write between its prepared commit and its commit point; it finishes or undoes.
@@ -294,7 +295,7 @@ class KbEditor:
                 raise Rejected(exc.problems) from None
             for path, content in wanted.items():
                 if content is None and check_path(path) not in files:
-                    raise RevisionError(f"there is no file {path} in revision {head.number}")
+                    raise BadPath(f"there is no file {path} in revision {head.number}")
             changes = {check_path(p): c for p, c in wanted.items() if files.get(p) != c}
             _write_tree(root, changes)
             try:

@@ -32,6 +32,7 @@ from slipkb.service.http.problems import ProblemError, field_error
 from slipkb.service.kb.changes import ChangeList, apply_changes
 from slipkb.service.kb.revisions import (
     VALID_PATHS,
+    BadPath,
     Revision,
     RevisionError,
     StaleRevision,
@@ -141,9 +142,11 @@ async def _write(
             extra={"impact": exc.impact.to_json() if exc.impact is not None else None,
                    "kb_revision": editor.head().number},
         ) from exc
-    except RevisionError as exc:
+    except BadPath as exc:
         raise ProblemError(422, "bad-path", "Not a knowledge-base file", str(exc),
                            [field_error("path", str(exc), [VALID_PATHS])]) from exc
+    except RevisionError as exc:
+        raise ProblemError(409, "history-conflict", "History conflict", str(exc)) from exc
     return _json(outcome.to_json(), etag(outcome.revision))
 
 

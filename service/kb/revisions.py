@@ -62,6 +62,10 @@ class RevisionError(SlipkbError):
     """A revision or file that does not exist, or a store that cannot be used (says why)."""
 
 
+class BadPath(RevisionError):
+    """A path that names no knowledge-base file, or a file a revision does not have."""
+
+
 class StaleRevision(SlipkbError):
     """A change made against a revision that is no longer the newest (someone else won)."""
 
@@ -114,7 +118,7 @@ def check_path(path: str) -> str:
     """``path`` if it names a knowledge-base file; raises :class:`RevisionError` saying what
     is valid otherwise (absolute paths, ``..`` and other extensions are refused)."""
     if not _FILE.match(path) or any(part in ("", ".", "..") for part in path.split("/")):
-        raise RevisionError(f"{path!r} is not a knowledge-base file; valid: {VALID_PATHS}")
+        raise BadPath(f"{path!r} is not a knowledge-base file; valid: {VALID_PATHS}")
     return path
 
 
@@ -326,7 +330,10 @@ class GitRevisionStore:
         half a millisecond); from here the revision is acknowledged and survives any crash."""
         if not self._repo.refs.set_if_equals(_BRANCH, pending.parent, pending.commit):
             self.abandon(pending)
-            raise RevisionError("the branch moved while committing (another writer?)")
+            raise RevisionError(
+                "the history's branch moved under the service (a commit made by hand in the "
+                "directory?); nothing changed; restart the service to serve the newest commit"
+            )
         self._commits.append(pending.commit)
         self._revisions[pending.revision.number] = pending.revision
         return pending.revision
