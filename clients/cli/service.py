@@ -140,7 +140,7 @@ def _serve(args: argparse.Namespace) -> int:
     if settings.kb_dir is not None and settings.kb_history:
         # The directory's history (made on first use; repaired after a crash) and its newest
         # revision; the app holds its lock from here on and gates every edit.
-        history = open_history(settings.kb_dir, default_gate(settings))
+        history = open_history(settings.kb_dir, default_gate(settings, isolated=False))
         snapshot: Decider = history[1]
     else:
         snapshot = default_loader(settings)(settings.kb_dir)

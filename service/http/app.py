@@ -21,7 +21,7 @@ from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
-from slipkb.service.engine.gate import GateResult
+from slipkb.service.engine.gate import GateResult, ProcessGate, gate
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
@@ -66,15 +66,17 @@ def default_loader(settings: Settings) -> SnapshotLoader:
     return load
 
 
-def default_gate(settings: Settings) -> Gate:
-    """Checks a candidate knowledge base as ``settings`` say (the OWL check where Java is)."""
+def default_gate(settings: Settings, *, isolated: bool | None = None) -> Gate:
+    """Checks a candidate knowledge base as ``settings`` say (the OWL check where Java is), in
+    a child process (``settings.gate_process``, or ``isolated``) or in the calling thread."""
     owl = settings.owl_check if settings.owl_check is not None else bool(shutil.which("java"))
+    strategies = [settings.strategy] if settings.strategy else None
+    limits = _limits(settings)
+    if settings.gate_process if isolated is None else isolated:
+        return ProcessGate(strategies=strategies, limits=limits, reasoner=owl)
 
     def check(kb_dir: Path) -> GateResult:
-        from slipkb.service.engine.gate import gate
-
-        strategies = [settings.strategy] if settings.strategy else None
-        return gate(kb_dir, strategies=strategies, limits=_limits(settings), reasoner=owl)
+        return gate(kb_dir, strategies=strategies, limits=limits, reasoner=owl)
 
     return check
 
@@ -112,11 +114,13 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = None
         snapshot: Decider
-        gate = default_gate(settings)
         if history is not None:
             store, snapshot = history
         elif settings.kb_dir is not None and settings.kb_history and loader is None:
-            store, snapshot = open_history(settings.kb_dir, gate)
+            # At start-up nothing is served yet: the check runs here, no child needed.
+            store, snapshot = open_history(
+                settings.kb_dir, default_gate(settings, isolated=False)
+            )
         else:
             snapshot = load(settings.kb_dir)
         runtime.hub = Hub(
@@ -126,7 +130,9 @@ def create_app(
             max_subscribers=settings.max_event_streams,
         )
         watching = None
+        gate = None
         if store is not None:
+            gate = default_gate(settings)
             runtime.editor = KbEditor(store, runtime.hub, gate)
             # Files edited by hand while the service was stopped go through the gate now.
             await runtime.editor.pick_up_disk_edits()
@@ -157,6 +163,8 @@ def create_app(
                 with contextlib.suppress(asyncio.CancelledError):
                     await watching
             runtime.hub.close()
+            if isinstance(gate, ProcessGate):
+                gate.close()
             if store is not None:
                 store.close()
             sys.setswitchinterval(switch)

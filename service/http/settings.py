@@ -33,6 +33,11 @@ class Settings(BaseSettings):
         default=None,
         description="run HermiT's OWL check on every edit; None = when java is on PATH",
     )
+    gate_process: bool = Field(
+        default=True,
+        description="check edits in a child process, so decisions stay fast meanwhile; "
+        "false: in a thread of the service",
+    )
     max_file_bytes: int = Field(
         default=4 * 1024 * 1024, ge=1,
         description="larger knowledge-base files (PUT /v1/kb/files/...) get 413",

@@ -29,6 +29,7 @@ import hashlib
 import json
 import os
 import re
+import threading
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -53,6 +54,7 @@ VALID_PATHS = "ontology/NAME.ttl, rules/NAME.lp, rules/SUB/NAME.lp or rules/NAME
 _BRANCH = Ref(b"refs/heads/main")
 _JOURNAL = "slipkb-pending.json"
 _LOCK = "slipkb.lock"
+_FILES_KEPT = 4
 
 #: New content by path; None deletes the file.
 FileChanges = Mapping[str, bytes | None]
@@ -191,6 +193,8 @@ class GitRevisionStore:
         self._lock = lock
         self._commits: list[ObjectID] = self._first_parent_chain()
         self._revisions: dict[int, Revision] = {}
+        self._files: dict[ObjectID, dict[str, bytes]] = {}  # oldest first
+        self._files_lock = threading.Lock()
 
     # --- opening -------------------------------------------------------------------------------
 
@@ -279,7 +283,18 @@ class GitRevisionStore:
 
     def files(self, number: int) -> dict[str, bytes]:
         self.get(number)  # checks the number
-        return self._tree_files(self._commits[number - 1])
+        commit = self._commits[number - 1]
+        with self._files_lock:  # routes read from threads while an edit writes
+            found = self._files.get(commit)
+        if found is None:
+            # A revision never changes: the newest few are kept, since every edit reads the
+            # newest one two or three times (each read inflates every blob).
+            found = self._tree_files(commit)
+            with self._files_lock:
+                self._files[commit] = found
+                while len(self._files) > _FILES_KEPT:
+                    self._files.pop(next(iter(self._files)))
+        return dict(found)
 
     def working_changes(self) -> dict[str, bytes | None]:
         """Files of the working tree that differ from the newest revision (edits by hand)."""
