@@ -148,10 +148,10 @@ def create_app(
         # again and again (a full collection would stall every push for milliseconds).
         gc.collect()
         gc.freeze()
-        # An edit's gate is CPU-bound Python in a thread; with the default 5 ms switch
-        # interval it keeps a decide waiting for the GIL that long. 0.5 ms bounds the wait
-        # (bench/bench_edits.py part 2, decide p99 under back-to-back edits: 9.8 -> 1.3 ms; each
-        # edit takes longer meanwhile, 0.9 -> 1.7 s, as the loop gets the GIL more often).
+        # An edit's work in this process (and all of its gate with gate_process=false) is
+        # CPU-bound Python in a thread; with the default 5 ms switch interval it keeps a
+        # decide waiting for the GIL that long. 0.5 ms bounds the wait (bench/bench_edits.py
+        # part 2, the gate in a thread, decide p99 under back-to-back edits: 9.8 -> 1.3 ms).
         switch = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_SECONDS)
         log.info("knowledge base %s loaded, strategy %s", snapshot.kb_hash, runtime.hub.strategy)
