@@ -217,9 +217,11 @@ class ServiceThread:
         self._ready = threading.Event()
 
         def ready(host: str, port: int) -> None:
-            self._ready.set()
+            # The caller's callback first: start() returns once the event is set, and what
+            # the callback did must be visible by then.
             if on_ready is not None:
                 on_ready(host, port)
+            self._ready.set()
 
         # The settings name the port really bound, so what the app reports is where it is.
         bound = settings.model_copy(update={"host": self.host, "port": self.port})
