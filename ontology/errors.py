@@ -15,6 +15,7 @@
     │   └── LabelError              a ground-truth label that names no known action
     ├── WorkerError                 a worker that cannot start or go on (source, lifecycle)
     ├── ProtocolViolation           a worker broke the push-channel contract (closed with 1008)
+    ├── ChannelTaken                a robot's worker channel is held with another token (4409)
     ├── CapacityError               a bounded room of the service is full (says the bound)
     └── ClientError                 (slipkb.clients.errors) what the planner client could not do
 
@@ -179,6 +180,10 @@ class WorkerError(SlipkbError):
 
 class ProtocolViolation(SlipkbError):
     """A worker broke the push-channel contract (the connection is closed with code 1008)."""
+
+
+class ChannelTaken(SlipkbError):
+    """A robot's worker channel is held by a connection with another token (close 4409)."""
 
 
 class CapacityError(SlipkbError):

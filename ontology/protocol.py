@@ -45,8 +45,18 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   runs once it applied every decision sent: its acknowledged state while nothing newer is
   unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
-* Other close codes: 4000 = replaced by a newer worker connection for the same robot (do not
-  reconnect automatically), 1001 = the service is shutting down, 1013 = not ready yet.
+* Other close codes: 1001 = the service is shutting down, 1013 = not ready yet, and
+
+  ====  ==========================================================================================
+  4000  replaced by a newer connection for the same robot with the same token: reconnect after a
+        hold-off that grows with each displacement in a row (``clients/worker_link.py``), so two
+        workers fighting over a robot settle and a displaced legitimate one is never off for good
+  4401  no token, or not a valid one (``Authorization: Bearer`` of the handshake), before hello
+  4403  the token may not serve this robot (no ``worker`` role, or bound to other robots), or
+        the handshake's ``Origin`` is not an allowed one, before hello
+  4409  the robot's worker is connected with another token: refused at hello, the current
+        worker keeps the channel (it is retried like 4000)
+  ====  ==========================================================================================
 """
 
 from __future__ import annotations
@@ -55,6 +65,13 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 from slipkb.ontology.model import SlipKind
+
+
+#: Close codes of the channel (the table above).
+CLOSE_REPLACED = 4000
+CLOSE_UNAUTHORIZED = 4401
+CLOSE_FORBIDDEN = 4403
+CLOSE_TAKEN = 4409
 
 
 class _Message(BaseModel):

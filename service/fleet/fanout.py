@@ -69,9 +69,11 @@ class Outgoing:
 class WorkerSession:
     """The hub's side of one worker connection: an outbox the connection's sender drains."""
 
-    def __init__(self, robot: str, session_id: int) -> None:
+    def __init__(self, robot: str, session_id: int, holder: str | None = None) -> None:
         self.robot = robot
         self.id = session_id
+        #: The id of the token the worker connected with (None: no tokens configured).
+        self.holder = holder
         self.outbox: asyncio.Queue[Outgoing] = asyncio.Queue(OUTBOX_SIZE + 1)
         self.closed = False
         #: decision_seq -> (detector, controller) of every decision sent and not acknowledged yet.

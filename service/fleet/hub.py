@@ -26,7 +26,7 @@ import re
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
+from slipkb.ontology.errors import ChannelTaken, ProtocolViolation, UnknownNameError
 from slipkb.ontology.model import Decider, Decision
 from slipkb.ontology.protocol import (
     Ack,
@@ -207,9 +207,13 @@ class Hub:
     # --- the worker's side ---------------------------------------------------------------------
 
     def attach_worker(
-        self, robot: str, hello: Hello, *, origin: float | None = None
+        self, robot: str, hello: Hello, *, origin: float | None = None, holder: str | None = None
     ) -> WorkerSession:
         """A worker said hello: it replaces any previous worker and gets the full decision.
+
+        ``holder`` is the id of the worker's token: a robot whose worker is connected with
+        another token is not taken over (:class:`ChannelTaken`), so only a holder of the same
+        token can displace it.
 
         The robot is created if it is new. The worker's ``active`` state becomes what it has
         acknowledged, and the robot's ``decision_seq`` jumps past the worker's (the service may
@@ -223,9 +227,13 @@ class Hub:
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
         self._robots.add(state)
         old = state.session
+        if old is not None and not old.closed and old.holder != holder:
+            raise ChannelTaken(
+                f"robot {robot!r} has a worker connected with another token; it keeps the channel"
+            )
         if old is not None:
             old.close(CLOSE_REPLACED, f"replaced by a newer worker connection for robot {robot!r}")
-        session = WorkerSession(robot, next(self._session_ids))
+        session = WorkerSession(robot, next(self._session_ids), holder)
         state.session = session
         state.motion, state.confidence = hello.motion, hello.confidence
         state.sensors = tuple(sorted(set(hello.sensors)))

@@ -18,10 +18,12 @@ from pathlib import Path
 
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
+from fastapi.middleware.cors import CORSMiddleware
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
 from slipkb.service.engine.gate import GateResult, ProcessGate, gate
+from slipkb.service.access import RateLimiter, TokenRegistry
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
@@ -29,9 +31,11 @@ from slipkb.service.http import (
     problems,
     routes_edits,
     routes_events,
+    auth,
     routes_health,
     routes_kb,
     routes_robots,
+    routes_tokens,
     routes_worker,
 )
 from slipkb.service.http.deps import Runtime
@@ -109,6 +113,9 @@ def create_app(
     settings = settings or Settings()
     load = loader or default_loader(settings)
     runtime = Runtime(settings=settings, loader=load)
+    if settings.tokens_file is not None:
+        # Read now: a missing or malformed file stops the build with where it is bad.
+        runtime.tokens = TokenRegistry(settings.tokens_file)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -184,7 +191,8 @@ def create_app(
         max_bytes=settings.max_body_bytes,
         larger={"/v1/kb/files/": settings.max_file_bytes},
     )
-    routes = (routes_health, routes_kb, routes_edits, routes_robots, routes_events, routes_worker)
+    routes = (routes_health, routes_kb, routes_edits, routes_robots, routes_events, routes_worker,
+              routes_tokens)
     for module in routes:
         app.include_router(module.router)
 
@@ -207,4 +215,16 @@ def create_app(
                 while True:
                     await websocket.send_text(await websocket.receive_text())
 
+    # Last, so that it sees every route (and refuses to build if one has no rule); in front
+    # of the body limit, so a stranger's body is never read.
+    auth.install(app, tokens=runtime.tokens, limiter=RateLimiter(settings.rate_limit,
+                 settings.rate_burst), allowed_origins=frozenset(settings.allowed_origins))
+    if settings.allowed_origins:
+        # Outermost: a browser's preflight is answered before the gate asks for a token.
+        app.add_middleware(
+            CORSMiddleware, allow_origins=list(settings.allowed_origins),
+            allow_methods=["GET", "POST", "PUT", "DELETE"],
+            allow_headers=["Authorization", "Content-Type", "If-Match", "X-Slipkb-Author"],
+            expose_headers=["ETag", "Retry-After"],
+        )
     return app

@@ -9,6 +9,7 @@ from typing import Annotated
 
 from fastapi import Depends
 from slipkb.ontology.model import Decider
+from slipkb.service.access import Principal, TokenRegistry
 from slipkb.service.editing.editor import KbEditor
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.metrics import Metrics
@@ -33,6 +34,8 @@ class Runtime:
     editor: KbEditor | None = None
     #: (motion, task, sensors, strategy, kb_hash) -> the JSON bytes of the decision.
     decide_cache: dict[tuple[object, ...], bytes] = field(default_factory=dict)
+    #: The tokens in force (None: no tokens configured, every caller is the local principal).
+    tokens: TokenRegistry | None = None
 
 
 async def get_runtime(conn: HTTPConnection) -> Runtime:
@@ -51,5 +54,12 @@ async def get_hub(conn: HTTPConnection) -> Hub:
     return hub
 
 
+async def get_principal(conn: HTTPConnection) -> Principal:
+    # Put there by the gate (auth.AccessGate) for every route that is not public.
+    principal: Principal = conn.state.principal
+    return principal
+
+
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+PrincipalDep = Annotated[Principal, Depends(get_principal)]
 HubDep = Annotated[Hub, Depends(get_hub)]

@@ -3,7 +3,7 @@
 Every write names the revision it was made against (``If-Match`` with the ETag of ``GET
 /v1/kb``: 428 without it, 412 when another change came first), may be a dry run
 (``?dry_run=true``: nothing changes), carries a ``message`` (query) and an author
-(``X-Slipkb-Author`` until tokens come), and answers with the impact: which decisions change,
+(the token's subject; ``X-Slipkb-Author`` on a service without tokens), and answers with the impact: which decisions change,
 which decision cases fail, which robots get a new decision. A rejected change is 422 with
 every problem located by file and line, and changes nothing.
 """
@@ -15,7 +15,7 @@ import json
 import re
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 from slipkb.service.editing.editor import (
@@ -27,7 +27,7 @@ from slipkb.service.editing.editor import (
     rollback_edit,
 )
 from slipkb.service.editing.history import compare_revisions
-from slipkb.service.http.deps import HubDep, RuntimeDep
+from slipkb.service.http.deps import HubDep, PrincipalDep, RuntimeDep
 from slipkb.service.http.problems import ProblemError, field_error
 from slipkb.service.kb.changes import ChangeList, apply_changes
 from slipkb.service.kb.revisions import (
@@ -50,10 +50,21 @@ Message = Annotated[str, Query(max_length=1000, description="why: kept in the hi
 IfMatch = Annotated[
     str | None, Header(description="the ETag of GET /v1/kb this change was made against")
 ]
-Author = Annotated[
-    str | None,
-    Header(alias="X-Slipkb-Author", description="who makes the change (later: the token's)"),
-]
+
+
+async def _author_of(
+    principal: PrincipalDep,
+    header: Annotated[str | None, Header(
+        alias="X-Slipkb-Author",
+        description="who makes the change, when the service has no tokens (with tokens, "
+        "the author is the token's subject and this header is ignored)",
+    )] = None,
+) -> str | None:
+    # A token's subject is who it was issued to: a header could claim anyone.
+    return header if principal.local else principal.subject
+
+
+Author = Annotated[str | None, Depends(_author_of)]
 
 _WRITE_RESPONSES: dict[int | str, dict[str, Any]] = {
     409: {"description": "the service serves the packaged knowledge base, which is read-only"},

@@ -9,8 +9,9 @@ import time
 
 from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
-from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
+from slipkb.ontology.errors import ChannelTaken, ProtocolViolation, UnknownNameError
 from slipkb.ontology.protocol import (
+    CLOSE_TAKEN,
     Ack,
     ControllerAction,
     Hello,
@@ -19,6 +20,7 @@ from slipkb.ontology.protocol import (
     SlipMessage,
     parse_worker_message,
 )
+from slipkb.service.access import Principal
 from slipkb.service.fleet.fanout import Outgoing, WorkerSession
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.deps import RuntimeDep
@@ -50,7 +52,11 @@ def _describe(exc: Exception) -> str:
 
 @router.websocket("/v1/robots/{robot}/worker")
 async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
-    """One worker connection: hello first, then context changes, acks, slip and action events."""
+    """One worker connection: hello first, then context changes, acks, slip and action events.
+
+    The gate (``auth.py``) let only a ``worker`` token for this robot this far (4401/4403).
+    """
+    principal: Principal = websocket.state.principal
     await websocket.accept()
     hub = runtime.hub
     if hub is None or hub.closed:
@@ -67,7 +73,12 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
         hello = parse_worker_message(text)
         if not isinstance(hello, Hello):
             raise ProtocolViolation(f"the first message must be hello, not {hello.type}")
-        session = hub.attach_worker(robot, hello, origin=time.perf_counter())
+        session = hub.attach_worker(
+            robot, hello, origin=time.perf_counter(), holder=principal.token_id
+        )
+    except ChannelTaken as exc:
+        await websocket.close(CLOSE_TAKEN, _reason(str(exc)))
+        return
     except (ValidationError, UnknownNameError, ProtocolViolation) as exc:
         await websocket.close(POLICY_VIOLATION, _reason(_describe(exc)))
         return

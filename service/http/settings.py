@@ -80,6 +80,25 @@ class Settings(BaseSettings):
     decision_cache_size: int = Field(
         default=65_536, ge=1, description="decisions kept per strategy when answered on demand"
     )
+    tokens_file: Path | None = Field(
+        default=None,
+        description="the tokens file (slipkb token add); None = no tokens: the service listens "
+        "on loopback only and every local caller may do everything",
+    )
+    rate_limit: float = Field(
+        default=100.0, gt=0, le=1e6,
+        description="requests per second a token may make on average (a token's own rate "
+        "overrides it); over it: 429 with Retry-After",
+    )
+    rate_burst: int = Field(
+        default=200, ge=1, le=1_000_000, description="requests a token may make at once"
+    )
+    allowed_origins: list[str] = Field(
+        default_factory=list,
+        description="browser origins (https://host:port) allowed to write and to open the "
+        "worker channel, and answered with CORS headers; empty = none (a JSON list from "
+        "SLIPKB_ALLOWED_ORIGINS)",
+    )
     bench_routes: bool = Field(
         default=False,
         description="mount POST /bench/trivial and WS /bench/echo, the benchmarks' baselines",

@@ -1,0 +1,38 @@
+"""Who may call the service: tokens, the principal of a request, roles, rate limits.
+
+One module per job:
+
+* ``roles`` -- :class:`~.roles.Principal`, the roles and what each implies;
+* ``tokens`` -- the tokens file (hashes only), new tokens and their secrets;
+* ``registry`` -- the tokens in force, re-read when the file changes;
+* ``rate`` -- a token bucket per token.
+
+Domain code: no web framework here (``service/http/auth.py`` applies it to requests).
+"""
+
+from slipkb.service.access.rate import RateLimiter
+from slipkb.service.access.registry import TokenRegistry
+from slipkb.service.access.roles import LOCAL, ROLES, Principal, granted
+from slipkb.service.access.tokens import (
+    TokenInputError,
+    TokenRecord,
+    TokensFileError,
+    new_token,
+    read_tokens,
+    write_tokens,
+)
+
+__all__ = [
+    "LOCAL",
+    "ROLES",
+    "Principal",
+    "RateLimiter",
+    "TokenInputError",
+    "TokenRecord",
+    "TokenRegistry",
+    "TokensFileError",
+    "granted",
+    "new_token",
+    "read_tokens",
+    "write_tokens",
+]
