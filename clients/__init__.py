@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from slipkb.clients.errors import (
+        AccessDenied,
         BadResponse,
         ChangeConflict,
         ChangeRejected,
@@ -45,6 +46,7 @@ if TYPE_CHECKING:
     )
 
 __all__ = [
+    "AccessDenied",
     "ActiveState",
     "AsyncPlannerClient",
     "BadResponse",
@@ -76,6 +78,7 @@ __all__ = [
 
 # The module of this package that defines each public name, as the TYPE_CHECKING block says.
 _HOMES = {
+    "AccessDenied": "errors",
     "ActiveState": "planner",
     "AsyncPlannerClient": "planner",
     "BadResponse": "errors",

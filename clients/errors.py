@@ -5,6 +5,7 @@
     SlipkbError                 (slipkb.ontology.errors; the CLI prints these as one message)
     └── ClientError             anything the client could not do
         ├── ProblemError        the service answered with an RFC 9457 problem detail (4xx/5xx)
+        │   ├── AccessDenied    401: no token or a wrong one; 403: the token lacks the role
         │   ├── ChangeConflict  412: another change of the knowledge base came first
         │   └── ChangeRejected  422: the change fails the gate; every problem located, and
         │                       the impact when it got as far as being compared
@@ -106,3 +107,12 @@ class ServiceUnavailable(ClientError):
 
 class BadResponse(ClientError):
     """The service answered something that is not the slipkb API."""
+
+
+class AccessDenied(ProblemError):
+    """401 (no token, or not a valid one) or 403 (the token lacks the role the call needs)."""
+
+    def _message(self) -> str:
+        hint = ("pass --token or set SLIPKB_TOKEN (a token from `slipkb token add`)"
+                if self.status == 401 else "ask for a token with that role")
+        return f"{self.method} {self.url} -> {self.status} {self.title}: {self.detail}; {hint}"

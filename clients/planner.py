@@ -26,6 +26,7 @@ clients the service's in-process transport. Errors: see :mod:`slipkb.clients.err
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import AsyncIterator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +34,7 @@ from urllib.parse import quote
 
 import httpx
 from slipkb.clients.errors import (
+    AccessDenied,
     BadResponse,
     ChangeConflict,
     ChangeRejected,
@@ -519,6 +521,8 @@ def _check(response: httpx.Response) -> None:
         raise ServiceUnavailable(
             f"{method} {url} -> 503: {problem.get('detail', 'not ready')}; retry shortly"
         )
+    if response.status_code in (401, 403):
+        raise AccessDenied(method, url, response.status_code, problem)
     if response.status_code == 412:
         raise ChangeConflict(method, url, 412, problem, response.headers.get("ETag"))
     if response.status_code == 422 and str(problem.get("type", "")).endswith("/change-rejected"):
@@ -564,6 +568,28 @@ def _write_options(
     return params, headers
 
 
+def _with_auth(auth: dict[str, str], request: dict[str, Any]) -> dict[str, Any]:
+    if auth:
+        request["headers"] = {**auth, **(request.get("headers") or {})}
+    return request
+
+
+def token_headers(token: str | None) -> dict[str, str]:
+    """``Authorization: Bearer`` of ``token``, else of ``$SLIPKB_TOKEN``; none when neither."""
+    secret = token if token is not None else os.environ.get("SLIPKB_TOKEN", "")
+    return {"Authorization": f"Bearer {secret}"} if secret else {}
+
+
+#: The type a knowledge-base file is sent with, by extension (what the service accepts).
+FILE_TYPES = {".ttl": "text/turtle", ".lp": "text/plain", ".toml": "application/toml"}
+
+
+def _file_type(path: str) -> dict[str, str]:
+    suffix = path[path.rfind("."):] if "." in path else ""
+    media = FILE_TYPES.get(suffix)
+    return {"Content-Type": f"{media}; charset=utf-8"} if media else {}
+
+
 def _revision_page(data: Mapping[str, Any]) -> RevisionPage:
     try:
         return RevisionPage(int(data["kb_revision"]),
@@ -601,12 +627,16 @@ class PlannerClient:
             the client makes and owns one.
         timeout: seconds per request of the client it makes (an ``http`` client passed in
             keeps its own timeouts, except that event streams never time out between events).
+        token: the secret sent as ``Authorization: Bearer`` (default: ``$SLIPKB_TOKEN``; a
+            service without tokens ignores it).
     """
 
     def __init__(
-        self, base_url: str, *, http: httpx.Client | None = None, timeout: float = 5.0
+        self, base_url: str, *, http: httpx.Client | None = None, timeout: float = 5.0,
+        token: str | None = None,
     ) -> None:
         self.base_url = base_url.rstrip("/")
+        self._auth = token_headers(token)
         self._owned = http is None
         self._http = http or httpx.Client(timeout=timeout)
         self.timeout = timeout
@@ -624,7 +654,7 @@ class PlannerClient:
     def _send(self, method: str, path: str, **request: Any) -> httpx.Response:
         url = self.base_url + path
         try:
-            return self._http.request(method, url, **request)
+            return self._http.request(method, url, **_with_auth(self._auth, request))
         except (httpx.TransportError, httpx.TimeoutException) as exc:
             raise _unreachable(method, url, exc) from exc
         except httpx.HTTPError as exc:
@@ -640,6 +670,7 @@ class PlannerClient:
         if etag is None:
             etag = self.kb().etag
         params, headers = _write_options(etag, message, dry_run, author)
+        headers.update(request.pop("headers", None) or {})
         response = self._send(method, path, params=params, headers=headers, **request)
         return EditOutcome.from_json(_read(response), _etag(response))
 
@@ -726,7 +757,8 @@ class PlannerClient:
         """
         body = content.encode("utf-8") if isinstance(content, str) else content
         return self._write("PUT", _file_path(path), etag=etag, message=message,
-                           dry_run=dry_run, author=author, content=body)
+                           dry_run=dry_run, author=author, content=body,
+                           headers=_file_type(path))
 
     def delete_file(
         self, path: str, *, etag: str | None, message: str = "", dry_run: bool = False,
@@ -792,7 +824,8 @@ class PlannerClient:
         params = {"limit": limit} if limit is not None else None
         try:
             with self._http.stream(
-                "GET", url, params=params, timeout=_stream_timeout(self.timeout)
+                "GET", url, params=params, headers=self._auth,
+                timeout=_stream_timeout(self.timeout),
             ) as response:
                 if response.status_code >= 400:
                     response.read()
@@ -810,9 +843,11 @@ class AsyncPlannerClient:
     """The asynchronous twin of :class:`PlannerClient` (same methods, awaited)."""
 
     def __init__(
-        self, base_url: str, *, http: httpx.AsyncClient | None = None, timeout: float = 5.0
+        self, base_url: str, *, http: httpx.AsyncClient | None = None, timeout: float = 5.0,
+        token: str | None = None,
     ) -> None:
         self.base_url = base_url.rstrip("/")
+        self._auth = token_headers(token)
         self._owned = http is None
         self._http = http or httpx.AsyncClient(timeout=timeout)
         self.timeout = timeout
@@ -830,7 +865,7 @@ class AsyncPlannerClient:
     async def _send(self, method: str, path: str, **request: Any) -> httpx.Response:
         url = self.base_url + path
         try:
-            return await self._http.request(method, url, **request)
+            return await self._http.request(method, url, **_with_auth(self._auth, request))
         except (httpx.TransportError, httpx.TimeoutException) as exc:
             raise _unreachable(method, url, exc) from exc
         except httpx.HTTPError as exc:
@@ -846,6 +881,7 @@ class AsyncPlannerClient:
         if etag is None:
             etag = (await self.kb()).etag
         params, headers = _write_options(etag, message, dry_run, author)
+        headers.update(request.pop("headers", None) or {})
         response = await self._send(method, path, params=params, headers=headers, **request)
         return EditOutcome.from_json(_read(response), _etag(response))
 
@@ -915,7 +951,8 @@ class AsyncPlannerClient:
     ) -> EditOutcome:
         body = content.encode("utf-8") if isinstance(content, str) else content
         return await self._write("PUT", _file_path(path), etag=etag, message=message,
-                                 dry_run=dry_run, author=author, content=body)
+                                 dry_run=dry_run, author=author, content=body,
+                                 headers=_file_type(path))
 
     async def delete_file(
         self, path: str, *, etag: str | None, message: str = "", dry_run: bool = False,
@@ -966,7 +1003,8 @@ class AsyncPlannerClient:
         params = {"limit": limit} if limit is not None else None
         try:
             async with self._http.stream(
-                "GET", url, params=params, timeout=_stream_timeout(self.timeout)
+                "GET", url, params=params, headers=self._auth,
+                timeout=_stream_timeout(self.timeout),
             ) as response:
                 if response.status_code >= 400:
                     await response.aread()

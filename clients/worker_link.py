@@ -15,8 +15,14 @@ Faults:
   Changes that happened meanwhile are in that hello; acks of the old connection are dropped
   (the hello's ``active`` says what runs); slip events and actions are kept (the last
   ``keep_events``) and sent after the hello.
-* The service closes with 4000 (a newer worker took the robot over): the link stops and says
-  so; the worker goes on with its last decision.
+* The service closes with 4000 (a newer connection with the same token took the robot over)
+  or refuses with 4409 (the robot's worker is connected with another token): the link holds
+  off, then reconnects; the hold-off (``holdoff_initial`` doubling up to ``holdoff_max``,
+  jittered) grows with each displacement in a row and starts again once a connection lasted
+  ``holdoff_max``. Two workers fighting over a robot settle on long turns; a legitimate worker
+  pushed off by a stale twin is back within the hold-off, never off for good.
+* The service refuses the token (4401: none or not valid; 4403: not allowed for this robot):
+  the link stops and says so (retrying would not change the token).
 * A message from the service that does not parse is logged and ignored.
 
 :func:`run_worker` steps the worker on the same asyncio loop as the link (so a step and a
@@ -30,6 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import random
 import time
 from collections import deque
@@ -39,12 +46,18 @@ from urllib.parse import quote, urlsplit, urlunsplit
 from pydantic import ValidationError
 from slipkb.clients.errors import ClientError
 from slipkb.detectors.runtime.worker import OutMessage, Worker
-from slipkb.ontology.protocol import Ack, ControllerAction, DecisionMessage, SlipMessage
+from slipkb.ontology.protocol import (
+    CLOSE_FORBIDDEN,
+    CLOSE_REPLACED,
+    CLOSE_TAKEN,
+    CLOSE_UNAUTHORIZED,
+    Ack,
+    ControllerAction,
+    DecisionMessage,
+    SlipMessage,
+)
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
-
-#: Close code of a connection replaced by a newer worker for the same robot.
-CLOSE_REPLACED = 4000
 
 
 def worker_url(service_url: str, robot: str) -> str:
@@ -75,6 +88,10 @@ class WorkerLink:
         open_timeout: seconds to wait for a connection and its handshake.
         keep_events: slip events and actions kept while disconnected (oldest dropped).
         on_status: called with a one-line text on every connect, disconnect and give-up.
+        token: the worker token sent as ``Authorization: Bearer`` in the handshake (default:
+            ``$SLIPKB_TOKEN``; a service without tokens ignores it).
+        holdoff_initial: the wait before reconnecting after the first displacement (s).
+        holdoff_max: the hold-off's cap, and how long a connection must last to reset it (s).
     """
 
     def __init__(
@@ -88,8 +105,17 @@ class WorkerLink:
         open_timeout: float = 3.0,
         keep_events: int = 256,
         on_status: Callable[[str], None] | None = None,
+        token: str | None = None,
+        holdoff_initial: float = 1.0,
+        holdoff_max: float = 60.0,
     ) -> None:
         self.worker = worker
+        secret = token if token is not None else os.environ.get("SLIPKB_TOKEN", "")
+        self._headers = {"Authorization": f"Bearer {secret}"} if secret else {}
+        self.holdoff_initial = holdoff_initial
+        self.holdoff_max = holdoff_max
+        #: Displacements (4000, 4409) in a row, since a connection last lasted holdoff_max.
+        self.displaced = 0
         self.url = worker_url(service_url, worker.robot)
         self.backoff_initial = backoff_initial
         self.backoff_max = backoff_max
@@ -116,10 +142,16 @@ class WorkerLink:
         base = min(self.backoff_max, self.backoff_initial * (2.0**attempt))
         return base * self._rng.uniform(1.0 - self.jitter, 1.0 + self.jitter)
 
+    def holdoff(self, displaced: int) -> float:
+        """The wait after the ``displaced``-th displacement in a row (1-based), jittered."""
+        base = min(self.holdoff_max, self.holdoff_initial * (2.0 ** (displaced - 1)))
+        return base * self._rng.uniform(1.0 - self.jitter, 1.0 + self.jitter)
+
     async def run(self, stop: asyncio.Event) -> None:
-        """Connect, serve, reconnect until ``stop`` is set (or the robot was taken over)."""
+        """Connect, serve, reconnect until ``stop`` is set (or the token was refused)."""
         attempt = 0
         while not stop.is_set():
+            began = time.monotonic()
             try:
                 async with connect(
                     self.url,
@@ -128,15 +160,29 @@ class WorkerLink:
                     ping_timeout=5.0,
                     close_timeout=1.0,
                     proxy=None,
+                    additional_headers=self._headers,
                 ) as ws:
                     attempt = 0
                     await self._serve(ws, stop)
             except ConnectionClosed as exc:
                 self._lost(f"connection closed ({_close_text(exc)})")
-                if exc.rcvd is not None and exc.rcvd.code == CLOSE_REPLACED:
-                    self.stopped_reason = "replaced by a newer worker for this robot"
+                code = exc.rcvd.code if exc.rcvd is not None else None
+                if code in (CLOSE_UNAUTHORIZED, CLOSE_FORBIDDEN):
+                    self.stopped_reason = f"the service refused the token ({_close_text(exc)})"
                     self._status(f"link: {self.stopped_reason}; not reconnecting")
                     return
+                if code in (CLOSE_REPLACED, CLOSE_TAKEN):
+                    if time.monotonic() - began >= self.holdoff_max:
+                        self.displaced = 0  # it held the robot long enough: a fresh start
+                    self.displaced += 1
+                    delay = self.holdoff(self.displaced)
+                    who = ("replaced by another connection" if code == CLOSE_REPLACED
+                           else "another token's worker holds the robot")
+                    self._status(f"link: {who}; reconnecting in {delay:.2f} s "
+                                 f"(displacement {self.displaced} in a row)")
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(stop.wait(), delay)
+                    continue
             except (OSError, TimeoutError, InvalidHandshake) as exc:
                 self._lost(f"cannot connect to {self.url}: {exc}")
             except InvalidURI as exc:

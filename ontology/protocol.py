@@ -66,7 +66,6 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 from slipkb.ontology.model import SlipKind
 
-
 #: Close codes of the channel (the table above).
 CLOSE_REPLACED = 4000
 CLOSE_UNAUTHORIZED = 4401

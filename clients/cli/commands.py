@@ -59,6 +59,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("robots", "service", "list the robots the service knows"),
     Command("events", "service", "follow a robot's events (decisions, slips, actions)"),
     Command("strategy", "service", "swap the running service's selection strategy"),
+    Command("token", "tokens", "the tokens file of `slipkb serve --tokens`: add, list, remove"),
     Command(
         "worker",
         "runtime",

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
-from slipkb.clients.cli.options import add_url, default_url
+from slipkb.clients.cli.options import add_token, add_url, default_url
 from slipkb.clients.cli.render import (
     edit_outcome,
     impact_lines,
@@ -111,6 +111,7 @@ def _read_options(
     # be told from the default.
     parser.add_argument("--url", default=None,
                         help="the service (default: $SLIPKB_URL or http://127.0.0.1:8000)")
+    add_token(parser)
     if dirs:
         parser.add_argument("--kb", type=Path, action="append", default=None, metavar="DIR",
                             help="read DIR's history offline; twice: compare two directories")
@@ -212,7 +213,7 @@ def _offline(args: argparse.Namespace) -> Path | None:
 def _client(args: argparse.Namespace) -> Any:
     from slipkb.clients.planner import PlannerClient
 
-    return PlannerClient(args.url or default_url())
+    return PlannerClient(args.url or default_url(), token=args.token)
 
 
 def _strategy(args: argparse.Namespace) -> str:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
-from slipkb.clients.cli.options import parse_sensors, positive_seconds
+from slipkb.clients.cli.options import add_token, parse_sensors, positive_seconds
 from slipkb.clients.cli.render import decision_table, render_decision
 
 
@@ -42,6 +42,7 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print the decision as JSON")
     p.add_argument("--url", default=None,
                    help="ask a running slipkb service instead of the local knowledge base")
+    add_token(p)
     _kb_option(p)
     p.set_defaults(func=cmd_decide)
 

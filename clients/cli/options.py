@@ -1,4 +1,5 @@
-"""Options that several command modules take: the service's URL, ``--sensors``, seconds.
+"""Options that several command modules take: the service's URL and token, ``--sensors``,
+seconds.
 
 Kept apart from the commands so that none of them imports another one for an option.
 """
@@ -18,11 +19,24 @@ def default_url() -> str:
 
 
 def add_url(parser: argparse.ArgumentParser) -> None:
-    """Add ``--url`` (default: :func:`default_url`, read when the parser is built)."""
+    """Add ``--url`` (default: :func:`default_url`, read when the parser is built) and
+    ``--token``."""
     parser.add_argument(
         "--url",
         default=default_url(),
         help=f"the service (default: $SLIPKB_URL or {DEFAULT_URL})",
+    )
+    add_token(parser)
+
+
+def add_token(parser: argparse.ArgumentParser) -> None:
+    """Add ``--token`` (default: ``$SLIPKB_TOKEN``, read by the client when it is made)."""
+    parser.add_argument(
+        "--token",
+        default=None,
+        metavar="SECRET",
+        help="the token sent as Authorization: Bearer (default: $SLIPKB_TOKEN); a service "
+        "without tokens ignores it",
     )
 
 

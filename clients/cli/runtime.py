@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
-from slipkb.clients.cli.options import positive_seconds
+from slipkb.clients.cli.options import add_token, positive_seconds
 from slipkb.clients.cli.render import TIMELINE_HEADER, timeline_row, worker_row
 
 DEFAULT_OUT = Path("slipkb-out")
@@ -47,6 +47,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "add ?stop=wrench_sensor@T0[-T1] to stop a stream) or bag:PATH (replay a recording)",
     )
     worker.add_argument("--service", required=True, metavar="URL", help="http://HOST:PORT")
+    add_token(worker)
     worker.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
     pace = worker.add_mutually_exclusive_group()
     pace.add_argument(
@@ -122,7 +123,7 @@ def _worker(args: argparse.Namespace) -> int:
     )
     worker = Worker(args.robot, source, kb, stale_after=args.stale_after, on_entry=show)
     worker.setup()
-    link = WorkerLink(worker, args.service)
+    link = WorkerLink(worker, args.service, token=args.token)
 
     async def main() -> None:
         stop = asyncio.Event()

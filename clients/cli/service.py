@@ -51,6 +51,22 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="seconds one clingo run of the rules may take (default: $SLIPKB_RULES_TIMEOUT or 20)",
     )
     serve.add_argument(
+        "--tokens",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the tokens file (slipkb token add); without it the service listens on loopback "
+        "only (default: $SLIPKB_TOKENS_FILE)",
+    )
+    serve.add_argument("--ssl-certfile", default=None, metavar="PEM",
+                       help="serve https/wss with this certificate (docs/security.md)")
+    serve.add_argument("--ssl-keyfile", default=None, metavar="PEM",
+                       help="the certificate's private key")
+    serve.add_argument(
+        "--forwarded-allow-ips", default=None, metavar="IPS",
+        help="reverse proxies whose X-Forwarded-For/-Proto are believed (uvicorn's option)",
+    )
+    serve.add_argument(
         "--http", default="auto", choices=["auto", "h11", "httptools"], help="HTTP parser"
     )
     serve.add_argument(
@@ -106,12 +122,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    from slipkb.ontology.errors import SlipkbError
     from slipkb.ontology.model import Decider
     from slipkb.service.editing.editor import open_history
     from slipkb.service.fleet.hub import Hub
     from slipkb.service.fleet.robot_store import load_tasks
     from slipkb.service.http.app import default_gate, default_loader
-    from slipkb.service.http.server import Server, ServerOptions
+    from slipkb.service.http.server import Server, ServerOptions, check_exposure
     from slipkb.service.http.settings import Settings
 
     given = {
@@ -123,12 +140,15 @@ def _serve(args: argparse.Namespace) -> int:
         "rules_timeout": args.rules_timeout,
         "watch": args.watch,
         "watch_seconds": args.watch_seconds,
+        "tokens_file": args.tokens,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
+    # Before anything is loaded: listening beyond loopback without tokens is refused.
+    check_exposure(settings)
+    if (args.ssl_certfile is None) != (args.ssl_keyfile is None):
+        raise SlipkbError("--ssl-certfile and --ssl-keyfile go together: give both or neither")
     if settings.watch and (settings.kb_dir is None or not settings.kb_history):
-        from slipkb.ontology.errors import SlipkbError
-
         raise SlipkbError(
             "--watch needs a knowledge-base directory with a history (--kb DIR, "
             "SLIPKB_KB_HISTORY not false): the packaged knowledge base is never edited"
@@ -154,14 +174,23 @@ def _serve(args: argparse.Namespace) -> int:
         revision = getattr(hub.snapshot, "kb_revision", None)
         history = f"revision {revision}, " if revision is not None else ""
         watching = "; watching for hand edits" if settings.watch else ""
+        scheme = "https" if args.ssl_certfile else "http"
+        if settings.tokens_file is None:
+            print(
+                "slipkb serve: no tokens configured (--tokens FILE): listening on loopback only, "
+                "and every local caller may do everything",
+                flush=True,
+            )
         print(
-            f"slipkb service listening on http://{host}:{port} "
+            f"slipkb service listening on {scheme}://{host}:{port} "
             f"(kb {history}{hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}){watching}; "
             "Ctrl-C stops it",
             flush=True,
         )
 
-    options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level)
+    options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level,
+                            ssl_certfile=args.ssl_certfile, ssl_keyfile=args.ssl_keyfile,
+                            forwarded_allow_ips=args.forwarded_allow_ips)
     server = Server(settings, snapshot=None if history else snapshot, history=history,
                     options=options, on_ready=listening)
     server.run()
@@ -182,7 +211,7 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
             option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
-                      "watch_seconds": "watch-seconds"}.get(name, name)
+                      "watch_seconds": "watch-seconds", "tokens_file": "tokens"}.get(name, name)
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
@@ -194,7 +223,7 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
 def _client(args: argparse.Namespace) -> Any:
     from slipkb.clients.planner import PlannerClient
 
-    return PlannerClient(args.url)
+    return PlannerClient(args.url, token=args.token)
 
 
 def _dump(data: Any) -> None:
@@ -266,7 +295,7 @@ def remote_decide(args: argparse.Namespace) -> int:
         )
     sensors = parse_sensors(getattr(args, "sensors", None))
     url = getattr(args, "url", None) or default_url()
-    with PlannerClient(url) as client:
+    with PlannerClient(url, token=getattr(args, "token", None)) as client:
         result = client.decide(
             args.motion, args.task, sensors=sensors, strategy=getattr(args, "strategy", None)
         )

@@ -22,7 +22,7 @@ import os
 import re
 import secrets
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -214,12 +214,15 @@ def _record(item: Any, path: Path | str, index: int) -> TokenRecord:
         not isinstance(robots, list) or not all(isinstance(r, str) for r in robots)
     ):
         raise bad("robots", "expected null or a list of robot ids")
-    for field, check, value in (("subject", _check_subject, subject), ("roles", _check_roles, roles),
-                                ("robots", _check_robots, robots)):
+    checks: list[tuple[str, Callable[[Any], None], Any]] = [
+        ("subject", _check_subject, subject), ("roles", _check_roles, roles),
+        ("robots", _check_robots, robots),
+    ]
+    for field, check, value in checks:
         if value is None:
             continue
         try:
-            check(value)  # type: ignore[operator]
+            check(value)
         except TokenInputError as exc:
             raise bad(field, str(exc)) from exc
     digest = item.get("hash")

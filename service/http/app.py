@@ -17,21 +17,21 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
-from fastapi.responses import Response
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
+from slipkb.service.access import RateLimiter, TokenRegistry
 from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
 from slipkb.service.engine.gate import GateResult, ProcessGate, gate
-from slipkb.service.access import RateLimiter, TokenRegistry
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 from slipkb.service.http import (
+    auth,
     problems,
     routes_edits,
     routes_events,
-    auth,
     routes_health,
     routes_kb,
     routes_robots,

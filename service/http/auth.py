@@ -83,8 +83,8 @@ def _flat_routes(app: FastAPI) -> Iterator[BaseRoute]:
     except ImportError:
         yield from app.routes
         return
-    for context in iter_route_contexts(app.routes):
-        yield context  # type: ignore[misc]  # a RouteContext reads like the route
+    # A RouteContext reads like the route it stands for (path, methods).
+    yield from iter_route_contexts(app.routes)  # type: ignore[misc]
 
 
 def _is_websocket(route: object) -> bool:

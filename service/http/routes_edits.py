@@ -2,10 +2,11 @@
 
 Every write names the revision it was made against (``If-Match`` with the ETag of ``GET
 /v1/kb``: 428 without it, 412 when another change came first), may be a dry run
-(``?dry_run=true``: nothing changes), carries a ``message`` (query) and an author
-(the token's subject; ``X-Slipkb-Author`` on a service without tokens), and answers with the impact: which decisions change,
-which decision cases fail, which robots get a new decision. A rejected change is 422 with
-every problem located by file and line, and changes nothing.
+(``?dry_run=true``: nothing changes), carries a ``message`` (query) and an author (the
+token's subject; ``X-Slipkb-Author`` on a service without tokens), and answers with the
+impact: which decisions change, which decision cases fail, which robots get a new
+decision. A rejected change is 422 with every problem located by file and line, and
+changes nothing.
 """
 
 from __future__ import annotations

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import signal
 import socket
 import threading
@@ -25,6 +26,7 @@ from types import FrameType, TracebackType
 from typing import TypeVar
 
 import uvicorn
+from slipkb.ontology.errors import SlipkbError
 from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import History
 from slipkb.service.fleet.hub import Hub
@@ -37,6 +39,31 @@ ReadyCallback = Callable[[str, int], None]
 HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 T = TypeVar("T")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is an address of this machine only (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a name could resolve to anything: not known to be loopback
+
+
+def check_exposure(settings: Settings) -> None:
+    """Refuse to listen beyond loopback without tokens: there every caller may do everything.
+
+    Raises:
+        SlipkbError: ``settings.host`` is not loopback and no tokens file is configured.
+    """
+    if settings.tokens_file is None and not is_loopback(settings.host):
+        raise SlipkbError(
+            f"refusing to listen on {settings.host} without tokens: anyone who reaches it could "
+            "set tasks, swap the strategy and take over workers. Create tokens (slipkb token "
+            "add --tokens FILE ...) and start with --tokens FILE (SLIPKB_TOKENS_FILE), or "
+            "listen on 127.0.0.1"
+        )
 
 
 @dataclass(frozen=True)
@@ -54,6 +81,11 @@ class ServerOptions:
     timeout_graceful_shutdown: int = 5
     #: Pings keep a worker's WebSocket alive through idle minutes and find dead peers.
     ws_ping_interval: float | None = 20.0
+    #: TLS: uvicorn serves https/wss with this certificate (PEM) and key.
+    ssl_certfile: str | None = None
+    ssl_keyfile: str | None = None
+    #: Proxies whose X-Forwarded-For/-Proto are believed (uvicorn's --forwarded-allow-ips).
+    forwarded_allow_ips: str | None = None
 
 
 class Server(uvicorn.Server):
@@ -95,6 +127,7 @@ class Server(uvicorn.Server):
             on_ready: called with the bound host and port once the server listens.
         """
         opts = options or ServerOptions()
+        check_exposure(settings)
         if snapshot is not None:
             loader = _first_then(snapshot, loader or default_loader(settings))
         self.app = create_app(settings, loader=loader, history=history)
@@ -110,6 +143,9 @@ class Server(uvicorn.Server):
             lifespan="on",
             timeout_graceful_shutdown=opts.timeout_graceful_shutdown,
             ws_ping_interval=opts.ws_ping_interval,
+            ssl_certfile=opts.ssl_certfile,
+            ssl_keyfile=opts.ssl_keyfile,
+            forwarded_allow_ips=opts.forwarded_allow_ips,
         )
         super().__init__(config)
         self.received: list[signal.Signals] = []
