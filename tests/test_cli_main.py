@@ -137,7 +137,8 @@ def test_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None
     [
         (["task", "set", "--help"], "usage: slipkb task set [-h] --robot ROBOT --task TASK"),
         (["robot", "show", "--help"], "usage: slipkb robot show [-h] [--json]"),
-        (["strategy", "set", "--help"], "usage: slipkb strategy set [-h] [--url URL] name"),
+        (["strategy", "set", "--help"],
+         "usage: slipkb strategy set [-h] [--url URL] [--token SECRET] name"),
         (["prototypes", "learn", "--help"], "usage: slipkb prototypes learn [-h] --bag BAG"),
     ],
 )

@@ -175,18 +175,18 @@ def _serve(args: argparse.Namespace) -> int:
         history = f"revision {revision}, " if revision is not None else ""
         watching = "; watching for hand edits" if settings.watch else ""
         scheme = "https" if args.ssl_certfile else "http"
-        if settings.tokens_file is None:
-            print(
-                "slipkb serve: no tokens configured (--tokens FILE): listening on loopback only, "
-                "and every local caller may do everything",
-                flush=True,
-            )
         print(
             f"slipkb service listening on {scheme}://{host}:{port} "
             f"(kb {history}{hub.snapshot.kb_hash[:12]}, strategy {hub.strategy}){watching}; "
             "Ctrl-C stops it",
             flush=True,
         )
+        if settings.tokens_file is None:
+            print(
+                "slipkb serve: no tokens configured (--tokens FILE): loopback only, and every "
+                "local caller may do everything",
+                flush=True,
+            )
 
     options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level,
                             ssl_certfile=args.ssl_certfile, ssl_keyfile=args.ssl_keyfile,
