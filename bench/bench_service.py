@@ -8,7 +8,11 @@ contexts to both endpoints. For each concurrency the two endpoints are measured 
 ``--rounds`` times and the median is kept; the ratio is decide/trivial requests per second
 (target >= 0.7).
 
-    python bench/bench_service.py [--duration 5] [--rounds 2] [--concurrency 1 16 64]
+    python bench/bench_service.py [--duration 5] [--rounds 2] [--concurrency 1 16 64] [--tokens]
+
+``--tokens`` runs the service with a tokens file (``SLIPKB_TOKENS_FILE``) and sends a ``read``
+token on every request, so decide pays the whole gate (the token's hash and constant-time
+compare, its rate bucket); it writes ``bench_service_tokens.json``.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ local bodies = {%s}
 local i = 0
 request = function()
   i = (i %% #bodies) + 1
-  return wrk.format("POST", nil, {["Content-Type"] = "application/json"}, bodies[i])
+  return wrk.format("POST", nil, {["Content-Type"] = "application/json"%s}, bodies[i])
 end
 done = function(summary, latency, requests)
   local e = summary.errors
@@ -52,9 +56,10 @@ end
 """
 
 
-def lua_script() -> str:
+def lua_script(token: str | None = None) -> str:
     quoted = ", ".join(json.dumps(json.dumps(b)) for b in BODIES)
-    return LUA % quoted
+    auth = f', ["Authorization"] = "Bearer {token}"' if token else ""
+    return LUA % (quoted, auth)
 
 
 def run_wrk(url: str, script: Path, concurrency: int, duration: int) -> dict[str, Any]:
@@ -94,6 +99,8 @@ def main() -> int:
     parser.add_argument("--duration", type=int, default=5, help="seconds per wrk run")
     parser.add_argument("--rounds", type=int, default=2, help="alternating runs per endpoint")
     parser.add_argument("--concurrency", type=int, nargs="+", default=[1, 16, 64])
+    parser.add_argument("--tokens", action="store_true",
+                        help="serve with a tokens file and send a read token on every request")
     args = parser.parse_args()
     if shutil.which("wrk") is None:
         print("wrk is not installed (apt-get install -y wrk)", file=sys.stderr)
@@ -104,8 +111,18 @@ def main() -> int:
     results: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "post.lua"
-        script.write_text(lua_script())
-        with Server(free_port(), env={"SLIPKB_BENCH_ROUTES": "1"}) as server:
+        env = {"SLIPKB_BENCH_ROUTES": "1"}
+        token = None
+        if args.tokens:
+            from slipkb.service.access import new_token, write_tokens
+
+            record, token = new_token("bench", ["read"])
+            write_tokens(Path(tmp) / "tokens.json", [record])
+            # The rate limit is measured as a cost here, not as a limit.
+            env |= {"SLIPKB_TOKENS_FILE": str(Path(tmp) / "tokens.json"),
+                    "SLIPKB_RATE_LIMIT": "1000000", "SLIPKB_RATE_BURST": "1000000"}
+        script.write_text(lua_script(token))
+        with Server(free_port(), env=env) as server:
             endpoints = {
                 "trivial": server.url + "/bench/trivial",
                 "decide": server.url + "/v1/decide",
@@ -134,6 +151,7 @@ def main() -> int:
         "benchmark": "bench_service",
         "machine": machine(),
         "server": server_command + "  (env SLIPKB_BENCH_ROUTES=1; one uvicorn worker)",
+        "tokens": args.tokens,
         "load_generator": f"{wrk_version}; wrk -t1 -cC -d{args.duration}s --latency -s post.lua",
         "command": "python bench/bench_service.py " + " ".join(sys.argv[1:]),
         "target_ratio": 0.7,
@@ -141,7 +159,7 @@ def main() -> int:
         "min_ratio": min(r["ratio"] for r in results),
     }
     RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / "bench_service.json"
+    path = RESULTS / ("bench_service_tokens.json" if args.tokens else "bench_service.json")
     path.write_text(json.dumps(report, indent=2) + "\n")
     m = report["machine"]
     print(f"machine: {m['nproc']} x {m['cpu']}, Python {m['python']}")
