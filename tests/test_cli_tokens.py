@@ -103,3 +103,9 @@ def test_client_commands_send_the_token_and_a_refusal_is_a_clear_error(
         listed = slipkb(capsys, "robots", "--url", service.url)
         assert listed.returncode == 0 and "r1" in listed.stdout
         assert "no tokens configured" not in service.output()
+
+
+def test_a_bad_allowed_origin_is_a_clear_message(capsys: pytest.CaptureFixture[str]) -> None:
+    run = slipkb(capsys, "serve", "--port", "0", "--allow-origin", "https://ops.example/")
+    assert run.returncode == 2
+    assert "--allow-origin" in run.stderr and "without a path or a trailing slash" in run.stderr

@@ -58,6 +58,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="the tokens file (slipkb token add); without it the service listens on loopback "
         "only (default: $SLIPKB_TOKENS_FILE)",
     )
+    serve.add_argument(
+        "--allow-origin", action="append", default=None, metavar="ORIGIN",
+        help="a browser origin (https://host:port) that may write and open the worker channel; "
+        "repeat for more (default: $SLIPKB_ALLOWED_ORIGINS, none)",
+    )
     serve.add_argument("--ssl-certfile", default=None, metavar="PEM",
                        help="serve https/wss with this certificate (docs/security.md)")
     serve.add_argument("--ssl-keyfile", default=None, metavar="PEM",
@@ -141,6 +146,7 @@ def _serve(args: argparse.Namespace) -> int:
         "watch": args.watch,
         "watch_seconds": args.watch_seconds,
         "tokens_file": args.tokens,
+        "allowed_origins": args.allow_origin,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
@@ -211,7 +217,8 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
             option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
-                      "watch_seconds": "watch-seconds", "tokens_file": "tokens"}.get(name, name)
+                      "watch_seconds": "watch-seconds", "tokens_file": "tokens",
+                      "allowed_origins": "allow-origin"}.get(name, name)
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
