@@ -218,19 +218,20 @@ class Hub:
         The robot is created if it is new. The worker's ``active`` state becomes what it has
         acknowledged, and the robot's ``decision_seq`` jumps past the worker's (the service may
         have restarted), so the numbers only ever grow for the worker.
-        Raises :class:`UnknownNameError` for an unknown motion context or sensor.
+        Raises :class:`UnknownNameError` for an unknown motion context or sensor, and
+        :class:`ChannelTaken` (nothing changed) when another token's worker holds the robot.
         """
         if self._closed:
             raise ProtocolViolation("the service is shutting down")
         state = self._robots.find(robot) or RobotRecord(robot)
         # The sensors as the worker listed them, so an unknown one is located in its list.
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
-        self._robots.add(state)
         old = state.session
         if old is not None and not old.closed and old.holder != holder:
             raise ChannelTaken(
                 f"robot {robot!r} has a worker connected with another token; it keeps the channel"
             )
+        self._robots.add(state)
         if old is not None:
             old.close(CLOSE_REPLACED, f"replaced by a newer worker connection for robot {robot!r}")
         session = WorkerSession(robot, next(self._session_ids), holder)
