@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import ssl
 import stat
+import subprocess
 from pathlib import Path
 
+import httpx
 import pytest
 from cli_runner import slipkb
-from processes import serving
+from processes import SlipkbProcess, free_port, serving
 
 
 def test_token_add_prints_the_secret_once_and_list_and_remove_manage_them(
@@ -109,3 +113,52 @@ def test_a_bad_allowed_origin_is_a_clear_message(capsys: pytest.CaptureFixture[s
     run = slipkb(capsys, "serve", "--port", "0", "--allow-origin", "https://ops.example/")
     assert run.returncode == 2
     assert "--allow-origin" in run.stderr and "without a path or a trailing slash" in run.stderr
+
+
+def test_serve_with_a_missing_or_malformed_tokens_file_says_where(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    missing = slipkb(capsys, "serve", "--port", "0", "--tokens", str(tmp_path / "none.json"))
+    assert missing.returncode == 2 and "cannot read the tokens file" in missing.stderr
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "slipkb-tokens/1", "tokens": [{"id": "abcd", "subject": 1}]}')
+    run = slipkb(capsys, "serve", "--port", "0", "--tokens", str(bad))
+    assert run.returncode == 2 and f"{bad}: tokens[0].subject" in run.stderr
+
+
+def test_serve_ssl_options_go_together(capsys: pytest.CaptureFixture[str]) -> None:
+    run = slipkb(capsys, "serve", "--port", "0", "--ssl-certfile", "cert.pem")
+    assert run.returncode == 2 and "--ssl-certfile and --ssl-keyfile go together" in run.stderr
+
+
+@pytest.mark.e2e
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
+def test_serve_speaks_tls_with_the_certificate_it_is_given(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1",
+         "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1",
+         "-keyout", str(key), "-out", str(cert)],
+        check=True, capture_output=True, timeout=60,
+    )
+    tokens = tmp_path / "tokens.json"
+    made = slipkb(capsys, "token", "add", "--tokens", str(tokens), "--subject", "ops",
+                  "--roles", "read", "--json")
+    secret = json.loads(made.stdout)["secret"]
+    port = free_port()
+    with SlipkbProcess(["serve", "--port", str(port), "--tokens", str(tokens),
+                        "--ssl-certfile", str(cert), "--ssl-keyfile", str(key)],
+                       tmp_path / "serve.log") as proc:
+        proc.start()
+        proc.wait_for_output("the listening line", lambda t: "listening on https://" in t)
+        url = f"https://127.0.0.1:{port}"
+        with httpx.Client(verify=ssl.create_default_context(cafile=str(cert)),
+                          timeout=10) as http:
+            assert http.get(f"{url}/v1/ready").status_code == 200
+            assert http.get(f"{url}/v1/strategies").status_code == 401
+            assert http.get(f"{url}/v1/strategies",
+                            headers={"Authorization": f"Bearer {secret}"}).status_code == 200
+        with pytest.raises(httpx.HTTPError), httpx.Client(timeout=5) as plain:
+            plain.get(f"http://127.0.0.1:{port}/v1/ready")  # no clear-text fallback

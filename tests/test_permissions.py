@@ -2,9 +2,10 @@
 
 The matrix is generated from the app's own routes (``auth.routes_of``: every HTTP operation
 and the WebSocket) x no token, wrong tokens and a token of each role, each asserted exactly:
-401, 403, or "passes the gate" (any other status; for the WebSocket, the route's own 1008 to a
-bad first message). A route added without a rule makes ``create_app`` refuse to build, and a
-route with a rule but without an expectation here fails ``test_every_rule_has_expectations``.
+401, 403, or "passes the gate" (any other status; for the WebSocket, the route's own answer:
+1008 to a bad first message, or the benchmarks' echo). A route added without a rule makes
+``create_app`` refuse to build, and a route with a rule but without an expectation here fails
+``test_every_rule_has_expectations``.
 """
 
 from __future__ import annotations
@@ -109,6 +110,11 @@ def _http_status(base: str, route: RouteInfo, secret: str | None) -> int:
         return response.status_code
 
 
+#: What the route itself did with a connection the gate let in, when it answered instead of
+#: closing (the benchmarks' echo).
+ANSWERED = 0
+
+
 def _ws_close_code(base: str, route: RouteInfo, secret: str | None) -> int:
     url = base.replace("http://", "ws://") + _url_path(route.path)
     with connect(url, additional_headers=_headers(secret), open_timeout=10) as ws:
@@ -118,7 +124,7 @@ def _ws_close_code(base: str, route: RouteInfo, secret: str | None) -> int:
         except ConnectionClosed as exc:
             assert exc.rcvd is not None
             return exc.rcvd.code
-    raise AssertionError("the connection stayed open")
+    return ANSWERED
 
 
 def _matrix() -> list[tuple[RouteInfo, str]]:
@@ -135,8 +141,11 @@ def test_permission_matrix(service: ServiceThread, tokens: Tokens, route: RouteI
     secret = tokens.secrets[who]
     if route.method == "WS":
         code = _ws_close_code(service.url, route, secret)
-        expected = 1008 if passes else (4401 if who in UNAUTHENTICATED else 4403)
-        assert code == expected, f"{who} on {route.path}: close {code}"
+        if passes:  # the route's own answer: 1008 to a bad first message, or the echo
+            assert code in (1008, ANSWERED), f"{who} on {route.path}: close {code}"
+        else:
+            expected = 4401 if who in UNAUTHENTICATED else 4403
+            assert code == expected, f"{who} on {route.path}: close {code}"
         return
     status = _http_status(service.url, route, secret)
     if passes:

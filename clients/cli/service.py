@@ -154,6 +154,10 @@ def _serve(args: argparse.Namespace) -> int:
     check_exposure(settings)
     if (args.ssl_certfile is None) != (args.ssl_keyfile is None):
         raise SlipkbError("--ssl-certfile and --ssl-keyfile go together: give both or neither")
+    if settings.tokens_file is not None:
+        from slipkb.service.access import read_tokens
+
+        read_tokens(settings.tokens_file)  # missing or malformed: said before the slow load
     if settings.watch and (settings.kb_dir is None or not settings.kb_history):
         raise SlipkbError(
             "--watch needs a knowledge-base directory with a history (--kb DIR, "
