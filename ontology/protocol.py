@@ -47,6 +47,11 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
 * Other close codes: 4000 = replaced by a newer worker connection for the same robot (do not
   reconnect automatically), 1001 = the service is shutting down, 1013 = not ready yet.
+* The fleet's bounds (4000 + the HTTP status of the same refusal; do not reconnect
+  automatically, except after 4008): 4004 = the robot is not registered and this connection
+  may not register it (the reason names no other robot); 4008 = no ``hello`` within the
+  service's ``hello_timeout_seconds`` (5 s by default); 4009 = the fleet is full
+  (``max_robots``); 4010 = the robot was removed (``DELETE /v1/robots/{robot}``).
 """
 
 from __future__ import annotations

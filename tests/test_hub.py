@@ -17,9 +17,11 @@ from slipkb.ontology.errors import (
 )
 from slipkb.ontology.protocol import DecisionMessage, Hello, MotionChange, SensorsChange
 from slipkb.service.engine.snapshot import load_snapshot
-from slipkb.service.fleet.fanout import WorkerSession
+from slipkb.service.fleet.fanout import CLOSE_REMOVED, WorkerSession
 from slipkb.service.fleet.hub import Hub
-from slipkb.service.fleet.robot_store import load_tasks, save_tasks
+from slipkb.service.fleet.journal import Journal
+from slipkb.service.fleet.robot_store import MemoryRobotStore, StoredRobot, load_tasks
+from slipkb.service.fleet.robots import FleetFullError, UnknownRobotError
 
 SENSORS = ["tactile_sensor", "wrench_sensor"]
 FORCE_THRESHOLD = '[ a slip:Parameter ; slip:parameterName "threshold" ; slip:value 1.5 ]'
@@ -62,8 +64,8 @@ def test_swap_snapshot_pushes_only_to_robots_whose_detector_changed(
     other_motion, other_task = context_for(snapshot, "ranked", False)
     hub.set_task("a", force_task)
     hub.set_task("b", other_task)
-    a = hub.attach_worker("a", Hello(motion=force_motion, sensors=SENSORS))
-    b = hub.attach_worker("b", Hello(motion=other_motion, sensors=SENSORS))
+    a = hub.attach_worker("a", Hello(motion=force_motion, sensors=SENSORS), register=True)
+    b = hub.attach_worker("b", Hello(motion=other_motion, sensors=SENSORS), register=True)
     (first,) = drain(a)
     assert first.detector is not None and first.detector.parameters["threshold"] == 1.5
     drain(b)
@@ -99,8 +101,8 @@ def test_a_failed_swap_changes_nothing(snapshot: Any, edited_snapshot: Any) -> N
     hub = Hub(snapshot)
     hub.set_task("a", "pick")
     hub.set_task("b", "carry")
-    sa = hub.attach_worker("a", Hello(motion="hold", sensors=SENSORS))
-    sb = hub.attach_worker("b", Hello(motion="hold", sensors=SENSORS))
+    sa = hub.attach_worker("a", Hello(motion="hold", sensors=SENSORS), register=True)
+    sb = hub.attach_worker("b", Hello(motion="hold", sensors=SENSORS), register=True)
     drain(sa), drain(sb)
     before = (hub.robot("a"), hub.robot("b"))
     with pytest.raises(UnknownNameError):
@@ -114,7 +116,7 @@ def test_a_slow_subscriber_loses_the_oldest_events_and_never_blocks(snapshot: An
     hub = Hub(snapshot, event_queue_size=3)
     motions = [m.name for m in snapshot.kb.motion_contexts]
     hub.set_task("r", "pick")
-    session = hub.attach_worker("r", Hello(motion=motions[0], sensors=SENSORS))
+    session = hub.attach_worker("r", Hello(motion=motions[0], sensors=SENSORS), register=True)
     sub = hub.subscribe("r")
     for i in range(10):  # nobody reads meanwhile
         hub.on_motion(session, MotionChange(motion=motions[(i + 1) % len(motions)], confidence=1))
@@ -147,11 +149,15 @@ def test_the_fleet_subscription_gets_every_robots_events_and_announcements(
     hub.set_task("b", "carry")
     hub.announce("revision", {"revision": 2})
     assert [(e.robot, e.type) for e in queued(fleet)] == [
+        ("a", "registered"),
         ("a", "task"),
+        ("b", "registered"),
         ("b", "task"),
         (None, "revision"),
     ]
-    assert [(e.robot, e.type) for e in queued(robot)] == [("a", "task")]  # no announcement
+    assert [(e.robot, e.type) for e in queued(robot)] == [
+        ("a", "registered"), ("a", "task")
+    ]  # no announcement
     assert (hub.subscribers(), hub.subscribers("a"), hub.fleet_subscribers()) == (2, 1, 1)
     fleet.close()
     robot.close()
@@ -176,7 +182,7 @@ def test_subscribing_to_a_robot_not_seen_yet_creates_nothing(snapshot: Any) -> N
     assert hub.robot_or_blank("later").to_json()["task"] is None
     assert hub.robot_names() == []  # nor did the blank state
     hub.set_task("later", "pick")
-    assert [e.type for e in queued(sub)] == ["task"]
+    assert [e.type for e in queued(sub)] == ["registered", "task"]
     sub.close()
     sub.close()  # idempotent: counted off once
     assert hub.subscribers() == 0
@@ -242,9 +248,9 @@ def test_unknown_robot_and_names_raise_listing_valid_values(snapshot: Any) -> No
     hub = Hub(snapshot)
     with pytest.raises(UnknownNameError) as caught:
         hub.robot("ghost")
-    assert caught.value.kind == "robot"
+    assert caught.value.kind == "robot" and caught.value.valid == ()  # robots are not listed
     with pytest.raises(UnknownNameError) as caught:
-        hub.attach_worker("r", Hello(motion="hold", sensors=["sonar"]))
+        hub.attach_worker("r", Hello(motion="hold", sensors=["sonar"]), register=True)
     assert "wrench_sensor" in caught.value.valid
     assert hub.robot_names() == []  # nothing was created by the failed hello
 
@@ -254,7 +260,7 @@ def test_every_change_is_checked_by_the_snapshot_and_located(snapshot: Any) -> N
         return [(bad.field, bad.name) for bad in caught.value.names]
 
     hub = Hub(snapshot)
-    session = hub.attach_worker("r", Hello(motion="hold", sensors=SENSORS))
+    session = hub.attach_worker("r", Hello(motion="hold", sensors=SENSORS), register=True)
     with pytest.raises(UnknownNamesError) as caught:
         hub.set_task("r", "dance")
     assert located(caught) == [("task", "dance")]
@@ -271,19 +277,83 @@ def test_every_change_is_checked_by_the_snapshot_and_located(snapshot: Any) -> N
     assert drain(session) == []  # nothing changed, nothing pushed
 
 
-def test_tasks_survive_a_restart_through_the_state_file(snapshot: Any, tmp_path: Path) -> None:
-    path = tmp_path / "state" / "robots.json"
-    hub = Hub(snapshot, on_tasks=lambda tasks: save_tasks(path, tasks))
+def test_tasks_survive_a_restart_through_the_robot_store(snapshot: Any) -> None:
+    store = MemoryRobotStore()
+    hub = Hub(snapshot, journal=Journal(store, thread=False))
     hub.set_task("cob3", "carry")
     hub.set_task("r2", "pick")
-    assert load_tasks(path) == {"cob3": "carry", "r2": "pick"}
+    hub.register("idle")
+    assert {(r.robot, r.task) for r in store.load()} == {
+        ("cob3", "carry"), ("r2", "pick"), ("idle", None)
+    }
 
     restarted = Hub(snapshot)
-    assert restarted.restore_tasks({**load_tasks(path), "old": "juggle"}) == ["old"]
+    kept = [*store.load(), StoredRobot("old", 1.0, "juggle")]
+    assert restarted.restore(kept) == ["old"]  # its task is gone: it comes back without one
     assert restarted.tasks() == {"cob3": "carry", "r2": "pick"}
+    assert restarted.robot_names() == ["cob3", "idle", "old", "r2"]
     session = restarted.attach_worker("cob3", Hello(motion="move_base", sensors=SENSORS))
     (message,) = drain(session)  # the worker converges without the planner saying it again
     assert message.task == "carry"
+
+
+def test_registration_removal_and_the_fleet_maximum(snapshot: Any) -> None:
+    store = MemoryRobotStore()
+    hub = Hub(snapshot, journal=Journal(store, thread=False), max_robots=2)
+    fleet, own = hub.subscribe_all(), hub.subscribe("a")
+    state, created = hub.register("a")
+    assert created and state.registered is not None
+    assert hub.register("a") == (state, False)  # idempotent
+    hub.set_task("b", "pick")  # a first task registers
+    with pytest.raises(FleetFullError, match="max_robots = 2"):
+        hub.register("c")
+    with pytest.raises(FleetFullError):
+        hub.set_task("c", "pick")
+    with pytest.raises(FleetFullError):
+        hub.attach_worker("c", Hello(motion="hold", sensors=SENSORS), register=True)
+    assert hub.robot_names() == ["a", "b"]
+    session = hub.attach_worker("a", Hello(motion="hold", sensors=SENSORS))
+    hub.remove("a")
+    assert session.closed and session.outbox.get_nowait().close_code == CLOSE_REMOVED
+    # The robot's stream ends (None) after its removal, its events delivered first.
+    assert [e and e.type for e in queued(own)] == ["registered", "worker", "removed", None]
+    assert own.closed and hub.subscribers("a") == 0
+    assert [(e.type, e.robot) for e in queued(fleet) if e.type in {"registered", "removed"}] == [
+        ("registered", "a"), ("registered", "b"), ("removed", "a")
+    ]
+    assert [r.robot for r in store.load()] == ["b"]
+    with pytest.raises(UnknownRobotError):
+        hub.remove("a")
+    hub.register("c")  # the removed one made room
+
+
+def test_a_hello_registers_only_when_allowed(snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    with pytest.raises(UnknownRobotError) as caught:
+        hub.attach_worker("r", Hello(motion="hold", sensors=SENSORS))
+    assert hub.robot_names() == []
+    hub.register("other")
+    with pytest.raises(UnknownRobotError) as caught:
+        hub.robot("ghost")
+    assert "other" not in str(caught.value) and caught.value.valid == ()  # no fleet listing
+    hub.attach_worker("r", Hello(motion="hold", sensors=SENSORS), register=True)
+    assert hub.robot_names() == ["other", "r"]
+
+
+def test_the_robot_list_comes_in_pages_in_id_order(snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    for name in ["d", "b", "a", "e", "c"]:
+        hub.register(name)
+    seen, after = [], None
+    while True:
+        page, after = hub.robot_page(after, 2)
+        seen.append([s.name for s in page])
+        if after is None:
+            break
+    assert seen == [["a", "b"], ["c", "d"], ["e"]]
+    assert [s.name for s in hub.robot_page("bb", 10)[0]] == ["c", "d", "e"]  # any position
+    hub.remove("c")
+    assert [s.name for s in hub.robot_page("b", 10)[0]] == ["d", "e"]
 
 
 def test_a_broken_state_file_is_a_clear_error(tmp_path: Path) -> None:

@@ -170,7 +170,7 @@ def test_hub_route_and_snapshot_locate_the_same_bad_names(
     if task_known:
         hub.set_task("cob3", "pick")  # the hello is decided; else its names are only checked
     with pytest.raises(UnknownNamesError) as hello:
-        hub.attach_worker("cob3", Hello(motion="fly", sensors=sensors))
+        hub.attach_worker("cob3", Hello(motion="fly", sensors=sensors), register=True)
     body = {"motion": "fly", "task": "pick", "sensors": sensors}
     problem = assert_problem(client.post("/v1/decide", json=body), 422)
 

@@ -28,7 +28,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         type=Path,
         default=None,
         metavar="FILE",
-        help="keep the robots' tasks in FILE (JSON), so a restarted service remembers them",
+        help="keep the registered robots and their tasks in FILE (SQLite), so a restarted "
+        "service remembers them; a FILE ending in .json (the task file of earlier versions) "
+        "is imported once into the same name ending in .sqlite3",
+    )
+    serve.add_argument(
+        "--max-robots",
+        type=int,
+        default=None,
+        metavar="N",
+        help="robots registered at once; one more is refused (default: $SLIPKB_MAX_ROBOTS or "
+        "10000)",
     )
     serve.add_argument(
         "--watch",
@@ -109,7 +119,7 @@ def _serve(args: argparse.Namespace) -> int:
     from slipkb.ontology.model import Decider
     from slipkb.service.editing.editor import open_history
     from slipkb.service.fleet.hub import Hub
-    from slipkb.service.fleet.robot_store import load_tasks
+    from slipkb.service.fleet.sqlite_store import open_robot_store
     from slipkb.service.http.app import default_gate, default_loader
     from slipkb.service.http.server import Server, ServerOptions
     from slipkb.service.http.settings import Settings
@@ -120,6 +130,7 @@ def _serve(args: argparse.Namespace) -> int:
         "kb_dir": args.kb,
         "strategy": args.strategy,
         "state_file": args.state,
+        "max_robots": args.max_robots,
         "rules_timeout": args.rules_timeout,
         "watch": args.watch,
         "watch_seconds": args.watch_seconds,
@@ -146,7 +157,9 @@ def _serve(args: argparse.Namespace) -> int:
         snapshot = default_loader(settings)(settings.kb_dir)
     Hub(snapshot, strategy=settings.strategy)
     if settings.state_file is not None:
-        load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
+        # A broken or busy state file: a clear message, not a traceback; a JSON task file of
+        # an earlier version is imported here, before the service answers anyone.
+        open_robot_store(settings.state_file).close()
 
     def listening(host: str, port: int) -> None:
         hub = server.hub
@@ -182,7 +195,7 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
             option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
-                      "watch_seconds": "watch-seconds"}.get(name, name)
+                      "watch_seconds": "watch-seconds", "max_robots": "max-robots"}.get(name, name)
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc

@@ -32,11 +32,22 @@ OUTBOX_SIZE = 1024
 CLOSE_REPLACED = 4000
 #: Close code when the service shuts down.
 CLOSE_GOING_AWAY = 1001
+#: Close codes of the fleet's bounds (4000 + the HTTP status of the same refusal):
+#: the robot is not registered and this connection may not register it,
+CLOSE_UNKNOWN_ROBOT = 4004
+#: no hello within the hello timeout,
+CLOSE_HELLO_TIMEOUT = 4008
+#: the robot would be one more than the fleet's maximum,
+CLOSE_FLEET_FULL = 4009
+#: the robot was removed (DELETE /v1/robots/{robot}) while its worker was connected.
+CLOSE_REMOVED = 4010
 #: Event subscriptions (a robot's or the fleet's) open at once, by default.
 MAX_SUBSCRIBERS = 1024
 #: The types of a robot's events; a fleet event (robot None) must not take one of these names,
 #: nor ``state`` or ``lost``, which the event streams send themselves.
-ROBOT_EVENT_TYPES = frozenset({"decision", "slip", "action", "task", "worker"})
+ROBOT_EVENT_TYPES = frozenset(
+    {"decision", "slip", "action", "task", "worker", "registered", "removed"}
+)
 STREAM_EVENT_TYPES = frozenset({"state", "lost"})
 
 
@@ -291,6 +302,11 @@ class EventFeed:
         event = Event(next(self._seq), None, kind, data, time.time())
         for sub in self._fleet:
             sub.offer(event)
+
+    def end(self, robot: str) -> None:
+        """End the subscriptions that follow ``robot`` (a removed robot); the fleet's go on."""
+        for sub in list(self._subscribers.get(robot, ())):
+            sub.close()
 
     def close(self) -> None:
         """End every subscription (their readers see ``EOFError``)."""

@@ -11,7 +11,11 @@ outbox of that robot's worker session, and publishes an :class:`~.fanout.Event` 
 subscribers and the fleet's (:mod:`.fanout`); :meth:`Hub.announce` publishes a fleet event
 (one that belongs to no robot, such as ``revision``) to the fleet's subscribers only. A
 subscription to a robot the hub has not seen yet is allowed and creates nothing: the robot
-exists once its task is set or its worker says hello. All of it runs on one asyncio event
+exists once it is registered (:meth:`Hub.register`, or implicitly by its first task, or by its
+worker's hello where that may register it), up to ``max_robots``; :meth:`Hub.remove` forgets
+it. Registrations, tasks and removals go to the robot store through the
+:class:`~.journal.Journal`; who acknowledges one awaits :meth:`Hub.committed` first. All of
+it runs on one asyncio event
 loop, so no locks are needed; nothing here awaits, so a change is applied completely or (on
 an error) not at all: each method decides first, through the snapshot (which also checks the
 names), and changes the robot only after that.
@@ -23,7 +27,8 @@ import itertools
 import json
 import logging
 import re
-from collections.abc import Callable, Iterable, Mapping
+import time
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
@@ -38,6 +43,7 @@ from slipkb.ontology.protocol import (
 )
 from slipkb.service.fleet.fanout import (
     CLOSE_GOING_AWAY,
+    CLOSE_REMOVED,
     CLOSE_REPLACED,
     MAX_SUBSCRIBERS,
     ROBOT_EVENT_TYPES,
@@ -47,8 +53,22 @@ from slipkb.service.fleet.fanout import (
     Subscription,
     WorkerSession,
 )
+from slipkb.service.fleet.journal import Journal
 from slipkb.service.fleet.push import Pusher
-from slipkb.service.fleet.robots import RobotRecord, Robots, RobotState
+from slipkb.service.fleet.robot_store import (
+    MemoryRobotStore,
+    Registered,
+    Removed,
+    StoredRobot,
+    TaskSet,
+)
+from slipkb.service.fleet.robots import (
+    FleetFullError,
+    RobotRecord,
+    Robots,
+    RobotState,
+    UnknownRobotError,
+)
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +76,8 @@ log = logging.getLogger(__name__)
 FLEET_EVENT_KIND = re.compile(r"[a-z][a-z0-9_]{0,31}")
 #: Keys every event's data gets from the stream itself (which robot, when).
 RESERVED_KEYS = frozenset({"robot", "t"})
+#: Robots registered at once, by default.
+MAX_ROBOTS = 10_000
 
 
 class Hub:
@@ -66,7 +88,8 @@ class Hub:
         strategy: the selection strategy (``None`` = the snapshot's default).
         event_queue_size: capacity of each subscriber's queue.
         max_subscribers: event subscriptions (robots' and fleet-wide) open at once.
-        on_tasks: called with every robot's task whenever one changes (persistence).
+        journal: where registrations, tasks and removals are kept (default: in memory).
+        max_robots: robots registered at once; one more is refused (:class:`FleetFullError`).
     """
 
     def __init__(
@@ -76,7 +99,8 @@ class Hub:
         strategy: str | None = None,
         event_queue_size: int = 256,
         max_subscribers: int = MAX_SUBSCRIBERS,
-        on_tasks: Callable[[Mapping[str, str]], None] | None = None,
+        journal: Journal | None = None,
+        max_robots: int = MAX_ROBOTS,
     ) -> None:
         self.stats = HubStats()
         self._events = EventFeed(self.stats, event_queue_size, max_subscribers)
@@ -84,8 +108,8 @@ class Hub:
         self._robots = Robots()
         self._session_ids = itertools.count(1)
         self._closed = False
-        #: Called with every robot's task after a task changed (to keep them on disk).
-        self.on_tasks = on_tasks
+        self._journal = journal or Journal(MemoryRobotStore(), thread=False)
+        self.max_robots = max_robots
 
     # --- reading -------------------------------------------------------------------------------
 
@@ -104,9 +128,20 @@ class Hub:
     def robot_names(self) -> list[str]:
         return self._robots.names()
 
+    def robot_count(self) -> int:
+        return len(self._robots)
+
     def robot(self, name: str) -> RobotState:
-        """The state of one robot; raises :class:`UnknownNameError` for a robot never seen."""
+        """The state of one robot; raises :class:`UnknownRobotError` for one not registered."""
         return self._robots.get(name).view(self.strategy, self.snapshot.kb_revision)
+
+    def robot_page(self, after: str | None, limit: int) -> tuple[list[RobotState], str | None]:
+        """Up to ``limit`` robots in name order after ``after`` (any name: a position, not a
+        robot that must exist), and the ``after`` of the next page (None on the last)."""
+        records, more = self._robots.page(after, limit)
+        revision = self.snapshot.kb_revision
+        states = [r.view(self.strategy, revision) for r in records]
+        return states, (states[-1].name if more and states else None)
 
     def robot_or_blank(self, name: str) -> RobotState:
         """The state of one robot, or for a robot not seen yet the blank state it would start
@@ -145,38 +180,81 @@ class Hub:
 
     # --- the planner's side --------------------------------------------------------------------
 
+    async def committed(self) -> None:
+        """Return once every registration, task and removal made so far is in the store.
+
+        Raises:
+            OSError | sqlite3.Error: the store could not keep them (they are in force in
+                this process, but a restart would not remember them).
+        """
+        await self._journal.flush()
+
+    def register(self, robot: str) -> tuple[RobotState, bool]:
+        """Register ``robot`` (nothing changes if it is registered); returns its state and
+        whether it is new. Raises :class:`FleetFullError` beyond ``max_robots``."""
+        record = self._robots.find(robot)
+        created = record is None
+        if record is None:
+            record = self._register(RobotRecord(robot), "register")
+        return record.view(self.strategy, self.snapshot.kb_revision), created
+
+    def _register(self, record: RobotRecord, via: str) -> RobotRecord:
+        if len(self._robots) >= self.max_robots:
+            raise FleetFullError(record.name, self.max_robots)
+        record.registered = time.time()
+        self._robots.add(record)
+        self._events.publish(record.name, "registered", {"via": via})
+        if via != "task":  # a first task writes the robot's row with its task
+            self._journal.write(Registered(record.name, record.registered))
+        return record
+
+    def remove(self, robot: str) -> None:
+        """Forget ``robot`` and its task: its worker is closed (4010), its event streams end
+        after a ``removed`` event. Raises :class:`UnknownRobotError` for one not registered."""
+        record = self._robots.remove(robot)
+        if record.session is not None:
+            record.session.close(CLOSE_REMOVED, f"robot {robot!r} was removed from the fleet")
+            record.session = None
+        self._events.publish(robot, "removed", {})
+        self._events.end(robot)
+        self._journal.write(Removed(robot))
+
     def set_task(self, robot: str, task: str) -> RobotState:
-        """Set a robot's task context (creates the robot); pushes if the decision changes."""
-        state = self._robots.find(robot) or RobotRecord(robot)
+        """Set a robot's task context (registers a new robot, up to ``max_robots``); pushes if
+        the decision changes. Raises :class:`FleetFullError` when the fleet is full."""
+        state = self._robots.find(robot)
+        new = state is None
+        if state is None:
+            state = RobotRecord(robot)
         decision = self._push.decide(state.motion, task, state.sensors)
-        self._robots.add(state)
+        if new:
+            self._register(state, "task")
         changed = state.task != task
         state.task = task
         if changed:
             self._events.publish(robot, "task", {"task": task})
+            assert state.registered is not None  # set by _register
+            self._journal.write(TaskSet(robot, task, state.registered))
         self._push.apply(state, decision, origin=None)
-        if changed and self.on_tasks is not None:
-            try:
-                self.on_tasks(self.tasks())
-            except OSError:
-                # The robot runs with its new task regardless; only a restart would forget it.
-                log.exception("could not save the robots' tasks")
         return state.view(self.strategy, self.snapshot.kb_revision)
 
-    def restore_tasks(self, tasks: Mapping[str, str]) -> list[str]:
-        """Recreate robots with the tasks a previous run saved; returns the robots skipped.
+    def restore(self, robots: Iterable[StoredRobot]) -> list[str]:
+        """Register the robots a previous run kept, with their tasks; returns the robots whose
+        task the knowledge base no longer has (they come back without one, for their planner
+        to set), so a changed knowledge base never stops the service from starting.
 
-        A robot whose task the knowledge base no longer has is skipped (its planner sets a
-        new one), so a changed knowledge base never stops the service from starting.
+        Nothing is written back, and ``max_robots`` does not apply: what was registered stays.
         """
         skipped = []
-        for robot, task in sorted(tasks.items()):
-            try:
-                self.snapshot.check_names(task=task)
-            except UnknownNameError:
-                skipped.append(robot)
-                continue
-            self._robots.add(RobotRecord(robot)).task = task
+        for stored in sorted(robots, key=lambda r: r.robot):
+            record = RobotRecord(stored.robot, registered=stored.registered)
+            if stored.task is not None:
+                try:
+                    self.snapshot.check_names(task=stored.task)
+                    record.task = stored.task
+                except UnknownNameError:
+                    skipped.append(stored.robot)
+            self._robots.add(record)
         return skipped
 
     def set_strategy(self, strategy: str) -> list[str]:
@@ -207,21 +285,29 @@ class Hub:
     # --- the worker's side ---------------------------------------------------------------------
 
     def attach_worker(
-        self, robot: str, hello: Hello, *, origin: float | None = None
+        self, robot: str, hello: Hello, *, origin: float | None = None, register: bool = False
     ) -> WorkerSession:
         """A worker said hello: it replaces any previous worker and gets the full decision.
 
-        The robot is created if it is new. The worker's ``active`` state becomes what it has
+        A robot not registered is registered when ``register`` (the caller may register it),
+        else refused with :class:`UnknownRobotError`; beyond ``max_robots`` it is refused
+        with :class:`FleetFullError`. The worker's ``active`` state becomes what it has
         acknowledged, and the robot's ``decision_seq`` jumps past the worker's (the service may
         have restarted), so the numbers only ever grow for the worker.
         Raises :class:`UnknownNameError` for an unknown motion context or sensor.
         """
         if self._closed:
             raise ProtocolViolation("the service is shutting down")
-        state = self._robots.find(robot) or RobotRecord(robot)
+        state = self._robots.find(robot)
+        new = state is None
+        if state is None:
+            if not register:
+                raise UnknownRobotError(robot)
+            state = RobotRecord(robot)
         # The sensors as the worker listed them, so an unknown one is located in its list.
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
-        self._robots.add(state)
+        if new:
+            self._register(state, "worker")
         old = state.session
         if old is not None:
             old.close(CLOSE_REPLACED, f"replaced by a newer worker connection for robot {robot!r}")
@@ -287,8 +373,8 @@ class Hub:
     def subscribe(self, robot: str) -> Subscription:
         """Follow a robot's events, also one not seen yet (its events arrive once it appears).
 
-        Subscribing creates no robot: ``robot_names()`` does not list it until its task is set
-        or its worker says hello.
+        Subscribing creates no robot: ``robot_names()`` does not list it until it is
+        registered. A removed robot's subscriptions end.
 
         Raises:
             CapacityError: the bound on open subscriptions is reached.

@@ -1,29 +1,118 @@
-"""The robots' task contexts on disk, so a restarted service knows what every robot was doing.
+"""Where the registered robots are kept, behind one small interface (:class:`RobotStore`).
 
-Only the planner's part is kept (robot -> task context): motion, sensors and what is active
-come back from each worker's ``hello``, so after a restart every robot converges to the right
-decision without the planner having to say its tasks again. The file is JSON, replaced
-atomically (written beside, then renamed), so a crash never leaves half a file.
+Only the planner's part of a robot is kept: that it is registered (since when) and its task
+context. Motion, sensors and what is active come back from each worker's ``hello``, so after a
+restart every robot converges to the right decision without the planner saying its tasks again.
+
+A store is told the changes in the order the hub made them (:meth:`RobotStore.apply`, a batch
+applied as a whole) and hands every robot back at start-up (:meth:`RobotStore.load`). That is
+the whole interface, so a database server can take the place of the two stores here:
+
+* :class:`MemoryRobotStore` -- a dict; what the service uses without ``--state``;
+* :class:`~slipkb.service.fleet.sqlite_store.SqliteRobotStore` -- one SQLite row per robot,
+  each batch one committed transaction (``--state FILE``).
+
+:func:`load_tasks` reads the JSON task file of earlier versions (``slipkb-robot-tasks/1``),
+which the SQLite store imports once.
 """
 
 from __future__ import annotations
 
 import json
-import logging
-import os
-import tempfile
-from collections.abc import Mapping
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
-
-log = logging.getLogger(__name__)
 
 FORMAT = "slipkb-robot-tasks/1"
 
 
+@dataclass(frozen=True)
+class StoredRobot:
+    """One registered robot as a store keeps it."""
+
+    robot: str
+    #: Unix time of its registration.
+    registered: float
+    task: str | None = None
+
+
+@dataclass(frozen=True)
+class Registered:
+    """A robot was registered (with no task yet)."""
+
+    robot: str
+    registered: float
+
+
+@dataclass(frozen=True)
+class TaskSet:
+    """A robot's task context changed (the robot is registered, at ``registered``, if new)."""
+
+    robot: str
+    task: str
+    registered: float
+
+
+@dataclass(frozen=True)
+class Removed:
+    """A robot was removed, with its task."""
+
+    robot: str
+
+
+Change = Registered | TaskSet | Removed
+
+
+class RobotStore(Protocol):
+    """What keeps the registered robots between runs of the service."""
+
+    def load(self) -> list[StoredRobot]:
+        """Every robot kept, in no particular order."""
+        ...
+
+    def apply(self, changes: Sequence[Change]) -> None:
+        """Apply ``changes`` in order, all or none; durable once this returns.
+
+        Raises:
+            OSError | sqlite3.Error: nothing of ``changes`` was kept.
+        """
+        ...
+
+    def close(self) -> None:
+        """Release the store (after the last :meth:`apply`)."""
+        ...
+
+
+class MemoryRobotStore:
+    """A :class:`RobotStore` in this process only: a restart forgets every robot."""
+
+    def __init__(self, robots: Sequence[StoredRobot] = ()) -> None:
+        self._robots = {r.robot: r for r in robots}
+
+    def load(self) -> list[StoredRobot]:
+        return list(self._robots.values())
+
+    def apply(self, changes: Sequence[Change]) -> None:
+        for change in changes:
+            if isinstance(change, Registered):
+                if change.robot not in self._robots:
+                    self._robots[change.robot] = StoredRobot(change.robot, change.registered)
+            elif isinstance(change, TaskSet):
+                old = self._robots.get(change.robot)
+                registered = old.registered if old is not None else change.registered
+                self._robots[change.robot] = StoredRobot(change.robot, registered, change.task)
+            else:
+                self._robots.pop(change.robot, None)
+
+    def close(self) -> None:
+        pass
+
+
 def load_tasks(path: Path) -> dict[str, str]:
-    """The tasks saved in ``path`` (empty when the file does not exist yet).
+    """The tasks of the JSON task file ``path`` of earlier versions (empty when there is none).
 
     Raises:
         KnowledgeBaseError: the file exists but is not a task file (says where and why).
@@ -59,17 +148,3 @@ def load_tasks(path: Path) -> dict[str, str]:
             ]
         )
     return dict(tasks)
-
-
-def save_tasks(path: Path, tasks: Mapping[str, str]) -> None:
-    """Replace ``path`` with ``tasks`` atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    body = json.dumps({"format": FORMAT, "tasks": dict(sorted(tasks.items()))}, indent=2)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as out:
-            out.write(body + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

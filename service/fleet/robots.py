@@ -8,13 +8,37 @@ session. Only the hub changes records; everyone else gets a :class:`RobotState`.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
+from slipkb.ontology.errors import ProtocolViolation, SlipkbError, UnknownNameError
 from slipkb.ontology.model import Decision
 from slipkb.ontology.protocol import ActiveState
 from slipkb.service.fleet.fanout import WorkerSession
+
+
+class UnknownRobotError(UnknownNameError):
+    """A robot that is not registered. Its message names no other robot, nor how many there
+    are: an unknown id must not be a way to list the fleet."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__("robot", name, ())
+        self.args = (
+            f"robot {name!r} is not registered; register it with PUT /v1/robots/{{robot}}",
+        )
+
+
+class FleetFullError(SlipkbError):
+    """Registering one more robot would exceed the configured maximum; nothing was changed."""
+
+    def __init__(self, name: str, maximum: int) -> None:
+        super().__init__(
+            f"cannot register robot {name!r}: {maximum} robots are registered, the most this "
+            f"service keeps (max_robots = {maximum}); remove one (DELETE /v1/robots/{{robot}}) "
+            "or start the service with a larger --max-robots"
+        )
+        self.name, self.maximum = name, maximum
 
 
 @dataclass(frozen=True)
@@ -32,10 +56,13 @@ class RobotState:
     worker_connected: bool
     strategy: str
     kb_revision: int | None = None
+    #: Unix time of the robot's registration (None: a blank state, not registered).
+    registered: float | None = None
 
     def to_json(self) -> dict[str, object]:
         return {
             "robot": self.name,
+            "registered": self.registered,
             "task": self.task,
             "motion": self.motion,
             "confidence": self.confidence,
@@ -54,6 +81,8 @@ class RobotRecord:
     """The hub's own, changing record of one robot (handed out only as a :class:`RobotState`)."""
 
     name: str
+    #: Unix time of its registration.
+    registered: float | None = None
     task: str | None = None
     motion: str | None = None
     confidence: float | None = None
@@ -78,34 +107,61 @@ class RobotRecord:
             worker_connected=self.session is not None,
             strategy=strategy,
             kb_revision=kb_revision,
+            registered=self.registered,
         )
 
 
 class Robots:
-    """Every robot record, by name; iterating gives them in the order they were added."""
+    """Every robot record, by name; iterating gives them in the order they were added.
+
+    The names are also kept sorted, so a page of the list costs a binary search and the page,
+    not a sort of the whole fleet.
+    """
 
     def __init__(self) -> None:
         self._by_name: dict[str, RobotRecord] = {}
+        self._sorted: list[str] = []
 
     def __iter__(self) -> Iterator[RobotRecord]:
         return iter(self._by_name.values())
 
+    def __len__(self) -> int:
+        return len(self._by_name)
+
     def names(self) -> list[str]:
-        return sorted(self._by_name)
+        return list(self._sorted)
+
+    def page(self, after: str | None, limit: int) -> tuple[list[RobotRecord], bool]:
+        """Up to ``limit`` robots whose names sort after ``after`` (from the first when None),
+        in name order, and whether more follow."""
+        start = 0 if after is None else bisect.bisect_right(self._sorted, after)
+        names = self._sorted[start : start + limit]
+        return [self._by_name[n] for n in names], start + limit < len(self._sorted)
 
     def find(self, name: str) -> RobotRecord | None:
         return self._by_name.get(name)
 
     def get(self, name: str) -> RobotRecord:
-        """The record of ``name``; raises :class:`UnknownNameError` for a robot never seen."""
+        """The record of ``name``; raises :class:`UnknownRobotError` for a robot not registered."""
         record = self._by_name.get(name)
         if record is None:
-            raise UnknownNameError("robot", name, self._by_name)
+            raise UnknownRobotError(name)
         return record
 
     def add(self, record: RobotRecord) -> RobotRecord:
         """Keep ``record`` unless a robot of its name is known; returns the one kept."""
-        return self._by_name.setdefault(record.name, record)
+        kept = self._by_name.setdefault(record.name, record)
+        if kept is record:
+            bisect.insort(self._sorted, record.name)
+        return kept
+
+    def remove(self, name: str) -> RobotRecord:
+        """Forget ``name``; raises :class:`UnknownRobotError` for a robot not registered."""
+        record = self._by_name.pop(name, None)
+        if record is None:
+            raise UnknownRobotError(name)
+        del self._sorted[bisect.bisect_left(self._sorted, name)]
+        return record
 
     def of_session(self, session: WorkerSession) -> RobotRecord:
         """The robot ``session`` speaks for; raises :class:`ProtocolViolation` once replaced."""

@@ -24,7 +24,9 @@ from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
 from slipkb.service.engine.gate import GateResult, ProcessGate, gate
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
-from slipkb.service.fleet.robot_store import load_tasks, save_tasks
+from slipkb.service.fleet.journal import Journal
+from slipkb.service.fleet.robot_store import MemoryRobotStore, RobotStore
+from slipkb.service.fleet.sqlite_store import open_robot_store
 from slipkb.service.http import (
     problems,
     routes_edits,
@@ -123,12 +125,24 @@ def create_app(
             )
         else:
             snapshot = load(settings.kb_dir)
+        state_file = settings.state_file
+        robot_store: RobotStore = (
+            MemoryRobotStore() if state_file is None else open_robot_store(state_file)
+        )
+        # On disk, a commit waits for fsync: in a writer thread, never on the event loop.
+        journal = Journal(robot_store, thread=state_file is not None)
         runtime.hub = Hub(
             snapshot,
             strategy=settings.strategy,
             event_queue_size=settings.event_queue_size,
             max_subscribers=settings.max_event_streams,
+            journal=journal,
+            max_robots=settings.max_robots,
         )
+        skipped = runtime.hub.restore(robot_store.load())
+        if skipped:
+            log.warning("robots whose task no longer exists (kept without one): %s",
+                        ", ".join(skipped))
         watching = None
         gate = None
         if store is not None:
@@ -138,12 +152,6 @@ def create_app(
             await runtime.editor.pick_up_disk_edits()
             if settings.watch:
                 watching = asyncio.create_task(runtime.editor.watch(settings.watch_seconds))
-        state_file = settings.state_file
-        if state_file is not None:
-            skipped = runtime.hub.restore_tasks(load_tasks(state_file))
-            if skipped:
-                log.warning("robots whose task no longer exists: %s", ", ".join(skipped))
-            runtime.hub.on_tasks = lambda tasks: save_tasks(state_file, tasks)
         # What start-up built lives as long as the service: keep the collector from walking it
         # again and again (a full collection would stall every push for milliseconds).
         gc.collect()
@@ -163,6 +171,7 @@ def create_app(
                 with contextlib.suppress(asyncio.CancelledError):
                     await watching
             runtime.hub.close()
+            journal.close()  # what was acknowledged is committed already; this stops the writer
             if isinstance(gate, ProcessGate):
                 gate.close()
             if store is not None:

@@ -76,7 +76,7 @@ class _HubCollector(Collector):
             value=hub.fleet_subscribers() if hub else 0,
         )
         yield GaugeMetricFamily(
-            "slipkb_robots", "Robots the service knows", value=len(hub.robot_names()) if hub else 0
+            "slipkb_robots", "Robots the service knows", value=hub.robot_count() if hub else 0
         )
 
 

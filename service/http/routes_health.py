@@ -25,7 +25,7 @@ async def ready(hub: HubDep, runtime: RuntimeDep) -> dict[str, object]:
         "kb_revision": hub.snapshot.kb_revision,
         "strategy": hub.strategy,
         "strategies": sorted(hub.snapshot.strategies),
-        "robots": len(hub.robot_names()),
+        "robots": hub.robot_count(),
         "kb_dir": str(runtime.settings.kb_dir) if runtime.settings.kb_dir else None,
         "state_file": str(runtime.settings.state_file) if runtime.settings.state_file else None,
     }

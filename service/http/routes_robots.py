@@ -1,20 +1,30 @@
-"""Robots: the planner sets the task, reads the state, and follows the events (SSE).
+"""Robots: registered and removed, the planner sets the task, reads the state (the list in
+pages), and follows the events (SSE).
 
-The event stream's shape is :mod:`slipkb.service.http.sse`'s; the fleet's is
-:mod:`slipkb.service.http.routes_events`.
+Every answer to a change (registration, task, removal) is sent once the change is committed
+to the robot store (:meth:`~slipkb.service.fleet.hub.Hub.committed`). An unknown robot is a
+404 that names no other robot. The event stream's shape is :mod:`slipkb.service.http.sse`'s;
+the fleet's is :mod:`slipkb.service.http.routes_events`.
 """
 
 from __future__ import annotations
 
+import logging
+import sqlite3
 from typing import Annotated, Any
+from urllib.parse import urlencode
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 from slipkb.ontology.errors import UnknownNameError
+from slipkb.service.fleet.hub import Hub
+from slipkb.service.fleet.robots import FleetFullError
 from slipkb.service.http.deps import HubDep, RuntimeDep
-from slipkb.service.http.problems import unknown_name
+from slipkb.service.http.problems import ProblemError, unknown_name
 from slipkb.service.http.sse import AT_CAPACITY, EventStream, LimitQuery
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/v1/robots", tags=["robots"])
 
@@ -23,6 +33,18 @@ RobotName = Annotated[
     str,
     Path(pattern=ROBOT_PATTERN, description="robot id (letters, digits, _ . -)", examples=["cob3"]),
 ]
+#: Robots per page of ``GET /v1/robots``: by default, and at most.
+PAGE_DEFAULT, PAGE_MAX = 100, 1000
+
+_UNKNOWN = {404: {"description": "the robot is not registered (no other robot is named)"}}
+_FULL = {
+    409: {
+        "description": "the fleet is full: `max_robots` robots are registered; remove one or "
+        "raise the maximum (waiting does not help, so no Retry-After)"
+    }
+}
+_NOT_SAVED = {503: {"description": "the change is in force but the robot store could not "
+                    "commit it, so a restart would forget it; retry"}}
 
 
 class TaskRequest(BaseModel):
@@ -33,6 +55,7 @@ class TaskRequest(BaseModel):
 
 _STATE_EXAMPLE = {
     "robot": "cob3",
+    "registered": 1718000000.25,
     "task": "carry",
     "motion": "move_base",
     "confidence": 0.93,
@@ -49,21 +72,102 @@ _STATE_EXAMPLE = {
 }
 
 
-@router.get("", summary="Every robot the service knows")
-async def robots(hub: HubDep) -> dict[str, Any]:
-    return {"robots": [state.to_json() for state in hub.robots()]}
+async def _committed(hub: Hub) -> None:
+    """Wait until the change just made is in the robot store (a 503 if it cannot be)."""
+    try:
+        await hub.committed()
+    except (OSError, sqlite3.Error) as exc:
+        raise ProblemError(
+            503, "not-saved", "Not saved",
+            f"the change is in force but could not be saved ({exc}); a restart would forget "
+            "it: retry, and see the service's log",
+        ) from exc
+
+
+def _full(exc: FleetFullError) -> ProblemError:
+    return ProblemError(409, "fleet-full", "Fleet full", str(exc))
+
+
+@router.get(
+    "",
+    summary="The registered robots, a page at a time, in the order of their ids",
+    description="`next` (and the `Link` header's `rel=\"next\"`) is the `after` of the next "
+    "page, null on the last.",
+)
+async def robots(
+    request: Request,
+    response: Response,
+    hub: HubDep,
+    limit: Annotated[int, Query(ge=1, le=PAGE_MAX, description="robots per page")] = PAGE_DEFAULT,
+    after: Annotated[
+        str | None,
+        Query(pattern=ROBOT_PATTERN, description="start after this robot id (need not exist)"),
+    ] = None,
+) -> dict[str, Any]:
+    states, following = hub.robot_page(after, limit)
+    if following is not None:
+        query = urlencode({"limit": limit, "after": following})
+        response.headers["Link"] = f'<{request.url.path}?{query}>; rel="next"'
+    return {"robots": [state.to_json() for state in states], "next": following}
+
+
+@router.put(
+    "/{robot}",
+    summary="Register a robot (201 when new, 200 when it was registered already)",
+    status_code=201,
+    responses={
+        200: {"description": "registered already; nothing changed"},
+        201: {"content": {"application/json": {"example": _STATE_EXAMPLE}}},
+        **_FULL,
+        **_NOT_SAVED,
+    },
+)
+async def register(robot: RobotName, hub: HubDep, response: Response) -> dict[str, Any]:
+    try:
+        state, created = hub.register(robot)
+    except FleetFullError as exc:
+        raise _full(exc) from exc
+    await _committed(hub)
+    if created:
+        response.headers["Location"] = f"/v1/robots/{robot}"
+    else:
+        response.status_code = 200
+    return state.to_json()
+
+
+@router.delete(
+    "/{robot}",
+    summary="Remove a robot and its task: its worker is closed (4010), its event streams end",
+    status_code=204,
+    responses={**_UNKNOWN, **_NOT_SAVED},
+)
+async def remove(robot: RobotName, hub: HubDep) -> Response:
+    try:
+        hub.remove(robot)
+    except UnknownNameError as exc:
+        raise unknown_name(exc, status=404) from exc
+    await _committed(hub)
+    return Response(status_code=204)
 
 
 @router.put(
     "/{robot}/task",
-    summary="Set the robot's task context (creates the robot; its worker gets a push on change)",
-    responses={200: {"content": {"application/json": {"example": _STATE_EXAMPLE}}}},
+    summary="Set the robot's task context (registers a new robot; its worker gets a push on "
+    "change)",
+    responses={
+        200: {"content": {"application/json": {"example": _STATE_EXAMPLE}}},
+        **_FULL,
+        **_NOT_SAVED,
+    },
 )
 async def set_task(robot: RobotName, body: TaskRequest, hub: HubDep) -> dict[str, Any]:
     try:
         state = hub.set_task(robot, body.task)
     except UnknownNameError as exc:
         raise unknown_name(exc, field="task" if exc.kind == "task context" else None) from exc
+    except FleetFullError as exc:
+        raise _full(exc) from exc
+    await _committed(hub)
     return state.to_json()
 
 
@@ -72,7 +176,7 @@ async def set_task(robot: RobotName, body: TaskRequest, hub: HubDep) -> dict[str
     summary="Contexts, sensors, current decision with explanation, what the worker acknowledged",
     responses={
         200: {"content": {"application/json": {"example": _STATE_EXAMPLE}}},
-        404: {"description": "unknown robot (lists the known ones)"},
+        **_UNKNOWN,
     },
 )
 async def robot(robot: RobotName, hub: HubDep) -> dict[str, Any]:
@@ -84,11 +188,12 @@ async def robot(robot: RobotName, hub: HubDep) -> dict[str, Any]:
 
 @router.get(
     "/{robot}/events",
-    summary="Server-sent events of one robot, also one not seen yet: state, decision, task, "
-    "slip, action, worker, lost",
-    description="Opens for any valid robot name: a robot the service has not seen yet starts "
-    "with its blank `state` and streams its events once its task is set or its worker "
-    "connects (subscribing does not create it). The data of every event names its robot "
+    summary="Server-sent events of one robot, also one not registered yet: state, registered, "
+    "decision, task, slip, action, worker, removed, lost",
+    description="Opens for any valid robot name: a robot not registered yet starts "
+    "with its blank `state` and streams its events once it is registered "
+    "(subscribing does not register it). When the robot is removed the stream sends "
+    "`removed` and ends. The data of every event names its robot "
     '(`"robot"`) and has a time `"t"`; ids grow across the service. At most '
     "`max_event_streams` streams (this and `GET /v1/events` together) are open at once.",
     response_class=StreamingResponse,

@@ -19,8 +19,15 @@ from slipkb.ontology.protocol import (
     SlipMessage,
     parse_worker_message,
 )
-from slipkb.service.fleet.fanout import Outgoing, WorkerSession
+from slipkb.service.fleet.fanout import (
+    CLOSE_FLEET_FULL,
+    CLOSE_HELLO_TIMEOUT,
+    CLOSE_UNKNOWN_ROBOT,
+    Outgoing,
+    WorkerSession,
+)
 from slipkb.service.fleet.hub import Hub
+from slipkb.service.fleet.robots import FleetFullError, UnknownRobotError
 from slipkb.service.http.deps import RuntimeDep
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.routes_robots import ROBOT_PATTERN
@@ -59,15 +66,27 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
     if not _ROBOT_RE.match(robot):
         await websocket.close(POLICY_VIOLATION, _reason(f"bad robot id {robot!r}"))
         return
+    timeout = runtime.settings.hello_timeout_seconds
     try:
-        text = await websocket.receive_text()
+        # A connection that never says hello would hold its socket and task for ever.
+        text = await asyncio.wait_for(websocket.receive_text(), timeout)
+    except TimeoutError:
+        await websocket.close(CLOSE_HELLO_TIMEOUT, f"no hello within {timeout:g} s")
+        return
     except (WebSocketDisconnect, KeyError, RuntimeError):
         return
     try:
         hello = parse_worker_message(text)
         if not isinstance(hello, Hello):
             raise ProtocolViolation(f"the first message must be hello, not {hello.type}")
-        session = hub.attach_worker(robot, hello, origin=time.perf_counter())
+        # Until access control decides who may register a robot, every local caller may.
+        session = hub.attach_worker(robot, hello, origin=time.perf_counter(), register=True)
+    except UnknownRobotError as exc:
+        await websocket.close(CLOSE_UNKNOWN_ROBOT, _reason(str(exc)))
+        return
+    except FleetFullError as exc:
+        await websocket.close(CLOSE_FLEET_FULL, _reason(str(exc)))
+        return
     except (ValidationError, UnknownNameError, ProtocolViolation) as exc:
         await websocket.close(POLICY_VIOLATION, _reason(_describe(exc)))
         return

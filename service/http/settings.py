@@ -48,7 +48,20 @@ class Settings(BaseSettings):
     )
     state_file: Path | None = Field(
         default=None,
-        description="keep the robots' tasks in this JSON file, so a restart remembers them",
+        description="keep the registered robots and their tasks in this SQLite database, so a "
+        "restart remembers them (a name ending in .json: the JSON task file of earlier "
+        "versions, imported once into the same name ending in .sqlite3); None = in memory",
+    )
+    max_robots: int = Field(
+        default=10_000,
+        ge=1,
+        description="robots registered at once; registering one more is refused with 409",
+    )
+    hello_timeout_seconds: float = Field(
+        default=5.0,
+        gt=0,
+        le=3600,
+        description="a worker connection that has not said hello this long is closed (4008)",
     )
     max_body_bytes: int = Field(
         default=64 * 1024, ge=1, description="larger request bodies get 413"
