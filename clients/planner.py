@@ -29,7 +29,7 @@ import json
 from collections.abc import AsyncIterator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import quote, urlencode
 
 import httpx
 from slipkb.clients.errors import (
@@ -150,6 +150,14 @@ class RobotState:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise BadResponse(f"not a slipkb robot state: {exc!r} in {data!r:.200}") from exc
+
+
+@dataclass(frozen=True)
+class RobotPage:
+    """One page of ``GET /v1/robots``: ``next`` is the ``after`` of the next page (None: last)."""
+
+    robots: tuple[RobotState, ...]
+    next: str | None
 
 
 @dataclass(frozen=True)
@@ -486,6 +494,18 @@ def _robot_path(robot: str) -> str:
     return f"/v1/robots/{quote(robot, safe='')}"
 
 
+def _page_query(after: str | None, limit: int | None) -> str:
+    query = {k: v for k, v in (("after", after), ("limit", limit)) if v is not None}
+    return "?" + urlencode(query) if query else ""
+
+
+def _robot_page(data: Mapping[str, Any]) -> RobotPage:
+    try:
+        return RobotPage(tuple(RobotState.from_json(r) for r in data["robots"]), data["next"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BadResponse(f"not a slipkb robot list: {exc!r} in {data!r:.200}") from exc
+
+
 def _decide_body(
     motion: str, task: str, sensors: Iterable[str] | None, strategy: str | None
 ) -> dict[str, Any]:
@@ -685,8 +705,29 @@ class PlannerClient:
     def robot(self, robot: str) -> RobotState:
         return RobotState.from_json(self._call("GET", _robot_path(robot)))
 
-    def robots(self) -> list[RobotState]:
-        return [RobotState.from_json(r) for r in self._call("GET", "/v1/robots")["robots"]]
+    def robot_page(self, *, after: str | None = None, limit: int | None = None) -> RobotPage:
+        """One page of the registered robots, in id order, after ``after``."""
+        return _robot_page(self._call("GET", "/v1/robots" + _page_query(after, limit)))
+
+    def robots(self, *, page_size: int | None = None) -> list[RobotState]:
+        """Every registered robot, in id order (read a page at a time)."""
+        out: list[RobotState] = []
+        after: str | None = None
+        while True:
+            page = self.robot_page(after=after, limit=page_size)
+            out.extend(page.robots)
+            if page.next is None:
+                return out
+            after = page.next
+
+    def register(self, robot: str) -> tuple[RobotState, bool]:
+        """Register ``robot``; returns its state and whether it is new (it may exist)."""
+        response = self._send("PUT", _robot_path(robot))
+        return RobotState.from_json(_read(response)), response.status_code == 201
+
+    def remove(self, robot: str) -> None:
+        """Remove ``robot`` and its task (its worker is closed, its event streams end)."""
+        _check(self._send("DELETE", _robot_path(robot)))
 
     def set_strategy(self, name: str) -> StrategyChange:
         return _change(self._call("PUT", "/v1/strategy", {"strategy": name}))
@@ -888,9 +929,31 @@ class AsyncPlannerClient:
     async def robot(self, robot: str) -> RobotState:
         return RobotState.from_json(await self._call("GET", _robot_path(robot)))
 
-    async def robots(self) -> list[RobotState]:
-        data = await self._call("GET", "/v1/robots")
-        return [RobotState.from_json(r) for r in data["robots"]]
+    async def robot_page(
+        self, *, after: str | None = None, limit: int | None = None
+    ) -> RobotPage:
+        """One page of the registered robots, in id order, after ``after``."""
+        return _robot_page(await self._call("GET", "/v1/robots" + _page_query(after, limit)))
+
+    async def robots(self, *, page_size: int | None = None) -> list[RobotState]:
+        """Every registered robot, in id order (read a page at a time)."""
+        out: list[RobotState] = []
+        after: str | None = None
+        while True:
+            page = await self.robot_page(after=after, limit=page_size)
+            out.extend(page.robots)
+            if page.next is None:
+                return out
+            after = page.next
+
+    async def register(self, robot: str) -> tuple[RobotState, bool]:
+        """Register ``robot``; returns its state and whether it is new (it may exist)."""
+        response = await self._send("PUT", _robot_path(robot))
+        return RobotState.from_json(_read(response)), response.status_code == 201
+
+    async def remove(self, robot: str) -> None:
+        """Remove ``robot`` and its task (its worker is closed, its event streams end)."""
+        _check(await self._send("DELETE", _robot_path(robot)))
 
     async def set_strategy(self, name: str) -> StrategyChange:
         return _change(await self._call("PUT", "/v1/strategy", {"strategy": name}))

@@ -142,12 +142,12 @@ def test_sync_fleet_events_stream_the_fleet_then_each_robots_changes(
 
     thread = threading.Thread(target=later)
     thread.start()
-    events = list(client.fleet_events(limit=1))
+    events = list(client.fleet_events(limit=2))
     thread.join(timeout=5)
-    assert [e.type for e in events] == ["state", "task"]
+    assert [e.type for e in events] == ["state", "registered", "task"]
     assert events[0].data["robot"] is None
     assert [r["robot"] for r in events[0].data["robots"]] == ["cob3"]
-    assert (events[1].data["robot"], events[1].data["task"]) == ("r2", "carry")
+    assert (events[2].data["robot"], events[2].data["task"]) == ("r2", "carry")
 
 
 def test_async_client_and_event_subscription(app: FastAPI, snapshot: Any) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -258,11 +259,10 @@ def test_robot_task_state_and_list(client: TestClient, snapshot: Any) -> None:
     client.put("/v1/robots/r2/task", json={"task": "pick"})
     listed = client.get("/v1/robots").json()["robots"]
     assert [r["robot"] for r in listed] == ["cob3", "r2"]
-    # The unknown robot's problem lists the known ones.
-    assert assert_problem(client.get("/v1/robots/nobody"), 404)["errors"][0]["valid"] == [
-        "cob3",
-        "r2",
-    ]
+    # The unknown robot's problem names no other robot, nor how many there are.
+    problem = assert_problem(client.get("/v1/robots/nobody"), 404)
+    assert problem["errors"][0]["valid"] == []
+    assert "cob3" not in json.dumps(problem) and "r2" not in json.dumps(problem)
 
 
 def test_unknown_task_changes_nothing(client: TestClient, snapshot: Any) -> None:

@@ -70,9 +70,9 @@ def test_the_fleet_stream_has_every_robots_events_each_naming_its_robot(
     async def scenario() -> list[Event]:
         async with AsyncPlannerClient(service.url) as client:
             await client.set_task("fleet-a", "pick")  # known before the stream opens
-            fleet = follow(client, None, limit=4)
+            fleet = follow(client, None, limit=5)
             await streams_become(service, 1)
-            await client.set_task("fleet-b", "carry")
+            await client.set_task("fleet-b", "carry")  # registers it, then its task
             ws = await worker(service, "fleet-a", "hold")  # worker, then decision of fleet-a
             await client.set_task("fleet-b", "pick")
             try:
@@ -85,13 +85,15 @@ def test_the_fleet_stream_has_every_robots_events_each_naming_its_robot(
     assert state.type == "state" and state.data["robot"] is None
     assert "fleet-a" in {r["robot"] for r in state.data["robots"]}
     assert [(e.type, e.data["robot"]) for e in rest] == [
+        ("registered", "fleet-b"),
         ("task", "fleet-b"),
         ("worker", "fleet-a"),
         ("decision", "fleet-a"),
         ("task", "fleet-b"),
     ]
-    assert rest[0].data["task"] == "carry" and rest[3].data["task"] == "pick"
-    assert rest[2].data["decision"]["motion"] == "hold"
+    assert rest[0].data["via"] == "task"
+    assert rest[1].data["task"] == "carry" and rest[4].data["task"] == "pick"
+    assert rest[3].data["decision"]["motion"] == "hold"
     ids = [e.id for e in rest]
     assert None not in ids and ids == sorted(ids) and len(set(ids)) == len(ids)
 
@@ -125,7 +127,7 @@ def test_a_robot_stream_opened_before_the_robot_exists_gets_its_events(
 ) -> None:
     async def scenario() -> tuple[list[Event], list[str], int]:
         async with AsyncPlannerClient(service.url) as client, httpx.AsyncClient() as http:
-            stream = follow(client, "early-bird", limit=3)
+            stream = follow(client, "early-bird", limit=4)
             await streams_become(service, 1, "early-bird")
             # Subscribing created nothing: the robot is not listed and has no state of its own.
             listed = [r.robot for r in await client.robots()]
@@ -146,11 +148,12 @@ def test_a_robot_stream_opened_before_the_robot_exists_gets_its_events(
     assert state.data["task"] is None and state.data["decision_seq"] == 0
     assert not state.data["worker_connected"]
     assert [(e.type, e.data["robot"]) for e in events[1:]] == [
+        ("registered", "early-bird"),
         ("task", "early-bird"),
         ("worker", "early-bird"),
         ("decision", "early-bird"),
     ]
-    assert events[3].data["decision"]["task"] == "pick"
+    assert events[4].data["decision"]["task"] == "pick"
     # Once the stream ended, the hub keeps nothing of the subscription.
     assert on_hub(service, lambda hub: hub.subscribers("early-bird")) == 0
 
@@ -191,4 +194,4 @@ def test_open_streams_are_bounded_and_a_closed_one_frees_its_place(snapshot: Any
     assert "max_event_streams = 2" in problem["detail"]
     assert "slipkb_event_subscribers 2.0" in metrics
     assert "slipkb_fleet_event_subscribers 1.0" in metrics
-    assert [e.type for e in again] == ["state", "task"]
+    assert [e.type for e in again] == ["state", "registered"]

@@ -1,4 +1,4 @@
-"""``slipkb serve`` and the planner's verbs: ``task set``, ``robot show``, ``robots``,
+"""``slipkb serve`` and the planner's verbs: ``task set``, ``robot show|add|remove``, ``robots``,
 ``events``, ``strategy set`` (and ``decide --url``, through :func:`remote_decide`)."""
 
 from __future__ import annotations
@@ -91,6 +91,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     show.add_argument("--json", action="store_true", help="print the state as JSON")
     add_url(show)
     show.set_defaults(func=_robot_show)
+    add = robot_sub.add_parser("add", help="register a robot (nothing changes if it is)")
+    add.add_argument("robot", help="robot id")
+    add_url(add)
+    add.set_defaults(func=_robot_add)
+    remove = robot_sub.add_parser(
+        "remove", help="remove a robot and its task (its worker is closed)"
+    )
+    remove.add_argument("robot", help="robot id")
+    add_url(remove)
+    remove.set_defaults(func=_robot_remove)
 
     robots = add_command(sub, "robots")
     robots.add_argument("--json", action="store_true", help="print JSON")
@@ -230,6 +240,20 @@ def _task_set(args: argparse.Namespace) -> int:
 def _robot_show(args: argparse.Namespace) -> int:
     with _client(args) as client:
         return _print_robot(args, client.robot(args.robot))
+
+
+def _robot_add(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        _, created = client.register(args.robot)
+    print(f"robot {args.robot}: {'registered' if created else 'registered already'}")
+    return 0
+
+
+def _robot_remove(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        client.remove(args.robot)
+    print(f"robot {args.robot}: removed")
+    return 0
 
 
 def _robots(args: argparse.Namespace) -> int:
