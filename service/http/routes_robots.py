@@ -36,15 +36,22 @@ RobotName = Annotated[
 #: Robots per page of ``GET /v1/robots``: by default, and at most.
 PAGE_DEFAULT, PAGE_MAX = 100, 1000
 
-_UNKNOWN = {404: {"description": "the robot is not registered (no other robot is named)"}}
-_FULL = {
+#: What the OpenAPI schema says of the refusals below.
+_UNKNOWN: dict[int | str, dict[str, Any]] = {
+    404: {"description": "the robot is not registered (no other robot is named)"}
+}
+_FULL: dict[int | str, dict[str, Any]] = {
     409: {
         "description": "the fleet is full: `max_robots` robots are registered; remove one or "
         "raise the maximum (waiting does not help, so no Retry-After)"
     }
 }
-_NOT_SAVED = {503: {"description": "the change is in force but the robot store could not "
-                    "commit it, so a restart would forget it; retry"}}
+_NOT_SAVED: dict[int | str, dict[str, Any]] = {
+    503: {
+        "description": "the change is in force but the robot store could not commit it, so "
+        "a restart would forget it; retry"
+    }
+}
 
 
 class TaskRequest(BaseModel):
