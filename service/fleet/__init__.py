@@ -9,5 +9,8 @@ One module per job:
 * ``messages`` -- decision messages, with the activate/deactivate rule of §3.3;
 * ``fanout`` -- worker sessions with their bounded outbox, event subscriptions (a robot's or
   the fleet's, bounded in number), counters;
-* ``robot_store`` -- the robots' tasks on disk.
+* ``robot_store`` -- the interface of the robot stores (registrations and tasks kept between
+  runs), the one in memory, and the JSON task file of earlier versions;
+* ``sqlite_store`` -- the robot store in SQLite (``--state FILE``);
+* ``journal`` -- the changes on their way to the store, in order, off the event loop.
 """
