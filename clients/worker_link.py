@@ -15,8 +15,10 @@ Faults:
   Changes that happened meanwhile are in that hello; acks of the old connection are dropped
   (the hello's ``active`` says what runs); slip events and actions are kept (the last
   ``keep_events``) and sent after the hello.
-* The service closes with 4000 (a newer worker took the robot over): the link stops and says
-  so; the worker goes on with its last decision.
+* The service closes with 4000 (a newer worker took the robot over), 4004 (the robot is not
+  registered), 4009 (the fleet is full) or 4010 (the robot was removed): the link stops and
+  says so; the worker goes on with its last decision. Reconnecting could not help, and after
+  a removal it would register the robot again.
 * A message from the service that does not parse is logged and ignored.
 
 :func:`run_worker` steps the worker on the same asyncio loop as the link (so a step and a
@@ -45,6 +47,13 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 #: Close code of a connection replaced by a newer worker for the same robot.
 CLOSE_REPLACED = 4000
+#: The close codes after which the link does not reconnect, with what they mean.
+FINAL_CLOSES = {
+    CLOSE_REPLACED: "replaced by a newer worker for this robot",
+    4004: "the robot is not registered",
+    4009: "the fleet is full",
+    4010: "the robot was removed from the fleet",
+}
 
 
 def worker_url(service_url: str, robot: str) -> str:
@@ -133,8 +142,8 @@ class WorkerLink:
                     await self._serve(ws, stop)
             except ConnectionClosed as exc:
                 self._lost(f"connection closed ({_close_text(exc)})")
-                if exc.rcvd is not None and exc.rcvd.code == CLOSE_REPLACED:
-                    self.stopped_reason = "replaced by a newer worker for this robot"
+                if exc.rcvd is not None and exc.rcvd.code in FINAL_CLOSES:
+                    self.stopped_reason = FINAL_CLOSES[exc.rcvd.code]
                     self._status(f"link: {self.stopped_reason}; not reconnecting")
                     return
             except (OSError, TimeoutError, InvalidHandshake) as exc:

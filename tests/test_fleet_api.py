@@ -17,6 +17,9 @@ import httpx
 import pytest
 from slipkb.clients import AsyncPlannerClient, PlannerClient
 from slipkb.clients.errors import ProblemError
+from slipkb.clients.worker_link import WorkerLink
+from slipkb.detectors.runtime.worker import Worker
+from slipkb.detectors.sources import open_source
 from slipkb.ontology.protocol import Hello
 from slipkb.service.http.server import ServerOptions, ServiceThread
 from slipkb.service.http.settings import Settings
@@ -205,3 +208,26 @@ def test_a_restart_remembers_registrations_and_tasks(snapshot: Any, tmp_path: Pa
             PlannerClient(f"http://{second.host}:{second.port}") as client:
         assert [(r.robot, r.task) for r in client.robots()] == [("cob3", "carry"), ("idle", None)]
         assert client.robot("idle").raw["registered"] == registered
+
+
+def test_a_removed_robots_worker_link_stops_and_registers_nothing_again(
+    service: ServiceThread, http: httpx.Client, snapshot: Any
+) -> None:
+    http.put("/v1/robots/linked/task", json={"task": "pick"})
+    worker = Worker("linked", open_source("sim:hold", kb=snapshot.kb), snapshot.kb)
+    worker.setup()
+    link = WorkerLink(worker, f"http://{service.host}:{service.port}", backoff_initial=0.01,
+                      backoff_max=0.05)
+
+    async def scenario() -> None:
+        running = asyncio.create_task(link.run(asyncio.Event()))
+        for _ in range(500):  # bounded: until the link said hello
+            if service.server.call_on_hub(lambda hub: hub.robot("linked").worker_connected):
+                break
+            await asyncio.sleep(0.02)
+        assert (await asyncio.to_thread(http.delete, "/v1/robots/linked")).status_code == 204
+        await asyncio.wait_for(running, 20)  # it returns: no reconnect
+
+    asyncio.run(scenario())
+    assert link.stopped_reason == "the robot was removed from the fleet"
+    assert http.get("/v1/robots/linked").status_code == 404
