@@ -139,9 +139,13 @@ def in_process(folder: Path, rounds: int, rng: random.Random) -> dict[int, dict[
         stores[n] = SqliteRobotStore(copy)
         tasks[n] = {robot(i): "pick" for i in range(n)}
     try:
+        # Not interleaved with the JSON rewrites: ext4's fsync also writes out other files'
+        # dirty pages, so a rewrite just before would be paid by the next commit.
         for _ in range(rounds):
             for n in SIZES:
                 commits[n] += store_commit_seconds(stores[n], n, 50, rng)
+        for _ in range(rounds):
+            for n in SIZES:
                 rewrites[n] += json_rewrite_seconds(folder / f"tasks-{n}.json", tasks[n], 20)
     finally:
         for store in stores.values():
@@ -152,7 +156,6 @@ def in_process(folder: Path, rounds: int, rng: random.Random) -> dict[int, dict[
 
 def part_cost(folder: Path, changes: int, rounds: int, rng: random.Random) -> dict[str, Any]:
     servers: dict[int, Server] = {}
-    planners: dict[int, Planner] = {}
     latencies: dict[int, list[float]] = {n: [] for n in SIZES}
     cpu: dict[int, float] = {n: 0.0 for n in SIZES}
     commands = {}
@@ -162,12 +165,14 @@ def part_cost(folder: Path, changes: int, rounds: int, rng: random.Random) -> di
             fill(db, n)
             server = Server(free_port(), extra=["--state", str(db), "--max-robots", "20000"])
             server.start()
-            servers[n], planners[n] = server, Planner(server.port)
+            servers[n] = server
             commands[n] = server.command
-            assert planners[n].get("/v1/ready")["robots"] == n
         for _ in range(rounds):
             for n in SIZES:
-                planner, before = planners[n], servers[n].cpu_seconds()
+                # A new connection per turn: an idle keep-alive one is closed after 5 s.
+                planner = Planner(servers[n].port)
+                assert planner.get("/v1/ready")["robots"] == n  # and the connection is up
+                before = servers[n].cpu_seconds()
                 for k in range(changes):
                     name = robot(rng.randrange(n))
                     body = {"task": TASKS[(k + rng.randrange(1, 4)) % len(TASKS)]}
@@ -177,9 +182,9 @@ def part_cost(folder: Path, changes: int, rounds: int, rng: random.Random) -> di
                     if status != 200:
                         raise SystemExit(f"{n} robots: PUT task -> {status}")
                 cpu[n] += servers[n].cpu_seconds() - before
+                planner.close()
     finally:
-        for n, server in servers.items():
-            planners[n].close()
+        for server in servers.values():
             server.__exit__()
     total = changes * rounds
     measured = in_process(folder, rounds, rng)
