@@ -151,7 +151,8 @@ class WorkerSession:
 class Event:
     """One thing that happened to a robot or to the fleet, for planners and dashboards.
 
-    ``type`` is ``decision``, ``slip``, ``action``, ``task`` or ``worker`` for a robot's event;
+    ``type`` is ``registered``, ``decision``, ``slip``, ``action``, ``task``, ``worker`` or
+    ``removed`` for a robot's event;
     ``robot`` is None for a fleet event (``revision``, ...). ``data`` is JSON-ready. ``seq``
     grows across the whole hub, so a subscriber can tell the order of events.
     """

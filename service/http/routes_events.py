@@ -35,7 +35,8 @@ router = APIRouter(prefix="/v1/events", tags=["events"])
     summary="Server-sent events of the whole fleet: every robot's, each naming its robot, and "
     "fleet events (revision, ...) with robot null",
     description="First `state` with every robot (`{\"robot\": null, \"robots\": [...]}`), then "
-    "every robot's events (decision, task, slip, action, worker), each with its robot in "
+    "every robot's events (registered, decision, task, slip, action, worker, removed), each "
+    "with its robot in "
     '`"robot"`, and fleet events that belong to no robot (`revision`: a new revision of the '
     'knowledge base), with `"robot": null`. Same `limit`, heartbeat, ids and `lost` as a '
     "robot's stream. At most `max_event_streams` streams (this and the robots') are open at "
