@@ -143,7 +143,7 @@ def in_process(folder: Path, rounds: int, rng: random.Random) -> dict[int, dict[
         # dirty pages, so a rewrite just before would be paid by the next commit.
         for _ in range(rounds):
             for n in SIZES:
-                commits[n] += store_commit_seconds(stores[n], n, 50, rng)
+                commits[n] += store_commit_seconds(stores[n], n, 100, rng)
         for _ in range(rounds):
             for n in SIZES:
                 rewrites[n] += json_rewrite_seconds(folder / f"tasks-{n}.json", tasks[n], 20)
