@@ -23,6 +23,9 @@ Faults:
   pushed off by a stale twin is back within the hold-off, never off for good.
 * The service refuses the token (4401: none or not valid; 4403: not allowed for this robot):
   the link stops and says so (retrying would not change the token).
+* The service closes with 4004 (the robot is not registered), 4009 (the fleet is full) or 4010
+  (the robot was removed): the link stops and says so; the worker goes on with its last
+  decision. Reconnecting could not help, and after a removal it would register the robot again.
 * A message from the service that does not parse is logged and ignored.
 
 :func:`run_worker` steps the worker on the same asyncio loop as the link (so a step and a
@@ -47,10 +50,13 @@ from pydantic import ValidationError
 from slipkb.clients.errors import ClientError
 from slipkb.detectors.runtime.worker import OutMessage, Worker
 from slipkb.ontology.protocol import (
+    CLOSE_FLEET_FULL,
     CLOSE_FORBIDDEN,
+    CLOSE_REMOVED,
     CLOSE_REPLACED,
     CLOSE_TAKEN,
     CLOSE_UNAUTHORIZED,
+    CLOSE_UNKNOWN_ROBOT,
     Ack,
     ControllerAction,
     DecisionMessage,
@@ -58,6 +64,15 @@ from slipkb.ontology.protocol import (
 )
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+
+#: The close codes after which the link does not reconnect, with what they mean.
+FINAL_CLOSES = {
+    CLOSE_UNAUTHORIZED: "the service refused the token",
+    CLOSE_FORBIDDEN: "the service refused the token",
+    CLOSE_UNKNOWN_ROBOT: "the robot is not registered",
+    CLOSE_FLEET_FULL: "the fleet is full",
+    CLOSE_REMOVED: "the robot was removed from the fleet",
+}
 
 
 def worker_url(service_url: str, robot: str) -> str:
@@ -167,8 +182,8 @@ class WorkerLink:
             except ConnectionClosed as exc:
                 self._lost(f"connection closed ({_close_text(exc)})")
                 code = exc.rcvd.code if exc.rcvd is not None else None
-                if code in (CLOSE_UNAUTHORIZED, CLOSE_FORBIDDEN):
-                    self.stopped_reason = f"the service refused the token ({_close_text(exc)})"
+                if code in FINAL_CLOSES:
+                    self.stopped_reason = f"{FINAL_CLOSES[code]} ({_close_text(exc)})"
                     self._status(f"link: {self.stopped_reason}; not reconnecting")
                     return
                 if code in (CLOSE_REPLACED, CLOSE_TAKEN):

@@ -45,12 +45,19 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   runs once it applied every decision sent: its acknowledged state while nothing newer is
   unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
-* Other close codes: 1001 = the service is shutting down, 1013 = not ready yet, and
+* Other close codes: 1001 = the service is shutting down, 1013 = not ready yet, and (4000 + the
+  HTTP status of the same refusal, where there is one)
 
   ====  ==========================================================================================
   4000  replaced by a newer connection for the same robot with the same token: reconnect after a
         hold-off that grows with each displacement in a row (``clients/worker_link.py``), so two
         workers fighting over a robot settle and a displaced legitimate one is never off for good
+  4004  the robot is not registered and this connection may not register it (the reason names no
+        other robot): do not reconnect automatically
+  4008  no ``hello`` within the service's ``hello_timeout_seconds`` (5 s by default): reconnect
+  4009  the fleet is full (``max_robots``): do not reconnect automatically
+  4010  the robot was removed (``DELETE /v1/robots/{robot}``): do not reconnect (that would
+        register it again)
   4401  no token, or not a valid one (``Authorization: Bearer`` of the handshake), before hello
   4403  the token may not serve this robot (no ``worker`` role, or bound to other robots), or
         the handshake's ``Origin`` is not an allowed one, before hello
@@ -68,6 +75,10 @@ from slipkb.ontology.model import SlipKind
 
 #: Close codes of the channel (the table above).
 CLOSE_REPLACED = 4000
+CLOSE_UNKNOWN_ROBOT = 4004
+CLOSE_HELLO_TIMEOUT = 4008
+CLOSE_FLEET_FULL = 4009
+CLOSE_REMOVED = 4010
 CLOSE_UNAUTHORIZED = 4401
 CLOSE_FORBIDDEN = 4403
 CLOSE_TAKEN = 4409

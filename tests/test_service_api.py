@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -170,7 +171,7 @@ def test_hub_route_and_snapshot_locate_the_same_bad_names(
     if task_known:
         hub.set_task("cob3", "pick")  # the hello is decided; else its names are only checked
     with pytest.raises(UnknownNamesError) as hello:
-        hub.attach_worker("cob3", Hello(motion="fly", sensors=sensors))
+        hub.attach_worker("cob3", Hello(motion="fly", sensors=sensors), register=True)
     body = {"motion": "fly", "task": "pick", "sensors": sensors}
     problem = assert_problem(client.post("/v1/decide", json=body), 422)
 
@@ -258,11 +259,10 @@ def test_robot_task_state_and_list(client: TestClient, snapshot: Any) -> None:
     client.put("/v1/robots/r2/task", json={"task": "pick"})
     listed = client.get("/v1/robots").json()["robots"]
     assert [r["robot"] for r in listed] == ["cob3", "r2"]
-    # The unknown robot's problem lists the known ones.
-    assert assert_problem(client.get("/v1/robots/nobody"), 404)["errors"][0]["valid"] == [
-        "cob3",
-        "r2",
-    ]
+    # The unknown robot's problem names no other robot, nor how many there are.
+    problem = assert_problem(client.get("/v1/robots/nobody"), 404)
+    assert problem["errors"][0]["valid"] == []
+    assert "cob3" not in json.dumps(problem) and "r2" not in json.dumps(problem)
 
 
 def test_unknown_task_changes_nothing(client: TestClient, snapshot: Any) -> None:

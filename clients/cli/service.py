@@ -1,4 +1,4 @@
-"""``slipkb serve`` and the planner's verbs: ``task set``, ``robot show``, ``robots``,
+"""``slipkb serve`` and the planner's verbs: ``task set``, ``robot show|add|remove``, ``robots``,
 ``events``, ``strategy set`` (and ``decide --url``, through :func:`remote_decide`)."""
 
 from __future__ import annotations
@@ -28,7 +28,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         type=Path,
         default=None,
         metavar="FILE",
-        help="keep the robots' tasks in FILE (JSON), so a restarted service remembers them",
+        help="keep the registered robots and their tasks in FILE (SQLite), so a restarted "
+        "service remembers them; a FILE ending in .json (the task file of earlier versions) "
+        "is imported once into the same name ending in .sqlite3",
+    )
+    serve.add_argument(
+        "--max-robots",
+        type=int,
+        default=None,
+        metavar="N",
+        help="robots registered at once; one more is refused (default: $SLIPKB_MAX_ROBOTS or "
+        "10000)",
     )
     serve.add_argument(
         "--watch",
@@ -102,6 +112,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     show.add_argument("--json", action="store_true", help="print the state as JSON")
     add_url(show)
     show.set_defaults(func=_robot_show)
+    add = robot_sub.add_parser("add", help="register a robot (nothing changes if it is)")
+    add.add_argument("robot", help="robot id")
+    add_url(add)
+    add.set_defaults(func=_robot_add)
+    remove = robot_sub.add_parser(
+        "remove", help="remove a robot and its task (its worker is closed)"
+    )
+    remove.add_argument("robot", help="robot id")
+    add_url(remove)
+    remove.set_defaults(func=_robot_remove)
 
     robots = add_command(sub, "robots")
     robots.add_argument("--json", action="store_true", help="print JSON")
@@ -131,7 +151,7 @@ def _serve(args: argparse.Namespace) -> int:
     from slipkb.ontology.model import Decider
     from slipkb.service.editing.editor import open_history
     from slipkb.service.fleet.hub import Hub
-    from slipkb.service.fleet.robot_store import load_tasks
+    from slipkb.service.fleet.sqlite_store import open_robot_store
     from slipkb.service.http.app import default_gate, default_loader
     from slipkb.service.http.server import Server, ServerOptions, check_exposure
     from slipkb.service.http.settings import Settings
@@ -142,6 +162,7 @@ def _serve(args: argparse.Namespace) -> int:
         "kb_dir": args.kb,
         "strategy": args.strategy,
         "state_file": args.state,
+        "max_robots": args.max_robots,
         "rules_timeout": args.rules_timeout,
         "watch": args.watch,
         "watch_seconds": args.watch_seconds,
@@ -176,7 +197,9 @@ def _serve(args: argparse.Namespace) -> int:
         snapshot = default_loader(settings)(settings.kb_dir)
     Hub(snapshot, strategy=settings.strategy)
     if settings.state_file is not None:
-        load_tasks(settings.state_file)  # a broken state file: a clear message, not a traceback
+        # A broken or busy state file: a clear message, not a traceback; a JSON task file of
+        # an earlier version is imported here, before the service answers anyone.
+        open_robot_store(settings.state_file).close()
 
     def listening(host: str, port: int) -> None:
         hub = server.hub
@@ -222,7 +245,8 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
             name = ".".join(str(part) for part in err["loc"])
             option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
                       "watch_seconds": "watch-seconds", "tokens_file": "tokens",
-                      "allowed_origins": "allow-origin"}.get(name, name)
+                      "allowed_origins": "allow-origin", "max_robots": "max-robots",
+                      }.get(name, name)
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc
@@ -257,6 +281,20 @@ def _task_set(args: argparse.Namespace) -> int:
 def _robot_show(args: argparse.Namespace) -> int:
     with _client(args) as client:
         return _print_robot(args, client.robot(args.robot))
+
+
+def _robot_add(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        _, created = client.register(args.robot)
+    print(f"robot {args.robot}: {'registered' if created else 'registered already'}")
+    return 0
+
+
+def _robot_remove(args: argparse.Namespace) -> int:
+    with _client(args) as client:
+        client.remove(args.robot)
+    print(f"robot {args.robot}: removed")
+    return 0
 
 
 def _robots(args: argparse.Namespace) -> int:

@@ -64,6 +64,14 @@ class Principal:
             return False
         return robot is None or self.robots is None or robot in self.robots
 
+    def registers(self, robot: str) -> bool:
+        """Whether a worker connecting with this principal registers ``robot`` when the fleet
+        does not know it yet: locally (no tokens), or with a worker token bound to it. An
+        unbound worker token serves registered robots only, so it cannot grow the fleet."""
+        return self.local or (
+            "worker" in self.roles and self.robots is not None and robot in self.robots
+        )
+
 
 #: The principal of a service without tokens: may do everything, on every robot.
 LOCAL = Principal("local", frozenset({"admin", "worker"}), None, None)

@@ -22,21 +22,25 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from slipkb.ontology.errors import CapacityError, ProtocolViolation
-from slipkb.ontology.protocol import Ack, ActiveState, DecisionMessage
+from slipkb.ontology.protocol import (
+    Ack,
+    ActiveState,
+    DecisionMessage,
+)
 
 #: How many sent-but-unacknowledged decisions a session remembers (older acks are refused).
 MAX_PENDING = 4096
 #: Outbox size of one worker session; overflowing means the worker stopped reading.
 OUTBOX_SIZE = 1024
-#: Close code a replaced worker connection gets (application range of RFC 6455).
-CLOSE_REPLACED = 4000
 #: Close code when the service shuts down.
 CLOSE_GOING_AWAY = 1001
 #: Event subscriptions (a robot's or the fleet's) open at once, by default.
 MAX_SUBSCRIBERS = 1024
 #: The types of a robot's events; a fleet event (robot None) must not take one of these names,
 #: nor ``state`` or ``lost``, which the event streams send themselves.
-ROBOT_EVENT_TYPES = frozenset({"decision", "slip", "action", "task", "worker"})
+ROBOT_EVENT_TYPES = frozenset(
+    {"decision", "slip", "action", "task", "worker", "registered", "removed"}
+)
 STREAM_EVENT_TYPES = frozenset({"state", "lost"})
 
 
@@ -142,7 +146,8 @@ class WorkerSession:
 class Event:
     """One thing that happened to a robot or to the fleet, for planners and dashboards.
 
-    ``type`` is ``decision``, ``slip``, ``action``, ``task`` or ``worker`` for a robot's event;
+    ``type`` is ``registered``, ``decision``, ``slip``, ``action``, ``task``, ``worker`` or
+    ``removed`` for a robot's event;
     ``robot`` is None for a fleet event (``revision``, ...). ``data`` is JSON-ready. ``seq``
     grows across the whole hub, so a subscriber can tell the order of events.
     """
@@ -293,6 +298,11 @@ class EventFeed:
         event = Event(next(self._seq), None, kind, data, time.time())
         for sub in self._fleet:
             sub.offer(event)
+
+    def end(self, robot: str) -> None:
+        """End the subscriptions that follow ``robot`` (a removed robot); the fleet's go on."""
+        for sub in list(self._subscribers.get(robot, ())):
+            sub.close()
 
     def close(self) -> None:
         """End every subscription (their readers see ``EOFError``)."""

@@ -46,6 +46,8 @@ PERMISSIONS: Final[dict[tuple[str, str], str]] = {
     ("GET", "/v1/events"): "read",
     ("GET", "/metrics"): "read",
     # What a robot does.
+    ("PUT", "/v1/robots/{robot}"): "plan",
+    ("DELETE", "/v1/robots/{robot}"): "plan",
     ("PUT", "/v1/robots/{robot}/task"): "plan",
     # The knowledge base's content.
     ("PUT", "/v1/kb/files/{path:path}"): "edit",

@@ -11,7 +11,10 @@ from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
 from slipkb.ontology.errors import ChannelTaken, ProtocolViolation, UnknownNameError
 from slipkb.ontology.protocol import (
+    CLOSE_FLEET_FULL,
+    CLOSE_HELLO_TIMEOUT,
     CLOSE_TAKEN,
+    CLOSE_UNKNOWN_ROBOT,
     Ack,
     ControllerAction,
     Hello,
@@ -23,6 +26,7 @@ from slipkb.ontology.protocol import (
 from slipkb.service.access import Principal
 from slipkb.service.fleet.fanout import Outgoing, WorkerSession
 from slipkb.service.fleet.hub import Hub
+from slipkb.service.fleet.robots import FleetFullError, UnknownRobotError
 from slipkb.service.http.deps import RuntimeDep
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.routes_robots import ROBOT_PATTERN
@@ -65,8 +69,13 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
     if not _ROBOT_RE.match(robot):
         await websocket.close(POLICY_VIOLATION, _reason(f"bad robot id {robot!r}"))
         return
+    timeout = runtime.settings.hello_timeout_seconds
     try:
-        text = await websocket.receive_text()
+        # A connection that never says hello would hold its socket and task for ever.
+        text = await asyncio.wait_for(websocket.receive_text(), timeout)
+    except TimeoutError:
+        await websocket.close(CLOSE_HELLO_TIMEOUT, f"no hello within {timeout:g} s")
+        return
     except (WebSocketDisconnect, KeyError, RuntimeError):
         return
     try:
@@ -74,10 +83,20 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
         if not isinstance(hello, Hello):
             raise ProtocolViolation(f"the first message must be hello, not {hello.type}")
         session = hub.attach_worker(
-            robot, hello, origin=time.perf_counter(), holder=principal.token_id
+            robot,
+            hello,
+            origin=time.perf_counter(),
+            register=principal.registers(robot),
+            holder=principal.token_id,
         )
     except ChannelTaken as exc:
         await websocket.close(CLOSE_TAKEN, _reason(str(exc)))
+        return
+    except UnknownRobotError as exc:
+        await websocket.close(CLOSE_UNKNOWN_ROBOT, _reason(str(exc)))
+        return
+    except FleetFullError as exc:
+        await websocket.close(CLOSE_FLEET_FULL, _reason(str(exc)))
         return
     except (ValidationError, UnknownNameError, ProtocolViolation) as exc:
         await websocket.close(POLICY_VIOLATION, _reason(_describe(exc)))
