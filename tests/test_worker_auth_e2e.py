@@ -32,6 +32,7 @@ def secrets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     for name, roles, robots in [
         ("legit", ["worker"], [ROBOT]), ("twin", ["worker"], [ROBOT]),
         ("other-robot", ["worker"], ["r2"]), ("planner", ["plan"], None),
+        ("any-robot", ["worker"], None),
     ]:
         record, secret = new_token(name, roles, robots)
         records.append(record)
@@ -148,3 +149,26 @@ def test_a_refused_token_stops_the_link_with_a_reason(
     link = _link(snapshot, service, secrets["other-robot"])
     asyncio.run(asyncio.wait_for(link.run(asyncio.Event()), 20))
     assert link.stopped_reason is not None and "code 4403" in link.stopped_reason
+
+
+def test_only_a_worker_token_bound_to_a_robot_registers_it(
+    service: ServiceThread, secrets: dict[str, str]
+) -> None:
+    # An unbound worker token serves the robots the fleet has, but cannot grow the fleet.
+    import httpx
+
+    url = worker_url(service.url, "r9")
+    assert asyncio.run(_close_code(url, secrets["any-robot"])) == 4004
+    answer = httpx.put(f"{service.url}/v1/robots/r9",
+                       headers={"Authorization": f"Bearer {secrets['planner']}"})
+    assert answer.status_code == 201, answer.text
+
+    async def served() -> None:
+        headers = {"Authorization": f"Bearer {secrets['any-robot']}"}
+        async with connect(url, additional_headers=headers, proxy=None) as ws:
+            await ws.send(HELLO)
+            await ws.send('{"type": "sensors", "sensors": ["tactile_sensor"], "t": 1.0}')
+            await asyncio.sleep(0.2)
+            assert service.server.call_on_hub(lambda hub: hub.robot("r9").worker_connected)
+
+    asyncio.run(served())
