@@ -107,7 +107,12 @@ def test_sigkill_during_edits_loses_no_acknowledged_write(
                 break
             writer = Writer(service.url, n)
             writer.start()
-            time.sleep(rng.uniform(0.3, 1.0))
+            # The first edit of a life starts the gate's child (seconds on a loaded machine):
+            # kill only once this life acknowledged something, at a random moment after.
+            deadline = time.monotonic() + 60.0
+            while not writer.acked and writer.is_alive() and time.monotonic() < deadline:
+                time.sleep(0.02)
+            time.sleep(rng.uniform(0.0, 0.7))
             assert service.stop(signal.SIGKILL) == -signal.SIGKILL
             writer.join(30)
             acked += writer.acked
