@@ -46,69 +46,137 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
 * Other close codes: 4000 = replaced by a newer worker connection for the same robot (do not
-  reconnect automatically), 1001 = the service is shutting down, 1013 = not ready yet.
+  reconnect automatically), 1001 = the service is shutting down, 1013 = not ready yet,
+  1003 = a binary frame (the channel is JSON text), 1009 = a message over
+  :data:`MAX_MESSAGE_BYTES`.
+
+What a worker may send (checked by the models below, then by the service against the
+knowledge base it serves; a message that breaks a rule is refused whole, closed with 1008):
+
+* Names (motion, sensors, detector, controller) are identifiers, :data:`NAME_PATTERN`, at most
+  :data:`MAX_NAME_LENGTH` characters, as the knowledge base's own names are; and they must be
+  names the served knowledge base has: a motion context, sensors, and the detector and
+  controller of ``hello.active``, ``ack``, ``slip`` and ``action``. An action is a lower-case
+  word (:data:`ACTION_PATTERN`). At most :data:`MAX_SENSORS` sensors.
+* Numbers are finite (no NaN, no infinity) and in range: ``confidence`` and ``grip`` in
+  [0, 1] (grip is normalised, 0 open to 1 the hand's full force), ``t`` in
+  [0, :data:`MAX_TIME`] seconds, a slip ``value`` within +-:data:`MAX_SLIP_VALUE`, and every
+  ``decision_seq`` in [0, :data:`MAX_SEQ`] (2**53 - 1, the integers every JSON parser keeps
+  exact). A hello's ``active.decision_seq`` leaves room for the service's next numbers: at
+  most :data:`MAX_HELLO_SEQ`. The service's own ``decision_seq`` and ``kb_revision`` stay in
+  the same range.
+* A close reason names the field and, briefly, what is valid; it is at most 123 bytes, and
+  whatever of the worker's input it quotes is escaped as JSON: the service never echoes a
+  worker's text raw, and what it shows of a worker elsewhere (robot views, event streams) is
+  built from the checked fields as JSON.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    TypeAdapter,
+    field_validator,
+)
 from slipkb.ontology.model import SlipKind
+
+#: What a name of the knowledge base looks like (IRI local names and ASP constants are such
+#: identifiers): the one pattern of names on the wire and in the HTTP schema.
+NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*$"
+MAX_NAME_LENGTH = 128
+#: A controller's action (``keep``, ``tighten``, ``relax``, ``release``, or a plugin's word).
+ACTION_PATTERN = r"^[a-z][a-z0-9_]*$"
+MAX_ACTION_LENGTH = 32
+MAX_SENSORS = 64
+#: The largest decision_seq (and revision): 2**53 - 1, exact in every JSON parser.
+MAX_SEQ = 2**53 - 1
+#: A hello may resume at most here, so 2**32 more decisions fit below :data:`MAX_SEQ`.
+MAX_HELLO_SEQ = MAX_SEQ - 2**32
+#: Seconds: a worker's clock (run time or Unix time) stays below this (year 2286).
+MAX_TIME = 1e10
+#: A detector's signal value (N/s, pressure units, ...) is far below this in any real hand.
+MAX_SLIP_VALUE = 1e9
+#: The largest text frame a worker may send (a hello with every sensor is well below 8 KiB).
+MAX_MESSAGE_BYTES = 65536
+
+Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH)]
+Action = Annotated[str, StringConstraints(pattern=ACTION_PATTERN, max_length=MAX_ACTION_LENGTH)]
+Sensors = Annotated[list[Name], Field(max_length=MAX_SENSORS)]
+Seq = Annotated[int, Field(ge=0, le=MAX_SEQ)]
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+Time = Annotated[float, Field(ge=0.0, le=MAX_TIME)]
 
 
 class _Message(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # NaN and infinity would be stored and then break the JSON of the event streams.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class ActiveState(_Message):
-    decision_seq: int = Field(ge=0)
-    detector: str | None
-    controller: str | None
+    decision_seq: Seq
+    detector: Name | None
+    controller: Name | None
 
 
 class Hello(_Message):
     type: Literal["hello"] = "hello"
-    motion: str | None = None
-    confidence: float = Field(default=1.0, ge=0.0, le=1.0)
-    sensors: list[str]
+    motion: Name | None = None
+    confidence: Unit = 1.0
+    sensors: Sensors
     active: ActiveState | None = None
+
+    @field_validator("active")
+    @classmethod
+    def _room_for_more(cls, active: ActiveState | None) -> ActiveState | None:
+        # A worker that claims a number near the top would leave the service's next decision
+        # no number within the protocol's range.
+        if active is not None and active.decision_seq > MAX_HELLO_SEQ:
+            raise ValueError(
+                f"decision_seq must be at most {MAX_HELLO_SEQ} (2**53 - 1 - 2**32), so the "
+                "service's next numbers stay within 2**53 - 1"
+            )
+        return active
 
 
 class MotionChange(_Message):
     type: Literal["motion"] = "motion"
-    motion: str
-    confidence: float = Field(ge=0.0, le=1.0)
-    t: float | None = None
+    motion: Name
+    confidence: Unit
+    t: Time | None = None
 
 
 class SensorsChange(_Message):
     type: Literal["sensors"] = "sensors"
-    sensors: list[str]
-    t: float | None = None
+    sensors: Sensors
+    t: Time | None = None
 
 
 class SlipMessage(_Message):
     type: Literal["slip"] = "slip"
-    detector: str
+    detector: Name
     kind: SlipKind
-    value: float
-    t: float
+    value: Annotated[float, Field(ge=-MAX_SLIP_VALUE, le=MAX_SLIP_VALUE)]
+    t: Time
 
 
 class ControllerAction(_Message):
     type: Literal["action"] = "action"
-    controller: str
-    action: str
-    grip: float | None = None
-    t: float
+    controller: Name
+    action: Action
+    grip: Unit | None = None
+    t: Time
 
 
 class Ack(_Message):
     type: Literal["ack"] = "ack"
-    decision_seq: int = Field(ge=0)
-    detector: str | None
-    controller: str | None
+    decision_seq: Seq
+    detector: Name | None
+    controller: Name | None
 
 
 WorkerMessage = Annotated[
@@ -125,7 +193,7 @@ class Selected(_Message):
 
 class DecisionMessage(_Message):
     type: Literal["decision"] = "decision"
-    decision_seq: int = Field(ge=1)
+    decision_seq: int = Field(ge=1, le=MAX_SEQ)
     motion: str
     task: str
     sensors: list[str]
@@ -135,7 +203,7 @@ class DecisionMessage(_Message):
     deactivate: list[str]
     strategy: str
     kb_hash: str
-    kb_revision: int | None = None
+    kb_revision: int | None = Field(default=None, ge=1, le=MAX_SEQ)
     reason: str
 
 

@@ -26,7 +26,7 @@ import re
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
+from slipkb.ontology.errors import BadName, ProtocolViolation, UnknownNameError, UnknownNamesError
 from slipkb.ontology.model import Decider, Decision
 from slipkb.ontology.protocol import (
     Ack,
@@ -84,6 +84,8 @@ class Hub:
         self._robots = Robots()
         self._session_ids = itertools.count(1)
         self._closed = False
+        #: The snapshot whose detector and controller names were last collected, and those.
+        self._parts: tuple[Decider, frozenset[str], frozenset[str]] | None = None
         #: Called with every robot's task after a task changed (to keep them on disk).
         self.on_tasks = on_tasks
 
@@ -214,10 +216,13 @@ class Hub:
         The robot is created if it is new. The worker's ``active`` state becomes what it has
         acknowledged, and the robot's ``decision_seq`` jumps past the worker's (the service may
         have restarted), so the numbers only ever grow for the worker.
-        Raises :class:`UnknownNameError` for an unknown motion context or sensor.
+        Raises :class:`UnknownNameError` for an unknown motion context or sensor, or an
+        ``active`` detector or controller the knowledge base does not have.
         """
         if self._closed:
             raise ProtocolViolation("the service is shutting down")
+        if hello.active is not None:
+            self._check_parts(hello.active.detector, hello.active.controller, "active.")
         state = self._robots.find(robot) or RobotRecord(robot)
         # The sensors as the worker listed them, so an unknown one is located in its list.
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
@@ -272,15 +277,46 @@ class Hub:
         return self._push.apply(state, decision, origin=origin)
 
     def on_ack(self, session: WorkerSession, ack: Ack) -> None:
-        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number."""
+        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number,
+        :class:`UnknownNameError` for a detector or controller the knowledge base lacks."""
+        self._check_parts(ack.detector, ack.controller)
         state = self._robots.of_session(session)
         state.acked = session.acknowledge(ack, state.acked)
 
     def on_slip(self, session: WorkerSession, event: SlipMessage) -> None:
+        """A slip event, published as the checked message's fields (never the worker's text).
+        Raises :class:`UnknownNameError` for a detector the knowledge base does not have."""
+        self._check_parts(event.detector, None)
         self._events.publish(self._robots.of_session(session).name, "slip", event.model_dump())
 
     def on_action(self, session: WorkerSession, action: ControllerAction) -> None:
+        """A controller's action, published as the checked message's fields.
+        Raises :class:`UnknownNameError` for a controller the knowledge base does not have."""
+        self._check_parts(None, action.controller)
         self._events.publish(self._robots.of_session(session).name, "action", action.model_dump())
+
+    def _check_parts(self, detector: str | None, controller: str | None, prefix: str = "") -> None:
+        """A worker's detector and controller names must be the served knowledge base's: what
+        a worker names is stored, shown and pushed back, so only known names get that far."""
+        snapshot = self.snapshot
+        if self._parts is None or self._parts[0] is not snapshot:
+            kb = snapshot.kb
+            self._parts = (
+                snapshot,
+                frozenset(d.name for d in kb.detectors),
+                frozenset(c.name for c in kb.controllers),
+            )
+        _, detectors, controllers = self._parts
+        bad = [
+            BadName(prefix + kind, kind, name, tuple(sorted(valid)))
+            for kind, name, valid in (
+                ("detector", detector, detectors),
+                ("controller", controller, controllers),
+            )
+            if name is not None and name not in valid
+        ]
+        if bad:
+            raise UnknownNamesError(bad)
 
     # --- subscribers ---------------------------------------------------------------------------
 

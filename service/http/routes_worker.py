@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import re
 import time
+from typing import Any
 
 from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
-from slipkb.ontology.errors import ProtocolViolation, UnknownNameError
+from slipkb.ontology.errors import ProtocolViolation, UnknownNameError, UnknownNamesError
 from slipkb.ontology.protocol import (
+    MAX_MESSAGE_BYTES,
     Ack,
     ControllerAction,
     Hello,
@@ -29,7 +32,13 @@ from starlette.websockets import WebSocketDisconnect
 router = APIRouter(tags=["workers"])
 
 POLICY_VIOLATION = 1008
+#: RFC 6455: the endpoint cannot accept this kind of data (the channel is JSON text).
+UNSUPPORTED_DATA = 1003
+#: RFC 6455: a message too big to process.
+MESSAGE_TOO_BIG = 1009
 _ROBOT_RE = re.compile(ROBOT_PATTERN)
+#: How much of one piece of a worker's input a close reason quotes.
+_QUOTED = 40
 
 
 def _reason(text: str) -> str:
@@ -40,12 +49,41 @@ def _reason(text: str) -> str:
     return data[:120].decode(errors="ignore") + "..."
 
 
+def _quote(text: object) -> str:
+    """A piece of the worker's input as a close reason may show it: JSON-escaped (ASCII, no
+    control characters or quotes left raw) and short."""
+    escaped = json.dumps(str(text), ensure_ascii=True)[1:-1]
+    return escaped if len(escaped) <= _QUOTED else escaped[:_QUOTED] + "..."
+
+
 def _describe(exc: Exception) -> str:
+    """A close reason naming the field and what is wrong; the worker's own text only escaped
+    (a key of an extra field and a bad ``type`` come from the worker)."""
     if isinstance(exc, ValidationError):
         err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err.get("loc", ())) or "message"
-        return f"bad message: {loc}: {err.get('msg')}"
+        loc = ".".join(_quote(p) for p in err.get("loc", ())) or "message"
+        return f"bad message: {loc}: {_quote_message(err)}"
+    if isinstance(exc, UnknownNamesError):
+        bad = exc.names[0]
+        return f"{bad.field}: {bad.message}; valid: {', '.join(bad.valid) or '(none)'}"
     return str(exc)
+
+
+def _quote_message(err: Any) -> str:
+    if err.get("type") == "union_tag_invalid":
+        expected = (err.get("ctx") or {}).get("expected_tags", "")
+        return f"type must be one of {expected}"
+    return json.dumps(str(err.get("msg", "invalid")), ensure_ascii=True)[1:-1]
+
+
+def _frame_problem(message: Any) -> tuple[int, str] | None:
+    """Why a received frame is refused before it is parsed (binary, too big), or None."""
+    text = message.get("text")
+    if text is None:
+        return UNSUPPORTED_DATA, "binary frames are not accepted: send JSON text (protocol.py)"
+    if len(text) > MAX_MESSAGE_BYTES:  # characters: at least as many bytes
+        return MESSAGE_TOO_BIG, f"message over {MAX_MESSAGE_BYTES} bytes"
+    return None
 
 
 @router.websocket("/v1/robots/{robot}/worker")
@@ -60,11 +98,17 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
         await websocket.close(POLICY_VIOLATION, _reason(f"bad robot id {robot!r}"))
         return
     try:
-        text = await websocket.receive_text()
-    except (WebSocketDisconnect, KeyError, RuntimeError):
+        first = await websocket.receive()
+    except (WebSocketDisconnect, RuntimeError):
+        return
+    if first["type"] == "websocket.disconnect":
+        return
+    refused = _frame_problem(first)
+    if refused is not None:
+        await websocket.close(refused[0], refused[1])
         return
     try:
-        hello = parse_worker_message(text)
+        hello = parse_worker_message(first["text"])
         if not isinstance(hello, Hello):
             raise ProtocolViolation(f"the first message must be hello, not {hello.type}")
         session = hub.attach_worker(robot, hello, origin=time.perf_counter())
@@ -92,11 +136,12 @@ async def _receive_loop(websocket: WebSocket, session: WorkerSession, hub: Hub) 
         if message["type"] == "websocket.disconnect":
             return
         origin = time.perf_counter()
-        data = message.get("text")
-        if data is None:
-            data = message.get("bytes") or b""
+        refused = _frame_problem(message)
+        if refused is not None:
+            session.put(Outgoing("close", close_code=refused[0], close_reason=refused[1]))
+            return
         try:
-            parsed = parse_worker_message(data)
+            parsed = parse_worker_message(message["text"])
             if isinstance(parsed, MotionChange):
                 hub.on_motion(session, parsed, origin=origin)
             elif isinstance(parsed, SensorsChange):

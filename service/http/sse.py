@@ -20,6 +20,8 @@ ends the stream after that many events (``state`` and ``lost`` not counted).
 from __future__ import annotations
 
 import json
+import logging
+import math
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
@@ -27,6 +29,8 @@ from fastapi import Query
 from fastapi.responses import StreamingResponse
 from slipkb.service.fleet.fanout import Event, Subscription
 from starlette.types import Receive, Scope, Send
+
+log = logging.getLogger(__name__)
 
 #: The ``limit`` query option of every event stream.
 LimitQuery = Annotated[
@@ -40,9 +44,30 @@ AT_CAPACITY: dict[int | str, dict[str, Any]] = {
 
 
 def sse(event: str, data: Any, event_id: int | None = None) -> str:
-    """One server-sent event, its data as compact JSON."""
+    """One server-sent event, its data as compact, strict JSON.
+
+    The worker's numbers are checked finite where they arrive (``protocol.py``); should a
+    NaN or infinity get here anyway, it is sent as null (and logged) rather than as the
+    ``NaN`` that no JSON parser reads, so one bad number never breaks a stream.
+    """
     head = f"id: {event_id}\n" if event_id is not None else ""
-    return f"{head}event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+    try:
+        text = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        log.error("event %s had a NaN or infinite number; sent as null", event)
+        text = json.dumps(_finite(data), separators=(",", ":"), allow_nan=False)
+    return f"{head}event: {event}\ndata: {text}\n\n"
+
+
+def _finite(data: Any) -> Any:
+    """``data`` with every NaN or infinite float replaced by None."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {key: _finite(value) for key, value in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [_finite(value) for value in data]
+    return data
 
 
 class EventStream(StreamingResponse):
