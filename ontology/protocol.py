@@ -89,6 +89,9 @@ from slipkb.ontology.model import SlipKind
 #: identifiers): the one pattern of names on the wire and in the HTTP schema.
 NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*$"
 MAX_NAME_LENGTH = 128
+#: A strategy as a caller names it: ``ranked``, ``fixed:force_slip_detector``.
+STRATEGY_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*(:[A-Za-z_][A-Za-z0-9_]*)?$"
+MAX_STRATEGY_LENGTH = 2 * MAX_NAME_LENGTH + 1
 #: A controller's action (``keep``, ``tighten``, ``relax``, ``release``, or a plugin's word).
 ACTION_PATTERN = r"^[a-z][a-z0-9_]*$"
 MAX_ACTION_LENGTH = 32

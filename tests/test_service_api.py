@@ -332,7 +332,8 @@ def test_openapi_documents_the_routes_with_examples(client: TestClient) -> None:
     ):
         assert path in spec["paths"]
     body = spec["paths"]["/v1/decide"]["post"]["requestBody"]["content"]["application/json"]
-    assert set(body["schema"]["required"]) == {"motion", "task"}
+    assert body["schema"] == {"$ref": "#/components/schemas/DecideRequest"}
+    assert set(spec["components"]["schemas"]["DecideRequest"]["required"]) == {"motion", "task"}
     examples = [e["value"] for e in body["examples"].values()]
     assert {"motion": "move_base", "task": "carry"} in examples
     task_body = spec["components"]["schemas"]["TaskRequest"]

@@ -147,14 +147,16 @@ def test_nan_and_infinity_are_refused_and_never_reach_the_stream(
     )
 
     async def scenario() -> tuple[tuple[int, str], list[str]]:
-        async with httpx.AsyncClient(base_url=service.url, timeout=10) as http:
-            async with http.stream("GET", f"/v1/robots/{robot}/events?limit=5") as stream:
-                lines = stream.aiter_lines()
-                ws = await connected(service, robot)
-                await ws.send(fine)
-                await ws.send(slip)
-                refusal = await closed_with(ws)
-                data = [line async for line in lines if line.startswith("data: ")]
+        async with (
+            httpx.AsyncClient(base_url=service.url, timeout=10) as http,
+            http.stream("GET", f"/v1/robots/{robot}/events?limit=5") as stream,
+        ):
+            lines = stream.aiter_lines()
+            ws = await connected(service, robot)
+            await ws.send(fine)
+            await ws.send(slip)
+            refusal = await closed_with(ws)
+            data = [line async for line in lines if line.startswith("data: ")]
         return refusal, data
 
     (code, reason), data = asyncio.run(scenario())

@@ -26,6 +26,7 @@ from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 from slipkb.service.http import (
+    openapi,
     problems,
     routes_edits,
     routes_events,
@@ -187,6 +188,7 @@ def create_app(
     routes = (routes_health, routes_kb, routes_edits, routes_robots, routes_events, routes_worker)
     for module in routes:
         app.include_router(module.router)
+    openapi.install(app, runtime, [module.router for module in routes])
 
     @app.get("/metrics", include_in_schema=False)
     async def metrics() -> Response:

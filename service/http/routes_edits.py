@@ -15,7 +15,7 @@ import json
 import re
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import APIRouter, Header, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 from slipkb.service.editing.editor import (
@@ -31,6 +31,7 @@ from slipkb.service.http.deps import HubDep, RuntimeDep
 from slipkb.service.http.problems import ProblemError, field_error
 from slipkb.service.kb.changes import ChangeList, apply_changes
 from slipkb.service.kb.revisions import (
+    FILE_PATTERN,
     VALID_PATHS,
     BadPath,
     Revision,
@@ -43,7 +44,9 @@ from slipkb.service.kb.revisions import (
 router = APIRouter(prefix="/v1/kb", tags=["knowledge-base history"])
 
 _MEDIA = {".ttl": "text/turtle", ".lp": "text/plain", ".toml": "application/toml"}
-_AUTHOR = re.compile(r"^[\w .@+:-]{1,128}$")
+# ASCII (what a header carries), and no space at either end (HTTP would strip it).
+AUTHOR_PATTERN = r"^[A-Za-z0-9_.@+:-](?:[A-Za-z0-9_ .@+:-]{0,126}[A-Za-z0-9_.@+:-])?$"
+_AUTHOR = re.compile(AUTHOR_PATTERN)
 
 DryRun = Annotated[bool, Query(description="check and report the impact; change nothing")]
 Message = Annotated[str, Query(max_length=1000, description="why: kept in the history")]
@@ -52,11 +55,25 @@ IfMatch = Annotated[
 ]
 Author = Annotated[
     str | None,
-    Header(alias="X-Slipkb-Author", description="who makes the change (later: the token's)"),
+    Header(alias="X-Slipkb-Author", pattern=AUTHOR_PATTERN,
+           description="who makes the change (later: the token's)"),
+]
+FilePath = Annotated[
+    str,
+    Path(pattern=FILE_PATTERN, description=f"a knowledge-base file: {VALID_PATHS}",
+         examples=["rules/ranked.lp", "ontology/care_o_bot3.ttl", "rules/cases.toml"]),
 ]
 
+#: What every route that reads the history can answer besides its own.
+_READ_RESPONSES: dict[int | str, dict[str, Any]] = {
+    409: {"description": "the service serves the packaged knowledge base, which has no history"},
+}
+_FILE_TYPES = {media: {"schema": {"type": "string"}} for media in sorted(set(_MEDIA.values()))}
+
 _WRITE_RESPONSES: dict[int | str, dict[str, Any]] = {
-    409: {"description": "the service serves the packaged knowledge base, which is read-only"},
+    404: {"description": "the revision to roll back to does not exist"},
+    409: {"description": "the service serves the packaged knowledge base, which is read-only, "
+          "or the history conflicts"},
     412: {"description": "If-Match is not the current ETag: another change came first"},
     422: {"description": "the change fails the gate (every problem located) or is malformed"},
     428: {"description": "If-Match missing"},
@@ -112,7 +129,8 @@ def _author(author: str | None) -> str:
     if not _AUTHOR.match(author):
         raise ProblemError(
             422, "validation", "Invalid request",
-            "X-Slipkb-Author must be 1 to 128 letters, digits, spaces or .@+:-_",
+            "X-Slipkb-Author must be 1 to 128 ASCII letters, digits, spaces or .@+:-_ "
+            "(no space at either end)",
             [field_error("X-Slipkb-Author", "invalid")],
         )
     return author
@@ -162,7 +180,8 @@ def _path(path: str) -> str:
                            [field_error("path", str(exc), [VALID_PATHS])]) from exc
 
 
-@router.get("", summary="The served knowledge base: revision, hash, files, hand edits refused")
+@router.get("", summary="The served knowledge base: revision, hash, files, hand edits refused",
+            responses=_READ_RESPONSES)
 async def kb(runtime: RuntimeDep, hub: HubDep) -> Response:
     editor = _editor(runtime)
     head = editor.head()
@@ -178,8 +197,12 @@ async def kb(runtime: RuntimeDep, hub: HubDep) -> Response:
     return _json(body, etag(head))
 
 
-@router.get("/files/{path:path}", summary="One file of the newest revision")
-async def get_file(path: str, runtime: RuntimeDep) -> Response:
+@router.get(
+    "/files/{path:path}", summary="One file of the newest revision",
+    responses={200: {"description": "the file's text", "content": _FILE_TYPES},
+               404: {"description": "the newest revision has no such file"}, **_READ_RESPONSES},
+)
+async def get_file(path: FilePath, runtime: RuntimeDep) -> Response:
     editor = _editor(runtime)
     path = _path(path)
     head = editor.head()
@@ -193,9 +216,10 @@ async def get_file(path: str, runtime: RuntimeDep) -> Response:
 
 
 @router.put("/files/{path:path}", summary="Write one file (a new revision)",
-            responses=_WRITE_RESPONSES)
+            responses=_WRITE_RESPONSES,
+            openapi_extra={"requestBody": {"required": True, "content": _FILE_TYPES}})
 async def put_file(
-    path: str, request: Request, runtime: RuntimeDep, if_match: IfMatch = None,
+    path: FilePath, request: Request, runtime: RuntimeDep, if_match: IfMatch = None,
     author: Author = None, message: Message = "", dry_run: DryRun = False,
 ) -> Response:
     editor = _editor(runtime)
@@ -214,7 +238,7 @@ async def put_file(
 @router.delete("/files/{path:path}", summary="Delete one file (a new revision)",
                responses=_WRITE_RESPONSES)
 async def delete_file(
-    path: str, runtime: RuntimeDep, if_match: IfMatch = None, author: Author = None,
+    path: FilePath, runtime: RuntimeDep, if_match: IfMatch = None, author: Author = None,
     message: Message = "", dry_run: DryRun = False,
 ) -> Response:
     editor = _editor(runtime)
@@ -254,7 +278,8 @@ async def rollback(
                         dry_run=dry_run)
 
 
-@router.get("/revisions", summary="The history, newest first (paged with before=)")
+@router.get("/revisions", summary="The history, newest first (paged with before=)",
+            responses=_READ_RESPONSES)
 async def revisions(
     runtime: RuntimeDep,
     before: Annotated[int | None, Query(ge=1, description="revisions below this one")] = None,
@@ -269,7 +294,8 @@ async def revisions(
     }
 
 
-@router.get("/revisions/{number}", summary="One revision: who, why, file and decision diffs")
+@router.get("/revisions/{number}", summary="One revision: who, why, file and decision diffs",
+            responses={404: {"description": "no such revision"}, **_READ_RESPONSES})
 async def revision(number: int, runtime: RuntimeDep, hub: HubDep) -> dict[str, Any]:
     editor = _editor(runtime)
     revision = _revision(editor, number)
@@ -279,7 +305,8 @@ async def revision(number: int, runtime: RuntimeDep, hub: HubDep) -> dict[str, A
     return {**revision.to_json(), "diff": diff}
 
 
-@router.get("/diff", summary="Files and decisions that differ between two revisions")
+@router.get("/diff", summary="Files and decisions that differ between two revisions",
+            responses={404: {"description": "no such revision"}, **_READ_RESPONSES})
 async def diff(
     runtime: RuntimeDep, hub: HubDep,
     from_: Annotated[int, Query(alias="from", ge=1)], to: Annotated[int, Query(ge=1)],

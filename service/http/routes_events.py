@@ -25,7 +25,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import StreamingResponse
 from slipkb.service.http.deps import HubDep, RuntimeDep
-from slipkb.service.http.sse import AT_CAPACITY, EventStream, LimitQuery
+from slipkb.service.http.sse import AT_CAPACITY, EventStream, LimitQuery, SecondsQuery
 
 router = APIRouter(prefix="/v1/events", tags=["events"])
 
@@ -54,8 +54,10 @@ router = APIRouter(prefix="/v1/events", tags=["events"])
     },
 )
 async def fleet_events(
-    hub: HubDep, runtime: RuntimeDep, limit: LimitQuery = None
+    hub: HubDep, runtime: RuntimeDep, limit: LimitQuery = None,
+    seconds: SecondsQuery = None,
 ) -> StreamingResponse:
     # As for a robot's stream: the state first, then the subscription, nothing awaited between.
     state = {"robot": None, "robots": [robot.to_json() for robot in hub.robots()]}
-    return EventStream(hub.subscribe_all(), state, runtime.settings.heartbeat_seconds, limit)
+    return EventStream(hub.subscribe_all(), state, runtime.settings.heartbeat_seconds, limit,
+                       seconds)

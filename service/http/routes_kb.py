@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import asyncio
 import json
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError
 from slipkb.ontology.errors import KnowledgeBaseError, UnknownNameError, UnknownNamesError
 from slipkb.ontology.model import Decider, KnowledgeBase, Ranking
+from slipkb.ontology.protocol import (
+    MAX_NAME_LENGTH,
+    MAX_SENSORS,
+    MAX_STRATEGY_LENGTH,
+    NAME_PATTERN,
+    STRATEGY_PATTERN,
+)
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.deps import DECIDE_CACHE_SIZE, HubDep, Runtime, RuntimeDep
 from slipkb.service.http.problems import ProblemError, unknown_name, unknown_names
@@ -35,13 +42,21 @@ class DecideRequest(BaseModel):
         },
     )
 
-    motion: str = Field(min_length=1, max_length=128, description="motion context")
-    task: str = Field(min_length=1, max_length=128, description="task context")
-    sensors: list[str] | None = Field(
-        default=None, max_length=64, description="available sensors; null = all of the robot's"
+    # The names' patterns; the OpenAPI document lists the served knowledge base's own names.
+    motion: str = Field(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH,
+                        description="motion context")
+    task: str = Field(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH,
+                      description="task context")
+    sensors: (
+        list[Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH)]]
+        | None
+    ) = Field(
+        default=None, max_length=MAX_SENSORS,
+        description="available sensors; null = all of the robot's",
     )
     strategy: str | None = Field(
-        default=None, max_length=128, description="strategy; null = the service's current one"
+        default=None, pattern=STRATEGY_PATTERN, max_length=MAX_STRATEGY_LENGTH,
+        description="strategy; null = the service's current one",
     )
 
 
@@ -50,7 +65,8 @@ class StrategyRequest(BaseModel):
         extra="forbid", json_schema_extra={"examples": [{"strategy": "expected_cost"}]}
     )
 
-    strategy: str = Field(min_length=1, max_length=128, description="ranked, expected_cost, ...")
+    strategy: str = Field(pattern=STRATEGY_PATTERN, max_length=MAX_STRATEGY_LENGTH,
+                          description="ranked, expected_cost, fixed:force_slip_detector, ...")
 
 
 _DECISION_EXAMPLE = {
@@ -197,7 +213,7 @@ _DECIDE_BODY = {
     "required": True,
     "content": {
         "application/json": {
-            "schema": DecideRequest.model_json_schema(),
+            "schema": {"$ref": "#/components/schemas/DecideRequest"},
             "examples": {
                 "carry while the base moves": {"value": _DECIDE_EXAMPLE},
                 "tactile only": {
@@ -224,6 +240,7 @@ _DECIDE_BODY = {
         },
         400: {"description": "malformed JSON"},
         422: {"description": "unknown name (lists the valid ones) or wrong type"},
+        503: {"description": "the knowledge base is not loaded yet"},
     },
 )
 async def decide(request: Request) -> Response:

@@ -12,23 +12,30 @@ from fastapi import APIRouter, Path
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 from slipkb.ontology.errors import UnknownNameError
+from slipkb.ontology.protocol import MAX_NAME_LENGTH, NAME_PATTERN
 from slipkb.service.http.deps import HubDep, RuntimeDep
 from slipkb.service.http.problems import unknown_name
-from slipkb.service.http.sse import AT_CAPACITY, EventStream, LimitQuery
+from slipkb.service.http.sse import AT_CAPACITY, EventStream, LimitQuery, SecondsQuery
 
 router = APIRouter(prefix="/v1/robots", tags=["robots"])
 
-ROBOT_PATTERN = r"^[A-Za-z0-9_.\-]{1,64}$"
+# Not starting with a dot: "." and ".." would be read as path segments by every HTTP client.
+ROBOT_PATTERN = r"^[A-Za-z0-9_\-][A-Za-z0-9_.\-]{0,63}$"
 RobotName = Annotated[
     str,
-    Path(pattern=ROBOT_PATTERN, description="robot id (letters, digits, _ . -)", examples=["cob3"]),
+    Path(
+        pattern=ROBOT_PATTERN,
+        description="robot id (letters, digits, _ . -; not starting with a dot)",
+        examples=["cob3"],
+    ),
 ]
 
 
 class TaskRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"task": "pick"}]})
 
-    task: str = Field(min_length=1, max_length=128, description="task context: pick, carry, ...")
+    task: str = Field(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH,
+                      description="task context: pick, carry, ...")
 
 
 _STATE_EXAMPLE = {
@@ -106,9 +113,11 @@ async def robot(robot: RobotName, hub: HubDep) -> dict[str, Any]:
     },
 )
 async def events(
-    robot: RobotName, hub: HubDep, runtime: RuntimeDep, limit: LimitQuery = None
+    robot: RobotName, hub: HubDep, runtime: RuntimeDep, limit: LimitQuery = None,
+    seconds: SecondsQuery = None,
 ) -> StreamingResponse:
     # The state first, then the subscription: nothing can fail once the stream owns it, and
     # nothing awaits in between, so no event falls between the two.
     state = hub.robot_or_blank(robot).to_json()
-    return EventStream(hub.subscribe(robot), state, runtime.settings.heartbeat_seconds, limit)
+    return EventStream(hub.subscribe(robot), state, runtime.settings.heartbeat_seconds, limit,
+                       seconds)

@@ -14,11 +14,13 @@ fleet event such as ``revision``, and for the fleet stream's ``state``) and has 
 across the whole service, so ids on one stream only grow. A reader that fell behind by more
 than the queue holds gets ``event: lost`` (``{"robot", "dropped"}``, no id) before the next
 event; a quiet stream gets a ``: heartbeat`` comment every ``heartbeat_seconds``; ``limit``
-ends the stream after that many events (``state`` and ``lost`` not counted).
+ends the stream after that many events (``state`` and ``lost`` not counted), ``seconds``
+after that long (a bounded read that ends even when nothing happens).
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import math
@@ -35,6 +37,11 @@ log = logging.getLogger(__name__)
 #: The ``limit`` query option of every event stream.
 LimitQuery = Annotated[
     int | None, Query(ge=1, description="end the stream after this many events")
+]
+#: The ``seconds`` query option of every event stream.
+SecondsQuery = Annotated[
+    float | None,
+    Query(gt=0, le=86400, description="end the stream after this many seconds (at most a day)"),
 ]
 
 #: What the OpenAPI schema says of a refused stream (more than ``max_event_streams`` open).
@@ -82,13 +89,19 @@ class EventStream(StreamingResponse):
         state: the data of the first event, ``state``.
         heartbeat: seconds of quiet before a heartbeat comment.
         limit: end after this many events (None: follow until the client or the hub ends).
+        seconds: end after this long (None: no time bound).
     """
 
     def __init__(
-        self, sub: Subscription, state: Any, heartbeat: float, limit: int | None
+        self,
+        sub: Subscription,
+        state: Any,
+        heartbeat: float,
+        limit: int | None,
+        seconds: float | None = None,
     ) -> None:
         super().__init__(
-            _events(sub, sse("state", state), heartbeat, limit),
+            _events(sub, sse("state", state), heartbeat, limit, seconds),
             media_type="text/event-stream",
             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
         )
@@ -102,20 +115,29 @@ class EventStream(StreamingResponse):
 
 
 async def _events(
-    sub: Subscription, first: str, heartbeat: float, limit: int | None
+    sub: Subscription, first: str, heartbeat: float, limit: int | None, seconds: float | None
 ) -> AsyncIterator[str]:
     # The generator is closed on client disconnect (Starlette cancels it) and ends when the
     # hub shuts down (the subscription raises EOFError), so no stream outlives the service.
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + seconds if seconds is not None else None
     try:
         yield "retry: 2000\n" + first
         sent, reported = 0, 0
         while limit is None or sent < limit:
+            wait = heartbeat
+            if deadline is not None:
+                left = deadline - loop.time()
+                if left <= 0:
+                    return
+                wait = min(wait, left)
             try:
-                event: Event | None = await sub.get(timeout=heartbeat)
+                event: Event | None = await sub.get(timeout=wait)
             except EOFError:
                 return
             if event is None:
-                yield ": heartbeat\n\n"
+                if deadline is None or deadline > loop.time():
+                    yield ": heartbeat\n\n"
                 continue
             if sub.dropped > reported:
                 yield sse("lost", {"robot": sub.robot, "dropped": sub.dropped - reported})

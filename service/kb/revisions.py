@@ -46,10 +46,11 @@ from slipkb.ontology.errors import SlipkbError
 
 #: What a knowledge base's files may be called: ``ontology/NAME.ttl``, ``rules/NAME.lp``,
 #: ``rules/SUB/NAME.lp`` and ``rules/NAME.toml`` (the decision cases).
-_FILE = re.compile(
+FILE_PATTERN = (
     r"^(?:ontology/[A-Za-z0-9_.-]+\.ttl|rules/(?:[A-Za-z0-9_-]+/)?[A-Za-z0-9_.-]+\.lp"
     r"|rules/[A-Za-z0-9_.-]+\.toml)$"
 )
+_FILE = re.compile(FILE_PATTERN)
 VALID_PATHS = "ontology/NAME.ttl, rules/NAME.lp, rules/SUB/NAME.lp or rules/NAME.toml"
 _BRANCH = Ref(b"refs/heads/main")
 _JOURNAL = "slipkb-pending.json"

@@ -28,15 +28,19 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from slipkb.ontology.protocol import (
+    MAX_NAME_LENGTH,
+    MAX_STRATEGY_LENGTH,
+    NAME_PATTERN,
+    STRATEGY_PATTERN,
+)
 
-#: A name of the knowledge base: an identifier, as the IRIs' local names and ASP constants are.
-Name = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", max_length=128)]
+#: A name of the knowledge base: an identifier, as the IRIs' local names and ASP constants are
+#: (the wire's one pattern of names, ``protocol.py``).
+Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH)]
 #: ``ranked``, ``expected_cost``, ``fixed:force_slip_detector``, ... (the engine knows which).
 StrategySpec = Annotated[
-    str,
-    StringConstraints(
-        pattern=r"^[A-Za-z_][A-Za-z0-9_]*(:[A-Za-z_][A-Za-z0-9_]*)?$", max_length=260
-    ),
+    str, StringConstraints(pattern=STRATEGY_PATTERN, max_length=MAX_STRATEGY_LENGTH)
 ]
 Text = Annotated[str, StringConstraints(min_length=1, max_length=2000)]
 Label = Annotated[str, StringConstraints(max_length=200)]
