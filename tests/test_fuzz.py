@@ -68,6 +68,8 @@ ACCEPTING = {
 }
 
 counts: Counter[str] = Counter()
+#: The key of the stateful run's steps in ``counts``.
+STATEFUL = "stateful steps"
 
 
 def headers() -> dict[str, str]:
@@ -87,10 +89,12 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceThread]
     with ServiceThread(config, options=ServerOptions(log_level="error")) as running:
         yield running
     REPORT.parent.mkdir(parents=True, exist_ok=True)
+    steps = counts.pop(STATEFUL, 0)
     report = {
         "cases_per_operation": dict(sorted(counts.items())),
         "operations": len(counts),
         "cases": sum(counts.values()),
+        "stateful_steps": steps,
         "wall_seconds": round(time.perf_counter() - started, 1),
     }
     REPORT.write_text(json.dumps(report, indent=2) + "\n")
@@ -157,7 +161,7 @@ def test_linked_operations_answer_as_documented(api: Any) -> None:
     class Machine(api.as_state_machine()):  # type: ignore[misc]
         def before_call(self, case: Any) -> None:
             bounded(case)
-            counts["stateful steps"] += 1
+            counts[STATEFUL] += 1
 
         def get_call_kwargs(self, case: Any) -> dict[str, Any]:
             return {"headers": headers(), "timeout": 30}

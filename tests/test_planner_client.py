@@ -174,10 +174,16 @@ def test_async_client_and_event_subscription(app: FastAPI, snapshot: Any) -> Non
                     if hub.subscribers("cob3"):
                         break
                     await asyncio.sleep(0.01)
-                hub.on_slip(session, SlipMessage(detector="x", kind="slip_down", value=-2.0, t=1.0))
+                # Names of the knowledge base: the hub refuses a worker's made-up ones.
+                hub.on_slip(session, SlipMessage(
+                    detector="force_slip_detector", kind="slip_down", value=-2.0, t=1.0
+                ))
                 hub.on_action(
                     session,
-                    ControllerAction(controller="y", action="tighten", grip=0.7, t=1.1),
+                    ControllerAction(
+                        controller="tighten_on_slip_controller", action="tighten", grip=0.7,
+                        t=1.1,
+                    ),
                 )
                 await client.set_task("cob3", "carry")
                 events = await asyncio.wait_for(follower, timeout=10)

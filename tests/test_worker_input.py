@@ -241,3 +241,46 @@ def test_the_highest_hello_number_still_leaves_room(service: ServiceThread) -> N
 
     first = asyncio.run(scenario())
     assert first["decision_seq"] == MAX_HELLO_SEQ + 1 <= MAX_SEQ
+
+
+# --- in the hub: names the service itself sent stay acceptable across a knowledge-base swap ---
+
+
+class _Without:
+    """The served knowledge base as a later revision that lost one detector would list it
+    (decisions unchanged: only the names the hub checks against)."""
+
+    def __init__(self, snapshot: Any, detector: str) -> None:
+        import dataclasses
+
+        self._snapshot = snapshot
+        kept = tuple(d for d in snapshot.kb.detectors if d.name != detector)
+        self.kb = dataclasses.replace(snapshot.kb, detectors=kept)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._snapshot, name)
+
+
+def test_what_the_service_sent_is_no_stranger_after_a_swap(snapshot: Any) -> None:
+    from slipkb.ontology.errors import UnknownNameError
+    from slipkb.ontology.protocol import Ack, ActiveState
+    from slipkb.service.fleet.hub import Hub
+
+    hub = Hub(snapshot)
+    hub.set_task("r1", "pick")
+    session = hub.attach_worker("r1", Hello(motion="hold", sensors=SENSORS))
+    sent = session.outbox.get_nowait().message
+    assert sent is not None and sent.detector is not None
+    detector = sent.detector.name
+    controller = sent.controller.name if sent.controller is not None else None
+    hub.swap_snapshot(_Without(snapshot, detector))
+    # The ack of what was sent before the swap is taken, although the new list lacks it ...
+    hub.on_ack(session, Ack(decision_seq=sent.decision_seq, detector=detector,
+                            controller=controller))
+    # ... and so is a reconnecting worker that still runs it ...
+    active = ActiveState(decision_seq=sent.decision_seq, detector=detector, controller=controller)
+    hub.attach_worker("r1", Hello(motion="hold", sensors=SENSORS, active=active))
+    # ... but not on a robot that never ran it.
+    with pytest.raises(UnknownNameError, match=f"unknown detector '{detector}'") as refused:
+        hub.attach_worker("r2", Hello(motion="hold", sensors=SENSORS, active=active))
+    assert [bad.field for bad in refused.value.names] == ["active.detector"]  # type: ignore[attr-defined]

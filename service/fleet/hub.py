@@ -30,6 +30,7 @@ from slipkb.ontology.errors import BadName, ProtocolViolation, UnknownNameError,
 from slipkb.ontology.model import Decider, Decision
 from slipkb.ontology.protocol import (
     Ack,
+    ActiveState,
     ControllerAction,
     Hello,
     MotionChange,
@@ -221,9 +222,11 @@ class Hub:
         """
         if self._closed:
             raise ProtocolViolation("the service is shutting down")
-        if hello.active is not None:
-            self._check_parts(hello.active.detector, hello.active.controller, "active.")
         state = self._robots.find(robot) or RobotRecord(robot)
+        if hello.active is not None:
+            # What this robot ran under an earlier knowledge base is no stranger either.
+            known = _names(state.acked) | _names(state.decision)
+            self._check_parts(hello.active.detector, hello.active.controller, "active.", known)
         # The sensors as the worker listed them, so an unknown one is located in its list.
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
         self._robots.add(state)
@@ -279,7 +282,9 @@ class Hub:
     def on_ack(self, session: WorkerSession, ack: Ack) -> None:
         """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number,
         :class:`UnknownNameError` for a detector or controller the knowledge base lacks."""
-        self._check_parts(ack.detector, ack.controller)
+        # A decision sent before a knowledge-base swap may name what the new one lacks.
+        sent = {name for pair in session.pending.values() for name in pair if name}
+        self._check_parts(ack.detector, ack.controller, known=sent)
         state = self._robots.of_session(session)
         state.acked = session.acknowledge(ack, state.acked)
 
@@ -295,9 +300,16 @@ class Hub:
         self._check_parts(None, action.controller)
         self._events.publish(self._robots.of_session(session).name, "action", action.model_dump())
 
-    def _check_parts(self, detector: str | None, controller: str | None, prefix: str = "") -> None:
-        """A worker's detector and controller names must be the served knowledge base's: what
-        a worker names is stored, shown and pushed back, so only known names get that far."""
+    def _check_parts(
+        self,
+        detector: str | None,
+        controller: str | None,
+        prefix: str = "",
+        known: Iterable[str] = (),
+    ) -> None:
+        """A worker's detector and controller names must be the served knowledge base's (or
+        ``known``: what the service itself sent this robot): what a worker names is stored,
+        shown and pushed back, so only known names get that far."""
         snapshot = self.snapshot
         if self._parts is None or self._parts[0] is not snapshot:
             kb = snapshot.kb
@@ -313,7 +325,7 @@ class Hub:
                 ("detector", detector, detectors),
                 ("controller", controller, controllers),
             )
-            if name is not None and name not in valid
+            if name is not None and name not in valid and name not in known
         ]
         if bad:
             raise UnknownNamesError(bad)
@@ -382,3 +394,10 @@ class Hub:
         for state in self._robots:
             if state.session is not None:
                 state.session.close(CLOSE_GOING_AWAY, "the service is shutting down")
+
+
+def _names(source: ActiveState | Decision | None) -> set[str]:
+    """The detector and controller an acknowledged state or a decision names."""
+    if source is None:
+        return set()
+    return {name for name in (source.detector, source.controller) if name}
