@@ -167,9 +167,24 @@ def test_linked_operations_answer_as_documented(api: Any) -> None:
             return {"headers": headers(), "timeout": 30}
 
         def validate_response(self, response: Any, case: Any, **kwargs: Any) -> None:
-            case.validate_response(response, checks=CHECKS, headers=headers())
+            try:
+                case.validate_response(response, checks=CHECKS, headers=headers())
+            except Exception as exc:
+                # Kept, because the server's state moves on and Hypothesis may not be able to
+                # replay the steps that found it (it then reports only that replay failed).
+                found.append(f"{case.method} {case.formatted_path}: {exc}")
+                raise
 
-    Machine.run(
+    found: list[str] = []
+    try:
+        _run(Machine)
+    finally:
+        for failure in found[:5]:
+            print(failure)
+
+
+def _run(machine: Any) -> None:
+    machine.run(
         settings=settings(
             database=None,
             max_examples=CASES,

@@ -284,3 +284,11 @@ def test_what_the_service_sent_is_no_stranger_after_a_swap(snapshot: Any) -> Non
     with pytest.raises(UnknownNameError, match=f"unknown detector '{detector}'") as refused:
         hub.attach_worker("r2", Hello(motion="hold", sensors=SENSORS, active=active))
     assert [bad.field for bad in refused.value.names] == ["active.detector"]  # type: ignore[attr-defined]
+
+
+def test_a_nan_that_got_through_anyway_is_sent_as_null() -> None:
+    from slipkb.service.http.sse import sse
+
+    text = sse("slip", {"robot": "r", "value": float("nan"), "more": [float("inf"), 1.5]}, 3)
+    data = json.loads(text.split("data: ", 1)[1], parse_constant=_no_constant)
+    assert data == {"robot": "r", "value": None, "more": [None, 1.5]}

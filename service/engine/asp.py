@@ -6,6 +6,8 @@ Rules are text a user may hand in (later over the network), so they are treated 
 * ``#include`` may only name another rules file of the same rules folder; slipkb resolves the
   include itself (clingo never opens a file) and refuses ``<library>`` includes, absolute paths
   and anything that leaves the folder;
+* a non-ASCII character outside comments and strings is refused before clingo sees it (its
+  lexer's error message about one would abort the whole process);
 * grounding and solving share one wall-clock budget. Solving is cancelled through the solve
   handle. clingo cannot interrupt grounding, so it runs in a daemon thread that is abandoned
   (still running) when the budget is spent; the caller gets a RuleError either way.
@@ -42,6 +44,11 @@ from slipkb.ontology.errors import Problem, RuleError
 DEFAULT_TIMEOUT = 20.0
 
 _DIRECTIVE = re.compile(r"#\s*([A-Za-z_]+)")
+#: Not a directive's name: marks a non-ASCII character outside comments and strings. clingo's
+#: lexer quotes a lone byte of such a character in its error message, which its Python API
+#: cannot decode inside the logger callback, and the whole process aborts ("PANIC: exception
+#: in nothrow scope"): such text must never reach clingo.
+_NON_ASCII = "\x00non-ascii"
 _INCLUDE = re.compile(r"#\s*include\s*(\"(?:[^\"\\\n]|\\.)*\"|<[^>\n]*>)\s*\.")
 # Grounding threads abandoned after their budget ran out; joined at exit, because tearing the
 # interpreter down under a running clingo grounder crashes the process.
@@ -182,6 +189,16 @@ def _screen(
                     line=line,
                 )
             )
+        elif directive == _NON_ASCII:
+            problems.append(
+                Problem(
+                    "asp_syntax",
+                    f"character {text[start]!r} (U+{ord(text[start]):04X}) outside a comment "
+                    "or a string: ASP programs are ASCII there",
+                    file=path,
+                    line=line,
+                )
+            )
         elif directive == "include":
             match = _INCLUDE.match(text, start)
             if match is None:
@@ -222,7 +239,8 @@ def _resolve_include(name: str, target: str) -> str | None:
 
 
 def _directives(text: str) -> list[tuple[int, int, str]]:
-    """``(start, line, name)`` of each ``#directive`` outside comments and strings."""
+    """``(start, line, name)`` of each ``#directive`` outside comments and strings, and of
+    the first non-ASCII character there (name :data:`_NON_ASCII`)."""
     found: list[tuple[int, int, str]] = []
     i, n, line = 0, len(text), 1
     while i < n:
@@ -244,6 +262,10 @@ def _directives(text: str) -> list[tuple[int, int, str]]:
             while j < n and text[j] not in '"\n':
                 j += 2 if text[j] == "\\" else 1
             i = min(j + 1, n)
+        elif c > "\x7f":
+            if not any(name == _NON_ASCII for _, _, name in found):
+                found.append((i, line, _NON_ASCII))  # the first one per file is enough
+            i += 1
         elif c == "#":
             match = _DIRECTIVE.match(text, i)
             if match is None:
