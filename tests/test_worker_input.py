@@ -186,10 +186,12 @@ def test_a_binary_hello_is_closed_1003(service: ServiceThread) -> None:
     assert "binary" in reason
 
 
-def test_an_oversized_message_is_closed_1009(service: ServiceThread) -> None:
+@pytest.mark.parametrize("pad", [" ", "é"], ids=["ascii", "two-bytes-each"])
+def test_an_oversized_message_is_closed_1009(service: ServiceThread, pad: str) -> None:
     padded = json.dumps({"type": "motion", "motion": "hold", "confidence": 0.5, "t": 1.0})
-    frame = padded[:-1] + " " * MAX_MESSAGE_BYTES + "}"
-    code, reason = refuse_after_hello(service, "too-big", frame)
+    # Over the limit in bytes; with two-byte characters, under it in characters.
+    frame = padded[:-1] + ', "x": "' + pad * (MAX_MESSAGE_BYTES // len(pad.encode())) + '"}'
+    code, reason = refuse_after_hello(service, f"too-big-{len(pad.encode())}", frame)
     assert code == 1009
     assert str(MAX_MESSAGE_BYTES) in reason
 

@@ -81,7 +81,10 @@ def _frame_problem(message: Any) -> tuple[int, str] | None:
     text = message.get("text")
     if text is None:
         return UNSUPPORTED_DATA, "binary frames are not accepted: send JSON text (protocol.py)"
-    if len(text) > MAX_MESSAGE_BYTES:  # characters: at least as many bytes
+    # A character is at least one byte: only non-ASCII text needs encoding to be measured.
+    if len(text) > MAX_MESSAGE_BYTES or (
+        not text.isascii() and len(text.encode()) > MAX_MESSAGE_BYTES
+    ):
         return MESSAGE_TOO_BIG, f"message over {MAX_MESSAGE_BYTES} bytes"
     return None
 
