@@ -31,12 +31,19 @@ import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from slipkb.ontology.errors import ChannelTaken, ProtocolViolation, UnknownNameError
+from slipkb.ontology.errors import (
+    BadName,
+    ChannelTaken,
+    ProtocolViolation,
+    UnknownNameError,
+    UnknownNamesError,
+)
 from slipkb.ontology.model import Decider, Decision
 from slipkb.ontology.protocol import (
     CLOSE_REMOVED,
     CLOSE_REPLACED,
     Ack,
+    ActiveState,
     ControllerAction,
     Hello,
     MotionChange,
@@ -110,6 +117,8 @@ class Hub:
         self._closed = False
         self._journal = journal or Journal(MemoryRobotStore(), thread=False)
         self.max_robots = max_robots
+        #: The snapshot whose detector and controller names were last collected, and those.
+        self._parts: tuple[Decider, frozenset[str], frozenset[str]] | None = None
 
     # --- reading -------------------------------------------------------------------------------
 
@@ -304,7 +313,8 @@ class Hub:
         with :class:`FleetFullError`. The worker's ``active`` state becomes what it has
         acknowledged, and the robot's ``decision_seq`` jumps past the worker's (the service may
         have restarted), so the numbers only ever grow for the worker.
-        Raises :class:`UnknownNameError` for an unknown motion context or sensor, and
+        Raises :class:`UnknownNameError` for an unknown motion context or sensor, or an
+        ``active`` detector or controller the knowledge base does not have, and
         :class:`ChannelTaken` (nothing changed) when another token's worker holds the robot.
         """
         if self._closed:
@@ -315,6 +325,10 @@ class Hub:
             if not register:
                 raise UnknownRobotError(robot)
             state = RobotRecord(robot)
+        if hello.active is not None:
+            # What this robot ran under an earlier knowledge base is no stranger either.
+            known = _names(state.acked) | _names(state.decision)
+            self._check_parts(hello.active.detector, hello.active.controller, "active.", known)
         # The sensors as the worker listed them, so an unknown one is located in its list.
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
         old = state.session
@@ -373,15 +387,55 @@ class Hub:
         return self._push.apply(state, decision, origin=origin)
 
     def on_ack(self, session: WorkerSession, ack: Ack) -> None:
-        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number."""
+        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number,
+        :class:`UnknownNameError` for a detector or controller the knowledge base lacks."""
+        # A decision sent before a knowledge-base swap may name what the new one lacks.
+        sent = {name for pair in session.pending.values() for name in pair if name}
+        self._check_parts(ack.detector, ack.controller, known=sent)
         state = self._robots.of_session(session)
         state.acked = session.acknowledge(ack, state.acked)
 
     def on_slip(self, session: WorkerSession, event: SlipMessage) -> None:
+        """A slip event, published as the checked message's fields (never the worker's text).
+        Raises :class:`UnknownNameError` for a detector the knowledge base does not have."""
+        self._check_parts(event.detector, None)
         self._events.publish(self._robots.of_session(session).name, "slip", event.model_dump())
 
     def on_action(self, session: WorkerSession, action: ControllerAction) -> None:
+        """A controller's action, published as the checked message's fields.
+        Raises :class:`UnknownNameError` for a controller the knowledge base does not have."""
+        self._check_parts(None, action.controller)
         self._events.publish(self._robots.of_session(session).name, "action", action.model_dump())
+
+    def _check_parts(
+        self,
+        detector: str | None,
+        controller: str | None,
+        prefix: str = "",
+        known: Iterable[str] = (),
+    ) -> None:
+        """A worker's detector and controller names must be the served knowledge base's (or
+        ``known``: what the service itself sent this robot): what a worker names is stored,
+        shown and pushed back, so only known names get that far."""
+        snapshot = self.snapshot
+        if self._parts is None or self._parts[0] is not snapshot:
+            kb = snapshot.kb
+            self._parts = (
+                snapshot,
+                frozenset(d.name for d in kb.detectors),
+                frozenset(c.name for c in kb.controllers),
+            )
+        _, detectors, controllers = self._parts
+        bad = [
+            BadName(prefix + kind, kind, name, tuple(sorted(valid)))
+            for kind, name, valid in (
+                ("detector", detector, detectors),
+                ("controller", controller, controllers),
+            )
+            if name is not None and name not in valid and name not in known
+        ]
+        if bad:
+            raise UnknownNamesError(bad)
 
     # --- subscribers ---------------------------------------------------------------------------
 
@@ -447,3 +501,10 @@ class Hub:
         for state in self._robots:
             if state.session is not None:
                 state.session.close(CLOSE_GOING_AWAY, "the service is shutting down")
+
+
+def _names(source: ActiveState | Decision | None) -> set[str]:
+    """The detector and controller an acknowledged state or a decision names."""
+    if source is None:
+        return set()
+    return {name for name in (source.detector, source.controller) if name}

@@ -31,6 +31,7 @@ from slipkb.service.fleet.robot_store import MemoryRobotStore, RobotStore
 from slipkb.service.fleet.sqlite_store import open_robot_store
 from slipkb.service.http import (
     auth,
+    openapi,
     problems,
     routes_edits,
     routes_events,
@@ -204,6 +205,7 @@ def create_app(
               routes_tokens)
     for module in routes:
         app.include_router(module.router)
+    openapi.install(app, runtime, [module.router for module in routes])
 
     @app.get("/metrics", include_in_schema=False)
     async def metrics() -> Response:
