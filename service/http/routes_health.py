@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
-from slipkb.service.http.deps import HubDep, RuntimeDep
+from slipkb.service.http.deps import HubDep
 
 router = APIRouter(prefix="/v1", tags=["health"])
 
@@ -18,7 +18,8 @@ async def health() -> dict[str, str]:
     summary="Readiness: the knowledge base is loaded and compiled",
     responses={503: {"description": "starting or shutting down"}},
 )
-async def ready(hub: HubDep, runtime: RuntimeDep) -> dict[str, object]:
+async def ready(hub: HubDep) -> dict[str, object]:
+    # Public (load balancers probe it without a token): no paths of the machine in it.
     return {
         "status": "ready",
         "kb_hash": hub.snapshot.kb_hash,
@@ -26,6 +27,4 @@ async def ready(hub: HubDep, runtime: RuntimeDep) -> dict[str, object]:
         "strategy": hub.strategy,
         "strategies": sorted(hub.snapshot.strategies),
         "robots": hub.robot_count(),
-        "kb_dir": str(runtime.settings.kb_dir) if runtime.settings.kb_dir else None,
-        "state_file": str(runtime.settings.state_file) if runtime.settings.state_file else None,
     }
