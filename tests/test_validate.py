@@ -160,5 +160,4 @@ def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(kb: Path) -> 
     (kb / "rules" / "old.lp").mkdir()
     assert content_hash(kb_paths(kb)) == before  # folders are not part of the knowledge base
     report = check_kb(kb)
-    assert [p.check for p in report.problems] == ["asp_read"]  # the rules loader names it
-    assert report.problems[0].file == str(kb / "rules" / "old.lp")
+    assert report.problems == ()  # a folder is walked as a folder, not read as a file

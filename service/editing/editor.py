@@ -244,7 +244,17 @@ class KbEditor:
 
         A refused edit is remembered in :attr:`disk` and logged once; it is not applied.
         """
-        changes = await asyncio.to_thread(self.store.working_changes)
+        try:
+            changes = await asyncio.to_thread(self.store.working_changes)
+        except KnowledgeBaseError as exc:
+            # A file that is not read (a pipe, a link out, too large) refuses the hand edit
+            # it is part of, as the gate would: remembered, logged once, nothing applied.
+            key = _key({p.file or "": p.message.encode() for p in exc.problems})
+            if key != self.disk.key:
+                log.warning("hand edit refused, not applied:\n%s", exc)
+            files = tuple(sorted({p.file for p in exc.problems if p.file})) or ("?",)
+            self.disk = DiskState(files, exc.problems, key)
+            return None
         if not changes:
             self.disk = DiskState()
             return None

@@ -36,7 +36,8 @@ from types import MappingProxyType
 
 import clingo
 from clingo import ast as clingo_ast
-from slipkb.ontology.errors import Problem, RuleError
+from slipkb.ontology.errors import KnowledgeBaseError, Problem, RuleError
+from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, list_kb_files, read_kb_text
 
 #: Wall-clock budget for grounding plus solving one program, in seconds.
 DEFAULT_TIMEOUT = 20.0
@@ -113,28 +114,28 @@ class AspResult:
 # --- reading and checking rules text -----------------------------------------------------------
 
 
-def read_rules(rules_dir: Path) -> RuleSet:
-    """Read every ``*.lp`` file under ``rules_dir``.
+def read_rules(rules_dir: Path, limits: FileLimits = DEFAULT_LIMITS) -> RuleSet:
+    """Read every ``*.lp`` file under ``rules_dir``, through :mod:`slipkb.service.kb.files`
+    (regular files inside the rules folder only, each and their number bounded by ``limits``).
 
     Raises:
         RuleError: a file uses ``#script``, includes something outside the folder, or cannot
             be read; every such problem is reported, with file and line.
     """
     root = Path(rules_dir)
-    real_root = root.resolve()
     texts: dict[str, str] = {}
     problems: list[Problem] = []
-    for path in sorted(root.rglob("*.lp")):
+    try:
+        paths = list_kb_files(root, lambda p: p.suffix == ".lp", recursive=True, limits=limits)
+    except KnowledgeBaseError as exc:
+        raise RuleError(exc.problems) from None
+    for path in paths:
         name = path.relative_to(root).as_posix()
-        if not path.resolve().is_relative_to(real_root):
-            problems.append(
-                Problem("asp_include", f"{name} links outside the rules folder", file=str(path))
-            )
-            continue
         try:
-            texts[name] = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            problems.append(Problem("asp_read", f"cannot read rules file: {exc}", file=str(path)))
+            # A link is followed only inside the rules folder, as an #include is.
+            texts[name] = read_kb_text(path, root, limits)
+        except KnowledgeBaseError as exc:
+            problems.extend(exc.problems)
     try:
         ruleset = rules_from_texts(texts, str(root))
     except RuleError as exc:

@@ -24,6 +24,7 @@ from slipkb.ontology.errors import KnowledgeBaseError, Problem, SlipkbError
 from slipkb.ontology.model import Decision
 from slipkb.service.engine.snapshot import Snapshot
 from slipkb.service.engine.strategies import DEFAULT_STRATEGY
+from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, read_kb_text
 
 CASES_FILE = "cases.toml"
 NONE = "none"
@@ -54,18 +55,17 @@ class CaseResult:
     decision: Decision | None = None
 
 
-def load_cases(path: Path) -> list[DecisionCase]:
-    """Read and check a cases file.
+def load_cases(path: Path, limits: FileLimits = DEFAULT_LIMITS) -> list[DecisionCase]:
+    """Read and check a cases file (a regular file of the rules folder, at most
+    ``limits.max_file_bytes``: :mod:`slipkb.service.kb.files`).
 
     Raises:
         KnowledgeBaseError: the file is not TOML, or a case lacks a key, has an unknown key or
             a value of the wrong type (file, line and case name in each Problem).
     """
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_kb_text(path, path.parent, limits)
         data = tomllib.loads(text)
-    except OSError as exc:
-        raise KnowledgeBaseError([Problem("cases", f"cannot read: {exc}", file=str(path))]) from exc
     except tomllib.TOMLDecodeError as exc:
         line = getattr(exc, "lineno", None)
         raise KnowledgeBaseError(

@@ -66,7 +66,8 @@ def gate(
     """
     snapshot = load_snapshot(kb_dir, reasoner=reasoner, strategies=strategies, limits=limits)
     cases_file = snapshot.paths.rules_dir / CASES_FILE
-    results = run_cases(snapshot, load_cases(cases_file)) if cases_file.exists() else []
+    files = (limits or EngineLimits()).files
+    results = run_cases(snapshot, load_cases(cases_file, files)) if cases_file.exists() else []
     return GateResult(snapshot, tuple(results))
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from slipkb.ontology.model import KnowledgeBase
 from slipkb.service.engine.asp import DEFAULT_TIMEOUT
 from slipkb.service.engine.facts import detector_sensors
+from slipkb.service.kb.files import FileLimits
 
 
 @dataclass(frozen=True)
@@ -20,11 +21,13 @@ class EngineLimits:
             lookup (the paper's knowledge base has 240); above it, scenarios are answered
             when first asked.
         cache_size: Decisions kept per strategy when answered on demand (oldest use evicted).
+        files: How large a knowledge-base file and how many files are read.
     """
 
     rules_timeout: float = DEFAULT_TIMEOUT
     full_table: int = 20_000
     cache_size: int = 65_536
+    files: FileLimits = field(default_factory=FileLimits)
 
     def small(self, kb: KnowledgeBase) -> bool:
         """Whether ``kb``'s whole table is compiled rather than answered on demand."""

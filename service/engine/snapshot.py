@@ -387,7 +387,7 @@ def load_snapshot(
     specs = {name: parse_spec(name) for name in names}
     paths = kb_paths(kb_dir)
     if cache and not reasoner:
-        kb_hash = content_hash(paths)
+        kb_hash = content_hash(paths, limits.files)
         cached = disk_cache.read(kb_hash)
         if cached is not None:
             return _from_cache(cached, kb_hash, paths, limits)
@@ -423,7 +423,7 @@ def _from_cache(
     """A snapshot of a knowledge base that passed the gate before, unchanged since."""
     started = time.perf_counter()
     facts, problems = kb_fact_parts(cached.kb)
-    rules = read_rules(paths.rules_dir)
+    rules = read_rules(paths.rules_dir, limits.files)
     if problems:  # pragma: no cover - it passed the gate with the same content
         raise KnowledgeBaseError(problems)
     snapshot = Snapshot(

@@ -38,6 +38,7 @@ from slipkb.service.engine.compile import (
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.kb.files import FileLimits
 from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
 
@@ -98,7 +99,7 @@ def check_kb(
     except KnowledgeBaseError as exc:
         return CheckReport(None, exc.problems)
 
-    loaded = _stage(timings, "load", problems, _load, paths.ontology_dir)
+    loaded = _stage(timings, "load", problems, _load, paths.ontology_dir, limits.files)
     kb: KnowledgeBase | None = None
     if loaded is not None:
         shape_problems = _stage(timings, "shacl", problems, _shapes, loaded)
@@ -112,7 +113,7 @@ def check_kb(
         if name_problems:
             facts = None
 
-    rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir)
+    rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir, limits.files)
     rules_ok = False
     if rules is not None:
         started = time.perf_counter()
@@ -121,7 +122,7 @@ def check_kb(
         problems.extend(syntax)
         rules_ok = not syntax
 
-    kb_hash = content_hash(paths)
+    kb_hash = content_hash(paths, limits.files)
     compiled: dict[str, CompileResult] = {}
     specs = strategies or {name: StrategySpec(s) for name, s in STRATEGIES.items()}
     if rules is not None:
@@ -220,10 +221,10 @@ def _stage(
         timings[name] = timings.get(name, 0.0) + time.perf_counter() - started
 
 
-def _load(ontology_dir: Path) -> Any:
+def _load(ontology_dir: Path, files: FileLimits) -> Any:
     from slipkb.service.kb.loader import load_graph
 
-    return load_graph(ontology_dir)
+    return load_graph(ontology_dir, files)
 
 
 def _shapes(loaded: Any) -> list[Problem]:

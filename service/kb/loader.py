@@ -34,6 +34,7 @@ from rdflib.namespace import OWL, RDF
 from rdflib.term import BNode, Literal, Node, URIRef
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.ontology.model import SourceFile
+from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, list_kb_files, read_kb_file
 
 #: Extensions of RDF files that slipkb does not read (only Turtle is accepted).
 REFUSED_SUFFIXES = frozenset(
@@ -134,8 +135,14 @@ def show_node(node: Node) -> str:
     return "a blank node"
 
 
-def ontology_files(ontology_dir: Path) -> tuple[list[Path], list[Problem]]:
-    """The Turtle files of a folder (sorted by name) and Problems for files that are refused."""
+def ontology_files(
+    ontology_dir: Path, limits: FileLimits = DEFAULT_LIMITS
+) -> tuple[list[Path], list[Problem]]:
+    """The Turtle files of a folder (sorted by name) and Problems for files that are refused.
+
+    Only names are looked at (nothing is opened here): a ``.ttl`` that is not a regular file
+    is refused when :func:`load_graph` reads it.
+    """
     problems: list[Problem] = []
     if not ontology_dir.is_dir():
         problems.append(
@@ -147,9 +154,11 @@ def ontology_files(ontology_dir: Path) -> tuple[list[Path], list[Problem]]:
         )
         return [], problems
     files: list[Path] = []
-    for path in sorted(ontology_dir.iterdir()):
-        if not path.is_file():
-            continue
+    try:
+        entries = list_kb_files(ontology_dir, _rdf_file, limits=limits)
+    except KnowledgeBaseError as exc:
+        return [], list(exc.problems)
+    for path in entries:
         suffix = path.suffix.lower()
         if suffix == ".ttl":
             files.append(path)
@@ -175,11 +184,17 @@ def ontology_files(ontology_dir: Path) -> tuple[list[Path], list[Problem]]:
     return files, problems
 
 
-def load_graph(ontology_dir: Path) -> LoadedGraph:
+def _rdf_file(path: Path) -> bool:
+    suffix = path.suffix.lower()
+    return suffix == ".ttl" or suffix in REFUSED_SUFFIXES
+
+
+def load_graph(ontology_dir: Path, limits: FileLimits = DEFAULT_LIMITS) -> LoadedGraph:
     """Parse every Turtle file of ``ontology_dir`` (see the module docstring for the rules).
 
     Args:
         ontology_dir: The knowledge base's ontology folder (``DIR/ontology``).
+        limits: How large a file and how many files are read (:mod:`slipkb.service.kb.files`).
 
     Returns:
         The loaded graph with its sources and subject locations.
@@ -189,7 +204,7 @@ def load_graph(ontology_dir: Path) -> LoadedGraph:
             files, unresolved ``owl:imports``.
     """
     ontology_dir = Path(ontology_dir)
-    files, problems = ontology_files(ontology_dir)
+    files, problems = ontology_files(ontology_dir, limits)
     data = Graph()
     shapes = Graph()
     sources: list[SourceFile] = []
@@ -197,9 +212,9 @@ def load_graph(ontology_dir: Path) -> LoadedGraph:
     local_lines: dict[str, Location] = {}
     for path in files:
         try:
-            raw = path.read_bytes()
-        except OSError as exc:
-            problems.append(Problem("files", f"cannot read: {exc}", file=str(path)))
+            raw = read_kb_file(path, ontology_dir.parent, limits)
+        except KnowledgeBaseError as exc:
+            problems.extend(exc.problems)
             continue
         sources.append(SourceFile(path=str(path), sha256=hashlib.sha256(raw).hexdigest()))
         # Parsed straight into the merged graph: a file with an error leaves partial triples

@@ -12,6 +12,7 @@ from importlib import resources
 from pathlib import Path
 
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
+from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, list_kb_files, read_kb_file
 
 
 @dataclass(frozen=True)
@@ -64,20 +65,31 @@ def _package_dir(package: str) -> Path:
     return Path(str(resources.files(package)))
 
 
-def content_hash(paths: KbPaths) -> str:
-    """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars."""
+def content_hash(paths: KbPaths, limits: FileLimits = DEFAULT_LIMITS) -> str:
+    """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars.
+
+    The files are read as the loaders read them (:mod:`slipkb.service.kb.files`); one that
+    is refused (a pipe, a link out, too large, too many) counts as refused: the loaders
+    report it as a located problem.
+    """
     digest = hashlib.sha256()
-    for label, root, pattern in (
-        ("ontology", paths.ontology_dir, "*.ttl"),
-        ("rules", paths.rules_dir, "**/*.lp"),
+    for label, root, suffix, recursive in (
+        ("ontology", paths.ontology_dir, ".ttl", False),
+        ("rules", paths.rules_dir, ".lp", True),
     ):
-        for path in sorted(Path(root).glob(pattern)):
-            if not path.is_file():
-                continue  # a folder named x.ttl is not part of the knowledge base
+        try:
+            found = list_kb_files(
+                Path(root), lambda p, s=suffix: p.suffix == s,  # type: ignore[misc]
+                recursive=recursive, limits=limits,
+            )
+        except KnowledgeBaseError:
+            digest.update(f"{label}\0too many files\0".encode())
+            continue
+        for path in found:
             digest.update(f"{label}/{path.relative_to(root).as_posix()}\0".encode())
             try:
-                digest.update(path.read_bytes())
-            except OSError:
-                digest.update(b"\0unreadable")  # the loaders report it as a located problem
+                digest.update(read_kb_file(path, Path(root).parent, limits))
+            except KnowledgeBaseError:
+                digest.update(b"\0refused")
             digest.update(b"\0")
     return digest.hexdigest()[:12]

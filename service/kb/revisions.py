@@ -42,7 +42,8 @@ from dulwich.object_store import iter_tree_contents
 from dulwich.objects import Blob, Commit, ObjectID
 from dulwich.refs import Ref
 from dulwich.repo import Repo
-from slipkb.ontology.errors import SlipkbError
+from slipkb.ontology.errors import KnowledgeBaseError, Problem, SlipkbError
+from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, list_kb_files, read_kb_file
 
 #: What a knowledge base's files may be called: ``ontology/NAME.ttl``, ``rules/NAME.lp``,
 #: ``rules/SUB/NAME.lp`` and ``rules/NAME.toml`` (the decision cases).
@@ -124,14 +125,33 @@ def check_path(path: str) -> str:
     return path
 
 
-def kb_files(root: Path) -> dict[str, bytes]:
-    """The knowledge-base files under ``root`` (those :func:`check_path` accepts), by path."""
+def kb_files(root: Path, limits: FileLimits = DEFAULT_LIMITS) -> dict[str, bytes]:
+    """The knowledge-base files under ``root`` (those :func:`check_path` accepts), by path,
+    read through :mod:`slipkb.service.kb.files` (regular files inside ``root``, bounded).
+
+    Raises:
+        KnowledgeBaseError: every file that is refused (a pipe, a link out, too large), or
+            too many files.
+    """
     out: dict[str, bytes] = {}
+    problems: list[Problem] = []
     for folder in ("ontology", "rules"):
-        for path in sorted((root / folder).rglob("*")):
+        found = list_kb_files(
+            root / folder,
+            lambda p: bool(_FILE.match(p.relative_to(root).as_posix())),
+            recursive=True, limits=limits,
+        )
+        for path in found:
             rel = path.relative_to(root).as_posix()
-            if path.is_file() and _FILE.match(rel):
-                out[rel] = path.read_bytes()
+            try:
+                out[rel] = read_kb_file(path, root, limits)
+            except KnowledgeBaseError as exc:
+                # Named as the API names files (ontology/x.ttl), not by the folder's path.
+                problems.extend(
+                    Problem(p.check, p.message, file=rel, line=p.line) for p in exc.problems
+                )
+    if problems:
+        raise KnowledgeBaseError(problems)
     return out
 
 

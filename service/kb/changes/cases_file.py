@@ -8,12 +8,14 @@ existing text (comments included) unchanged in front.
 from __future__ import annotations
 
 import json
+import os
 import re
 import tomllib
 from pathlib import Path
 
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.service.kb.changes.models import AddCase
+from slipkb.service.kb.files import read_kb_text
 
 _TABLE = re.compile(r"^[ \t]*\[\[case\]\][ \t]*(?:#.*)?$", re.MULTILINE)
 
@@ -97,8 +99,11 @@ class CasesFile:
         if self._text is not None:
             return
         try:
-            text = self._path.read_text(encoding="utf-8") if self._path.exists() else ""
+            text = (read_kb_text(self._path, self._path.parent)
+                    if os.path.lexists(self._path) else "")
             data = tomllib.loads(text)
+        except KnowledgeBaseError:
+            raise
         except (OSError, UnicodeDecodeError) as exc:
             raise KnowledgeBaseError(
                 [Problem("cases", f"cannot read the current file: {exc}", file=self.key)]

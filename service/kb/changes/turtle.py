@@ -27,6 +27,7 @@ from rdflib.plugins.serializers.turtle import TurtleSerializer
 from rdflib.term import BNode, Node, URIRef
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.service.kb.changes.textpatch import patch_text, same_graph
+from slipkb.service.kb.files import read_kb_file
 from slipkb.service.kb.loader import SHAPES_SUFFIX, local_name, ontology_files
 from slipkb.service.kb.vocab import SLIP
 
@@ -63,7 +64,7 @@ class TurtleFiles:
             base = path.resolve().as_uri()
             try:
                 # Bytes decoded as they are (no newline translation): a patch keeps them.
-                text = path.read_bytes().decode("utf-8")
+                text = read_kb_file(path, kb_dir).decode("utf-8")
                 graph.parse(data=text, format="turtle", publicID=base)
             except Exception as exc:  # rdflib raises BadSyntax and assorted others
                 raise KnowledgeBaseError(
