@@ -45,11 +45,14 @@ def test_a_child_that_died_is_reported_and_replaced(tmp_path: Path,
                                                     process_gate: ProcessGate) -> None:
     kb = copy_kb(tmp_path)
     process_gate(kb)
-    pool = process_gate._pool
-    assert pool is not None
-    for pid in list(pool._processes):  # the child, killed as the OOM killer would
-        os.kill(pid, signal.SIGKILL)
-    with pytest.raises(KnowledgeBaseError, match="died"):
-        for _ in range(50):  # the pool notices the death on its next use
-            process_gate(kb)
+    pid = process_gate.sandbox.pid
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)  # the child, killed as the OOM killer would
+    for _ in range(50):  # a dead child is noticed before the next job or while it runs
+        try:
+            assert process_gate(kb).failed == []
+            break
+        except KnowledgeBaseError as exc:
+            assert "killed" in str(exc) or "died" in str(exc), exc
+    assert process_gate.sandbox.started == 2
     assert process_gate(kb).failed == []

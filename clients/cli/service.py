@@ -51,6 +51,28 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="seconds one clingo run of the rules may take (default: $SLIPKB_RULES_TIMEOUT or 20)",
     )
     serve.add_argument(
+        "--sandbox-wall-seconds", type=positive_seconds, default=None, metavar="S",
+        help="wall-clock seconds one check of an edit or reload may take in the sandbox "
+        "(default: $SLIPKB_SANDBOX_WALL_SECONDS or 30)",
+    )
+    serve.add_argument(
+        "--sandbox-cpu-seconds", type=positive_seconds, default=None, metavar="S",
+        help="CPU seconds one check may use (default: $SLIPKB_SANDBOX_CPU_SECONDS or 30)",
+    )
+    serve.add_argument(
+        "--sandbox-memory-bytes", type=int, default=None, metavar="N",
+        help="address space of the sandbox's child process "
+        "(default: $SLIPKB_SANDBOX_MEMORY_BYTES or 4 GiB)",
+    )
+    serve.add_argument(
+        "--max-file-bytes", type=int, default=None, metavar="N",
+        help="largest knowledge-base file read or uploaded (default: 4 MiB)",
+    )
+    serve.add_argument(
+        "--max-kb-files", type=int, default=None, metavar="N",
+        help="most files of one kind in the knowledge base (default: 512)",
+    )
+    serve.add_argument(
         "--http", default="auto", choices=["auto", "h11", "httptools"], help="HTTP parser"
     )
     serve.add_argument(
@@ -123,6 +145,11 @@ def _serve(args: argparse.Namespace) -> int:
         "rules_timeout": args.rules_timeout,
         "watch": args.watch,
         "watch_seconds": args.watch_seconds,
+        "sandbox_wall_seconds": args.sandbox_wall_seconds,
+        "sandbox_cpu_seconds": args.sandbox_cpu_seconds,
+        "sandbox_memory_bytes": args.sandbox_memory_bytes,
+        "max_file_bytes": args.max_file_bytes,
+        "max_kb_files": args.max_kb_files,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
@@ -181,8 +208,7 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         bad = []
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
-            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
-                      "watch_seconds": "watch-seconds"}.get(name, name)
+            option = {"kb_dir": "kb", "state_file": "state"}.get(name, name.replace("_", "-"))
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc

@@ -37,6 +37,7 @@ from types import MappingProxyType
 import clingo
 from clingo import ast as clingo_ast
 from slipkb.ontology.errors import KnowledgeBaseError, Problem, RuleError
+from slipkb.service.engine.sandbox import stage
 from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, list_kb_files, read_kb_text
 
 #: Wall-clock budget for grounding plus solving one program, in seconds.
@@ -293,6 +294,7 @@ def check_rules(ruleset: RuleSet) -> list[Problem]:
 
 
 def _check_file(rule_file: RuleFile) -> list[Problem]:
+    stage(f"grounding {rule_file.path}")
     messages: list[str] = []
     ctl = clingo.Control(["--warn=none"], logger=lambda _code, msg: messages.append(msg))
     try:
@@ -518,6 +520,7 @@ def _ground(
 
     # clingo releases the GIL while grounding, so the wait below keeps its deadline.
     thread = threading.Thread(target=run, name="clingo-ground", daemon=True)
+    stage(f"grounding {', '.join(f.path for f in files)}")
     thread.start()
     if not done.wait(max(budget, 0.0)):
         _ABANDONED.append(thread)
@@ -530,11 +533,18 @@ def _ground(
                 )
             ]
         )
+    if failure and isinstance(failure[0], MemoryError):
+        raise failure[0]  # out of its memory budget: the sandbox refuses (and replaces)
     if failure:
         located = [p for f in files for p in _check_file(f)]
         raise RuleError(
             located or _problems(messages, None) or [Problem("asp_syntax", str(failure[0]))]
         ) from failure[0]
+
+
+def grounding_abandoned() -> bool:
+    """Whether a grounding that ran out of its budget still runs in this process."""
+    return any(thread.is_alive() for thread in _ABANDONED)
 
 
 @atexit.register
@@ -551,6 +561,7 @@ def _solve(
     names: list[str],
     probe: Sequence[clingo.Symbol] = (),
 ) -> AspResult:
+    stage(f"solving {', '.join(names)}")
     symbols: tuple[clingo.Symbol, ...] | None = None
     present: tuple[clingo.Symbol, ...] = ()
     optimal = False

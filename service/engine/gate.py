@@ -10,13 +10,8 @@ for, and then the decision cases of ``rules/cases.toml``.
 
 from __future__ import annotations
 
-import os
-import threading
-from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 from slipkb.ontology.errors import KnowledgeBaseError, Problem, SlipkbError
@@ -28,7 +23,9 @@ from slipkb.service.engine.cases import (
     run_cases,
 )
 from slipkb.service.engine.limits import EngineLimits
-from slipkb.service.engine.snapshot import Snapshot, load_snapshot
+from slipkb.service.engine.sandbox import Sandbox, stage
+from slipkb.service.engine.snapshot import Question, Snapshot, load_snapshot
+from slipkb.service.kb.paths import content_hash, kb_paths
 
 
 @dataclass(frozen=True)
@@ -67,25 +64,25 @@ def gate(
     snapshot = load_snapshot(kb_dir, reasoner=reasoner, strategies=strategies, limits=limits)
     cases_file = snapshot.paths.rules_dir / CASES_FILE
     files = (limits or EngineLimits()).files
+    stage(f"running the decision cases of {cases_file.name}")
     results = run_cases(snapshot, load_cases(cases_file, files)) if cases_file.exists() else []
     return GateResult(snapshot, tuple(results))
 
 
-#: How much lower the child that checks edits runs than the service (``nice``).
-GATE_NICENESS = 10
-
-
 class ProcessGate:
-    """:func:`gate` in a child process, so that an edit's checks (rdflib, pySHACL, clingo:
-    CPU-bound, about half a second for the paper's knowledge base) do not hold the service's
-    GIL while it answers decisions and pushes.
+    """:func:`gate` in the sandbox's child process (:mod:`~slipkb.service.engine.sandbox`):
+    an edit's checks (rdflib, pySHACL, clingo: CPU-bound, about half a second for the paper's
+    knowledge base) do not hold the service's GIL while it answers decisions and pushes, and
+    a rule set or a file that would cost more than its budget (time, CPU, memory) is refused
+    and the child replaced, so what it held goes with it.
 
     The child checks the candidate and keeps it in the disk cache
     (:mod:`~slipkb.service.engine.disk_cache`, the same folder: ``$SLIPKB_CACHE_DIR`` is
     inherited); this process then takes the snapshot from there (milliseconds) and compiles
-    the table it needs. Without a usable disk cache it loads the candidate again itself,
-    which is slower but gives the same answer. One child is started on first use and kept;
-    one that died is replaced and the check is reported as a problem.
+    the tables it needs: the same rules over the same facts that the child grounded and
+    solved within its budget, so bounded by it. Without a usable disk cache it loads the
+    candidate again itself, which is slower but gives the same answer (and also ran within
+    the budget in the child first). One child is started on first use and kept.
     """
 
     def __init__(
@@ -94,49 +91,56 @@ class ProcessGate:
         strategies: Iterable[str] | None = None,
         limits: EngineLimits | None = None,
         reasoner: bool = False,
+        sandbox: Sandbox | None = None,
     ) -> None:
         self._strategies = list(strategies) if strategies is not None else None
         self._limits = limits
         self._reasoner = reasoner
-        self._pool: ProcessPoolExecutor | None = None
-        self._lock = threading.Lock()
+        self.sandbox = sandbox or Sandbox()
 
     def __call__(self, kb_dir: Path) -> GateResult:
-        """Check ``kb_dir`` as :func:`gate` does (same result, same errors)."""
-        with self._lock:
-            if self._pool is None:
-                # spawn, not fork: the service has threads (and an event loop) to not copy.
-                self._pool = ProcessPoolExecutor(
-                    1, mp_context=get_context("spawn"), initializer=_behind_the_service
-                )
-            pool = self._pool
-        try:
-            problems, cases = pool.submit(
-                _gate_in_child, str(kb_dir), self._strategies, self._limits, self._reasoner
-            ).result()
-        except BrokenProcessPool as exc:
-            with self._lock:
-                self._pool = None
-            raise KnowledgeBaseError(
-                [Problem("gate", f"the process that checks the knowledge base died ({exc}); "
-                         "nothing changed; the next change starts a new one")]
-            ) from None
+        """Check ``kb_dir`` as :func:`gate` does (same result, same errors).
+
+        Raises:
+            KnowledgeBaseError: every problem found, or the check went over its budget.
+        """
+        problems, cases = self.sandbox.run(
+            _gate_in_child, str(kb_dir), self._strategies, self._limits, self._reasoner,
+            what="checking the knowledge base",
+        )
         if problems:
             raise KnowledgeBaseError(problems)
         snapshot = load_snapshot(kb_dir, strategies=self._strategies, limits=self._limits)
         return GateResult(snapshot, tuple(CaseResult(c, p, m) for c, p, m in cases))
 
+    def load(
+        self, kb_dir: Path | None, questions: Sequence[Question], strategy: str | None
+    ) -> Snapshot:
+        """The knowledge base in ``kb_dir``, checked in the sandbox first (``POST
+        /v1/kb/reload`` of a read-only service), with ``questions`` answered in ``strategy``.
+
+        Raises:
+            KnowledgeBaseError: every problem found, over its budget, or the files changed
+                while they were checked (reload again).
+        """
+        problems, kb_hash = self.sandbox.run(
+            _load_in_child, None if kb_dir is None else str(kb_dir), self._strategies,
+            self._limits, list(questions), strategy, what="loading the knowledge base",
+        )
+        if problems:
+            raise KnowledgeBaseError(problems)
+        limits = self._limits or EngineLimits()
+        if content_hash(kb_paths(kb_dir), limits.files) != kb_hash:
+            raise KnowledgeBaseError([Problem(
+                "gate", "the knowledge-base files changed while they were checked: nothing "
+                "changed; reload again once they are written",
+            )])
+        snapshot = load_snapshot(kb_dir, strategies=self._strategies, limits=self._limits)
+        snapshot.prepare(questions, strategy)
+        return snapshot
+
     def close(self) -> None:
-        with self._lock:
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _behind_the_service() -> None:
-    # The robots' decisions come first: on a busy machine the checks of an edit wait for a
-    # free core instead of taking one from the service (an edit is slower then, not them).
-    os.nice(GATE_NICENESS)
+        self.sandbox.close()
 
 
 def _gate_in_child(
@@ -150,3 +154,24 @@ def _gate_in_child(
     except SlipkbError as exc:  # an unknown strategy: said as a problem, pickled as one
         return [Problem("gate", str(exc))], []
     return [], [(r.case, r.passed, r.message) for r in result.cases]
+
+
+def _load_in_child(
+    kb_dir: str | None,
+    strategies: list[str] | None,
+    limits: EngineLimits | None,
+    questions: list[Question],
+    strategy: str | None,
+) -> tuple[list[Problem], str]:
+    # Loading keeps the checked knowledge base in the disk cache for the parent to take;
+    # the robots' questions are answered here too, so they ran within the budget first.
+    try:
+        snapshot = load_snapshot(
+            None if kb_dir is None else Path(kb_dir), strategies=strategies, limits=limits
+        )
+        snapshot.prepare(questions, strategy)
+    except KnowledgeBaseError as exc:
+        return list(exc.problems), ""
+    except SlipkbError as exc:
+        return [Problem("gate", str(exc))], ""
+    return [], snapshot.kb_hash

@@ -37,6 +37,7 @@ from slipkb.service.engine.compile import (
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
+from slipkb.service.engine.sandbox import stage
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.files import FileLimits
 from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
@@ -202,6 +203,17 @@ def check_kb(
     )
 
 
+#: What each stage is, as a refusal by the sandbox names it ("... took more than 30 s").
+_STAGES = {
+    "load": "parsing the Turtle files",
+    "shacl": "checking the SHACL shapes",
+    "extract": "reading the knowledge base from its graph",
+    "rules": "reading the rules files",
+    "structure": "checking the structure (consistency.lp)",
+    "reasoner": "HermiT's OWL check",
+}
+
+
 def _stage(
     timings: dict[str, float],
     name: str,
@@ -211,6 +223,7 @@ def _stage(
     **kwargs: Any,
 ) -> Any:
     """Run one stage; its KnowledgeBaseError becomes problems and the stage result None."""
+    stage(_STAGES.get(name) or f"checking strategy {name.partition(':')[2]}")
     started = time.perf_counter()
     try:
         return fn(*args, **kwargs)

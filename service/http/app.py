@@ -23,6 +23,7 @@ from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
 from slipkb.service.engine.gate import GateResult, ProcessGate, gate
 from slipkb.service.engine.limits import EngineLimits
+from slipkb.service.engine.sandbox import Sandbox, SandboxLimits
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import load_tasks, save_tasks
 from slipkb.service.http import (
@@ -36,6 +37,7 @@ from slipkb.service.http import (
 )
 from slipkb.service.http.deps import Runtime
 from slipkb.service.http.settings import Settings
+from slipkb.service.kb.files import FileLimits
 
 log = logging.getLogger(__name__)
 
@@ -68,12 +70,13 @@ def default_loader(settings: Settings) -> SnapshotLoader:
 
 def default_gate(settings: Settings, *, isolated: bool | None = None) -> Gate:
     """Checks a candidate knowledge base as ``settings`` say (the OWL check where Java is), in
-    a child process (``settings.gate_process``, or ``isolated``) or in the calling thread."""
+    the sandbox (``settings.gate_process``, or ``isolated``) or in the calling thread."""
     owl = settings.owl_check if settings.owl_check is not None else bool(shutil.which("java"))
     strategies = [settings.strategy] if settings.strategy else None
     limits = _limits(settings)
     if settings.gate_process if isolated is None else isolated:
-        return ProcessGate(strategies=strategies, limits=limits, reasoner=owl)
+        return ProcessGate(strategies=strategies, limits=limits, reasoner=owl,
+                           sandbox=Sandbox(sandbox_limits(settings)))
 
     def check(kb_dir: Path) -> GateResult:
         return gate(kb_dir, strategies=strategies, limits=limits, reasoner=owl)
@@ -86,6 +89,16 @@ def _limits(settings: Settings) -> EngineLimits:
         rules_timeout=settings.rules_timeout,
         full_table=settings.full_table,
         cache_size=settings.decision_cache_size,
+        files=FileLimits(max_file_bytes=settings.max_file_bytes, max_files=settings.max_kb_files),
+    )
+
+
+def sandbox_limits(settings: Settings) -> SandboxLimits:
+    """The budget of one check in the sandbox, as ``settings`` say."""
+    return SandboxLimits(
+        wall_seconds=settings.sandbox_wall_seconds,
+        cpu_seconds=settings.sandbox_cpu_seconds,
+        memory_bytes=settings.sandbox_memory_bytes,
     )
 
 
@@ -94,6 +107,7 @@ def create_app(
     *,
     loader: SnapshotLoader | None = None,
     history: History | None = None,
+    sandboxed_reload: bool | None = None,
 ) -> FastAPI:
     """Build the service.
 
@@ -105,6 +119,8 @@ def create_app(
         history: the history of ``settings.kb_dir`` opened already, with the snapshot of
             its newest revision (``slipkb serve`` opens it before it binds the port); without
             it, a ``kb_dir`` with ``kb_history`` is opened at start-up.
+        sandboxed_reload: check ``POST /v1/kb/reload``'s files in the sandbox before loading
+            them (read-only, with ``gate_process``); default: when no ``loader`` is given.
     """
     settings = settings or Settings()
     load = loader or default_loader(settings)
@@ -131,6 +147,13 @@ def create_app(
         )
         watching = None
         gate = None
+        if store is None and settings.gate_process and (
+            loader is None if sandboxed_reload is None else sandboxed_reload
+        ):
+            # Read-only: POST /v1/kb/reload checks the files in the sandbox before this
+            # process loads them (from the disk cache the child leaves them in).
+            gate = default_gate(settings)
+            runtime.reloader = gate if isinstance(gate, ProcessGate) else None
         if store is not None:
             gate = default_gate(settings)
             runtime.editor = KbEditor(store, runtime.hub, gate)

@@ -10,6 +10,7 @@ from typing import Annotated
 from fastapi import Depends
 from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import KbEditor
+from slipkb.service.engine.gate import ProcessGate
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.problems import ProblemError
@@ -29,6 +30,8 @@ class Runtime:
     hub: Hub | None = None
     #: Loads a knowledge base (start-up and ``POST /v1/kb/reload``).
     loader: Callable[[Path | None], Decider] | None = None
+    #: Checks and loads it for ``POST /v1/kb/reload`` in the sandbox, when set (read-only).
+    reloader: ProcessGate | None = None
     #: The one writer of the served knowledge base (None: the packaged, read-only one).
     editor: KbEditor | None = None
     #: (motion, task, sensors, strategy, kb_hash) -> the JSON bytes of the decision.

@@ -301,8 +301,13 @@ async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
     loader = runtime.loader
     assert loader is not None  # set by create_app
     questions, strategy = hub.questions(), hub.strategy
+    reloader = runtime.reloader
 
     def load() -> Decider:
+        if reloader is not None:
+            # Checked (and the robots' questions answered) in the sandbox first: a bomb
+            # is refused within its budget and this process's memory does not grow.
+            return reloader.load(runtime.settings.kb_dir, questions, strategy)
         snapshot = loader(runtime.settings.kb_dir)
         # The robots' current scenarios answered now (and the strategy checked), so that
         # switching every robot to the new knowledge base is lookups.

@@ -95,9 +95,13 @@ class Server(uvicorn.Server):
             on_ready: called with the bound host and port once the server listens.
         """
         opts = options or ServerOptions()
+        # The default loader's reloads are checked in the sandbox first; a loader given is
+        # the caller's own (a test's) and is used as it is.
+        sandboxed = loader is None
         if snapshot is not None:
             loader = _first_then(snapshot, loader or default_loader(settings))
-        self.app = create_app(settings, loader=loader, history=history)
+        self.app = create_app(settings, loader=loader, history=history,
+                              sandboxed_reload=sandboxed)
         config = uvicorn.Config(
             self.app,
             host=settings.host,

@@ -40,7 +40,27 @@ class Settings(BaseSettings):
     )
     max_file_bytes: int = Field(
         default=4 * 1024 * 1024, ge=1,
-        description="larger knowledge-base files (PUT /v1/kb/files/...) get 413",
+        description="larger knowledge-base files (PUT /v1/kb/files/...) get 413, and are not "
+        "read from kb_dir (a load or reload with one is refused, naming it)",
+    )
+    max_kb_files: int = Field(
+        default=512, ge=1,
+        description="most files of one kind read from kb_dir (ontology/*.ttl, rules/*.lp); "
+        "a knowledge base with more is refused",
+    )
+    sandbox_wall_seconds: float = Field(
+        default=30.0, gt=0, le=3600,
+        description="wall-clock seconds one check of an edit or reload may take in the "
+        "sandbox (a child process, killed and replaced when over)",
+    )
+    sandbox_cpu_seconds: float = Field(
+        default=30.0, gt=0, le=3600,
+        description="CPU seconds one check in the sandbox may use (RLIMIT_CPU per check)",
+    )
+    sandbox_memory_bytes: int = Field(
+        default=4 * 1024**3, ge=256 * 1024**2,
+        description="address space of the sandbox's child (RLIMIT_AS), in bytes; HermiT's "
+        "Java process inherits it and needs about 3 GiB",
     )
     strategy: str | None = Field(
         default=None,
