@@ -69,6 +69,15 @@ def gate(
     return GateResult(snapshot, tuple(results))
 
 
+#: What the gate's child imports before its first job (rdflib, pySHACL, clingo: seconds).
+GATE_MODULES = (
+    "slipkb.service.engine.validate",
+    "slipkb.service.kb.loader",
+    "slipkb.service.kb.shacl",
+    "slipkb.service.kb.extract",
+)
+
+
 class ProcessGate:
     """:func:`gate` in the sandbox's child process (:mod:`~slipkb.service.engine.sandbox`):
     an edit's checks (rdflib, pySHACL, clingo: CPU-bound, about half a second for the paper's
@@ -96,7 +105,7 @@ class ProcessGate:
         self._strategies = list(strategies) if strategies is not None else None
         self._limits = limits
         self._reasoner = reasoner
-        self.sandbox = sandbox or Sandbox()
+        self.sandbox = sandbox or Sandbox(warm=GATE_MODULES)
 
     def __call__(self, kb_dir: Path) -> GateResult:
         """Check ``kb_dir`` as :func:`gate` does (same result, same errors).

@@ -12,8 +12,8 @@ pySHACL and clingo costs seconds) and runs one job at a time in it:
   so far plus ``cpu_seconds`` (the limit counts the process's whole life, not one job); the
   kernel ends it with ``SIGXCPU`` when over;
 * **memory**: ``RLIMIT_AS`` (``memory_bytes``), set once when the child starts, so an
-  allocation over it fails (``MemoryError``, clingo's ``bad_alloc``); the child then says so
-  and exits, and its memory goes with it;
+  allocation over it fails (``MemoryError``, clingo's ``bad_alloc``); the child then exits
+  with :data:`OUT_OF_MEMORY`, and its memory goes with it;
 * **priority**: the child runs at ``nice`` ``niceness``, so the service's decisions and
   pushes get the cores first.
 
@@ -26,6 +26,7 @@ refused; nothing changed``. A child that died any other way is replaced too.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import logging
 import math
 import os
@@ -45,6 +46,12 @@ from slipkb.ontology.errors import KnowledgeBaseError, Problem
 log = logging.getLogger(__name__)
 
 GIB = 1024**3
+
+#: Seconds a new child may take to start and import :attr:`Sandbox.warm` (not a job's).
+STARTUP_SECONDS = 120.0
+
+#: The child's exit code when a job ran out of its address space.
+OUT_OF_MEMORY = 86
 
 #: Nothing changed: every refusal says so, since the caller keeps what it served.
 NOTHING_CHANGED = "refused; nothing changed"
@@ -87,11 +94,17 @@ class Sandbox:
     raised here. Thread-safe: jobs wait for each other.
     """
 
-    def __init__(self, limits: SandboxLimits | None = None) -> None:
+    def __init__(
+        self, limits: SandboxLimits | None = None, *, warm: tuple[str, ...] = ()
+    ) -> None:
         self.limits = limits or SandboxLimits()
+        #: Modules a new child imports before it takes a job, so that a job's budget is
+        #: spent on the job, not on importing rdflib or pySHACL.
+        self.warm = warm
         self._lock = threading.Lock()
         self._process: BaseProcess | None = None
         self._conn: Connection | None = None
+        self._ready = False
         #: Children started so far (a replaced child counts): what the tests look at.
         self.started = 0
 
@@ -122,7 +135,7 @@ class Sandbox:
                 conn.send((job, args))
                 while True:
                     if not conn.poll(max(0.0, deadline - time.monotonic())):
-                        self._kill()
+                        self._replace()
                         raise self._refusal(
                             f"{stage_now} took more than {self.limits.wall_seconds:g} s"
                         )
@@ -133,17 +146,18 @@ class Sandbox:
                     break
             except (EOFError, OSError):
                 raise self._died(stage_now) from None
-            if kind == "memory":
-                self._kill()
-                raise self._refusal(
-                    f"{stage_now} needed more than {describe_bytes(self.limits.memory_bytes)}"
-                )
             if kind == "replace":  # finished, but left a grounding thread running
-                self._kill()
+                self._replace()
                 kind, value = value
             if kind == "error":
                 raise value
             return value
+
+    def start(self) -> None:
+        """Start the child now (it warms up meanwhile) rather than with the first job."""
+        with self._lock:
+            if self._process is None:
+                self._start()
 
     def close(self) -> None:
         """Stop the child (it is started again by the next job)."""
@@ -160,20 +174,43 @@ class Sandbox:
     # --- the parent's side ---------------------------------------------------------------------
 
     def _ensure(self) -> Connection:
-        if self._process is not None and self._process.is_alive() and self._conn is not None:
-            return self._conn
-        self._kill()
+        if self._process is None or not self._process.is_alive() or self._conn is None:
+            self._kill()
+            self._start()
+        conn = self._conn
+        assert conn is not None  # set by _start
+        if not self._ready:
+            # Starting and importing are not the job's: its clock starts once this is done.
+            try:
+                if not conn.poll(STARTUP_SECONDS):
+                    raise EOFError
+                conn.recv()
+            except (EOFError, OSError):
+                self._kill()
+                raise KnowledgeBaseError([Problem(
+                    "sandbox", f"the process that checks the knowledge base did not start "
+                    f"within {STARTUP_SECONDS:g} s: {NOTHING_CHANGED}",
+                )]) from None
+            self._ready = True
+        return conn
+
+    def _start(self) -> None:
         # spawn, not fork: the service has threads (and an event loop) not to copy.
         context = get_context("spawn")
         parent, child = context.Pipe()
         process = context.Process(
-            target=_child_main, args=(child, self.limits), name="slipkb-sandbox", daemon=True
+            target=_child_main, args=(child, self.limits, self.warm), name="slipkb-sandbox",
+            daemon=True,
         )
         process.start()
         child.close()
-        self._process, self._conn = process, parent
+        self._process, self._conn, self._ready = process, parent, False
         self.started += 1
-        return parent
+
+    def _replace(self) -> None:
+        """Kill the child and start the next one now, so it is warm when the next job comes."""
+        self._kill()
+        self._start()
 
     def _kill(self) -> None:
         process, conn = self._process, self._conn
@@ -191,7 +228,11 @@ class Sandbox:
         if process is not None:
             process.join(5.0)
             code = process.exitcode
-        self._kill()
+        self._replace()
+        if code == OUT_OF_MEMORY:
+            return self._refusal(
+                f"{stage_now} needed more than {describe_bytes(self.limits.memory_bytes)}"
+            )
         if code == -signal.SIGXCPU or code == -signal.SIGKILL:
             # SIGKILL without our kill: the kernel's hard CPU limit or its OOM killer.
             return self._refusal(f"{stage_now} used more than {self.limits.cpu_seconds:g} s of CPU"
@@ -222,10 +263,13 @@ def stage(text: str) -> None:
         _REPORT.send(("stage", text))
 
 
-def _child_main(conn: Connection, limits: SandboxLimits) -> None:
+def _child_main(conn: Connection, limits: SandboxLimits, warm: tuple[str, ...]) -> None:
     global _REPORT
     os.nice(limits.niceness)
     resource.setrlimit(resource.RLIMIT_AS, (limits.memory_bytes, limits.memory_bytes))
+    for module in warm:
+        importlib.import_module(module)
+    conn.send(("ready", None))
     while True:
         try:
             message = conn.recv()
@@ -239,11 +283,11 @@ def _child_main(conn: Connection, limits: SandboxLimits) -> None:
         try:
             answer: tuple[str, Any] = ("ok", job(*args))
         except MemoryError:
-            _REPORT = None
-            conn.send(("memory", None))
-            # What the failed allocation left (clingo's half-built ground program) goes with
-            # the process; os._exit, since exit handlers would wait for grounding threads.
-            os._exit(3)
+            # Said by the exit code alone: with the address space full even pickling a reply
+            # can fail. What the failed allocation left (clingo's half-built ground program,
+            # held by the traceback) goes with the process; os._exit, since exit handlers
+            # would wait for grounding threads.
+            os._exit(OUT_OF_MEMORY)
         except Exception as exc:  # handed to the parent, raised there
             answer = ("error", exc)
         finally:

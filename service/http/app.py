@@ -21,7 +21,7 @@ from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import Gate, History, KbEditor, open_history
-from slipkb.service.engine.gate import GateResult, ProcessGate, gate
+from slipkb.service.engine.gate import GATE_MODULES, GateResult, ProcessGate, gate
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.sandbox import Sandbox, SandboxLimits
 from slipkb.service.fleet.hub import Hub
@@ -76,7 +76,7 @@ def default_gate(settings: Settings, *, isolated: bool | None = None) -> Gate:
     limits = _limits(settings)
     if settings.gate_process if isolated is None else isolated:
         return ProcessGate(strategies=strategies, limits=limits, reasoner=owl,
-                           sandbox=Sandbox(sandbox_limits(settings)))
+                           sandbox=Sandbox(sandbox_limits(settings), warm=GATE_MODULES))
 
     def check(kb_dir: Path) -> GateResult:
         return gate(kb_dir, strategies=strategies, limits=limits, reasoner=owl)
@@ -153,9 +153,13 @@ def create_app(
             # Read-only: POST /v1/kb/reload checks the files in the sandbox before this
             # process loads them (from the disk cache the child leaves them in).
             gate = default_gate(settings)
-            runtime.reloader = gate if isinstance(gate, ProcessGate) else None
+            if isinstance(gate, ProcessGate):
+                gate.sandbox.start()  # warm before the first reload comes
+                runtime.reloader = gate
         if store is not None:
             gate = default_gate(settings)
+            if isinstance(gate, ProcessGate):
+                gate.sandbox.start()  # warm before the first edit comes
             runtime.editor = KbEditor(store, runtime.hub, gate)
             # Files edited by hand while the service was stopped go through the gate now.
             await runtime.editor.pick_up_disk_edits()
