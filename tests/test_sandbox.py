@@ -34,6 +34,21 @@ def test_over_the_wall_clock_the_child_is_killed_and_replaced(sandbox: Sandbox) 
     assert sandbox.started == 2
 
 
+def test_after_a_refusal_the_spare_child_takes_the_next_job() -> None:
+    sandbox = Sandbox(SandboxLimits(wall_seconds=2.0), spare=True)
+    try:
+        sandbox.run(sum, [1], what="adding")
+        spare = sandbox.spare_pid
+        assert spare is not None and spare != sandbox.pid
+        with pytest.raises(KnowledgeBaseError, match="sleeping took more than 2 s"):
+            sandbox.run(time.sleep, 60, what="sleeping")
+        assert sandbox.run(sum, [2], what="adding") == 2
+        assert sandbox.pid == spare  # warm already: no new interpreter was waited for
+        assert sandbox.spare_pid not in (None, spare)
+    finally:
+        sandbox.close()
+
+
 def test_over_the_cpu_budget_the_kernel_stops_the_child() -> None:
     # A wall clock far away: on a busy machine the child (at lower priority) gets less than
     # a core, and the CPU limit is what must stop it.

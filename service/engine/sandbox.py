@@ -86,6 +86,13 @@ def describe_bytes(n: int) -> str:
     return f"{n} bytes"
 
 
+@dataclass
+class _Child:
+    process: BaseProcess
+    conn: Connection
+    ready: bool = False  # it said it imported what it warms up with
+
+
 class Sandbox:
     """One warm child process that runs jobs under :class:`SandboxLimits`.
 
@@ -95,23 +102,35 @@ class Sandbox:
     """
 
     def __init__(
-        self, limits: SandboxLimits | None = None, *, warm: tuple[str, ...] = ()
+        self,
+        limits: SandboxLimits | None = None,
+        *,
+        warm: tuple[str, ...] = (),
+        spare: bool = False,
     ) -> None:
         self.limits = limits or SandboxLimits()
         #: Modules a new child imports before it takes a job, so that a job's budget is
         #: spent on the job, not on importing rdflib or pySHACL.
         self.warm = warm
+        #: Keep a second child warm, so that the job after a refusal does not wait for a new
+        #: interpreter to start (seconds at lower priority on a busy machine): bombs sent back
+        #: to back are each refused within their budget.
+        self.spare = spare
         self._lock = threading.Lock()
-        self._process: BaseProcess | None = None
-        self._conn: Connection | None = None
-        self._ready = False
+        self._child: _Child | None = None
+        self._spare: _Child | None = None
         #: Children started so far (a replaced child counts): what the tests look at.
         self.started = 0
 
     @property
     def pid(self) -> int | None:
-        """The current child's process id (None before the first job, or after a kill)."""
-        return self._process.pid if self._process is not None else None
+        """The current child's process id (None before the first job)."""
+        return self._child.process.pid if self._child is not None else None
+
+    @property
+    def spare_pid(self) -> int | None:
+        """The spare child's process id (None without one)."""
+        return self._spare.process.pid if self._spare is not None else None
 
     def run(self, job: Callable[..., Any], *args: Any, what: str) -> Any:
         """Run ``job(*args)`` in the child and return its result.
@@ -154,80 +173,90 @@ class Sandbox:
             return value
 
     def start(self) -> None:
-        """Start the child now (it warms up meanwhile) rather than with the first job."""
+        """Start the child (and the spare) now, to warm up, rather than with the first job."""
         with self._lock:
-            if self._process is None:
-                self._start()
+            if self._child is None:
+                self._child = self._spawn()
+            if self.spare and self._spare is None:
+                self._spare = self._spawn()
 
     def close(self) -> None:
-        """Stop the child (it is started again by the next job)."""
+        """Stop the children (started again by the next job)."""
         with self._lock:
-            conn = self._conn
-            if conn is not None:
-                with contextlib.suppress(OSError):
-                    conn.send(None)  # "no more jobs": it exits by itself
-            process = self._process
-            if process is not None:
-                process.join(2.0)
+            for child in (self._child, self._spare):
+                if child is not None:
+                    with contextlib.suppress(OSError):
+                        child.conn.send(None)  # "no more jobs": it exits by itself
+            for child in (self._child, self._spare):
+                if child is not None:
+                    child.process.join(2.0)
             self._kill()
 
     # --- the parent's side ---------------------------------------------------------------------
 
     def _ensure(self) -> Connection:
-        if self._process is None or not self._process.is_alive() or self._conn is None:
-            self._kill()
-            self._start()
-        conn = self._conn
-        assert conn is not None  # set by _start
-        if not self._ready:
+        child = self._child
+        if child is None or not child.process.is_alive():
+            self._discard(child)
+            child, self._spare = self._spare or self._spawn(), None
+            self._child = child
+        if self.spare and self._spare is None:
+            self._spare = self._spawn()  # warms up while this one works
+        if not child.ready:
             # Starting and importing are not the job's: its clock starts once this is done.
             try:
-                if not conn.poll(STARTUP_SECONDS):
+                if not child.conn.poll(STARTUP_SECONDS):
                     raise EOFError
-                conn.recv()
+                child.conn.recv()
             except (EOFError, OSError):
-                self._kill()
+                self._discard(child)
+                self._child = None
                 raise KnowledgeBaseError([Problem(
                     "sandbox", f"the process that checks the knowledge base did not start "
                     f"within {STARTUP_SECONDS:g} s: {NOTHING_CHANGED}",
                 )]) from None
-            self._ready = True
-        return conn
+            child.ready = True
+        return child.conn
 
-    def _start(self) -> None:
+    def _spawn(self) -> _Child:
         # spawn, not fork: the service has threads (and an event loop) not to copy.
         context = get_context("spawn")
-        parent, child = context.Pipe()
+        parent, end = context.Pipe()
         process = context.Process(
-            target=_child_main, args=(child, self.limits, self.warm), name="slipkb-sandbox",
+            target=_child_main, args=(end, self.limits, self.warm), name="slipkb-sandbox",
             daemon=True,
         )
         process.start()
-        child.close()
-        self._process, self._conn, self._ready = process, parent, False
+        end.close()
         self.started += 1
+        return _Child(process, parent)
 
     def _replace(self) -> None:
-        """Kill the child and start the next one now, so it is warm when the next job comes."""
-        self._kill()
-        self._start()
+        """Kill the child; the spare (warm already) or a new one takes the next job."""
+        self._discard(self._child)
+        self._child, self._spare = self._spare, None
+        if self._child is None:
+            self._child = self._spawn()  # starts warming now, not when the next job comes
 
     def _kill(self) -> None:
-        process, conn = self._process, self._conn
-        self._process = self._conn = None
-        if conn is not None:
-            conn.close()
-        if process is not None:
-            if process.is_alive():
-                process.kill()
-            process.join(5.0)
+        for child in (self._child, self._spare):
+            self._discard(child)
+        self._child = self._spare = None
+
+    @staticmethod
+    def _discard(child: _Child | None) -> None:
+        if child is None:
+            return
+        child.conn.close()
+        if child.process.is_alive():
+            child.process.kill()
+        child.process.join(5.0)
 
     def _died(self, stage_now: str) -> KnowledgeBaseError:
-        process = self._process
         code = None
-        if process is not None:
-            process.join(5.0)
-            code = process.exitcode
+        if self._child is not None:
+            self._child.process.join(5.0)
+            code = self._child.process.exitcode
         self._replace()
         if code == OUT_OF_MEMORY:
             return self._refusal(

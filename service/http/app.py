@@ -76,7 +76,8 @@ def default_gate(settings: Settings, *, isolated: bool | None = None) -> Gate:
     limits = _limits(settings)
     if settings.gate_process if isolated is None else isolated:
         return ProcessGate(strategies=strategies, limits=limits, reasoner=owl,
-                           sandbox=Sandbox(sandbox_limits(settings), warm=GATE_MODULES))
+                           sandbox=Sandbox(sandbox_limits(settings), warm=GATE_MODULES,
+                                           spare=True))
 
     def check(kb_dir: Path) -> GateResult:
         return gate(kb_dir, strategies=strategies, limits=limits, reasoner=owl)
