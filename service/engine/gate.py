@@ -25,6 +25,7 @@ from slipkb.service.engine.cases import (
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.sandbox import Sandbox, stage
 from slipkb.service.engine.snapshot import Question, Snapshot, load_snapshot
+from slipkb.service.engine.strategies import STRATEGIES
 from slipkb.service.kb.paths import content_hash, kb_paths
 
 
@@ -114,7 +115,7 @@ class ProcessGate:
             KnowledgeBaseError: every problem found, or the check went over its budget.
         """
         problems, cases = self.sandbox.run(
-            _gate_in_child, str(kb_dir), self._strategies, self._limits, self._reasoner,
+            _gate_in_child, str(kb_dir), self._checked(), self._limits, self._reasoner,
             what="checking the knowledge base",
         )
         if problems:
@@ -133,7 +134,7 @@ class ProcessGate:
                 while they were checked (reload again).
         """
         problems, kb_hash = self.sandbox.run(
-            _load_in_child, None if kb_dir is None else str(kb_dir), self._strategies,
+            _load_in_child, None if kb_dir is None else str(kb_dir), self._checked(),
             self._limits, list(questions), strategy, what="loading the knowledge base",
         )
         if problems:
@@ -150,6 +151,12 @@ class ProcessGate:
 
     def close(self) -> None:
         self.sandbox.close()
+
+    def _checked(self) -> list[str]:
+        # Every registered strategy is checked in the child, not only the one in force: a
+        # later PUT /v1/strategy then takes it as checked (from the disk cache) instead of
+        # grounding an edited strategy file in this process for the first time.
+        return list(dict.fromkeys([*(self._strategies or ()), *STRATEGIES]))
 
 
 def _gate_in_child(

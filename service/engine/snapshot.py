@@ -370,7 +370,10 @@ def load_snapshot(
 
     Args:
         kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
-        reasoner: Also require OWL consistency from HermiT (slow: starts a JVM; never cached).
+        reasoner: Also require OWL consistency from HermiT (slow: starts a JVM). The disk
+            cache is not read then (it does not say whether HermiT passed a knowledge base),
+            but what passed is kept there: the sandbox's gate runs HermiT and this process
+            then takes the result from the cache instead of loading it again itself.
         strategies: The strategy specs checked (and, when small, compiled) now; default: the
             default strategy. Others are checked when first used.
         limits: The engine's budgets.
@@ -412,7 +415,7 @@ def load_snapshot(
     for name in report.checked:
         compiled = report.compiled.get(name)
         snapshot.adopt(name, compiled.table if compiled is not None else None)
-    if cache and not reasoner:
+    if cache:
         disk_cache.write(report.kb_hash, report.kb, report.checked)
     return snapshot
 
