@@ -150,6 +150,7 @@ class Sandbox:
             started = time.monotonic()
             deadline = started + self.limits.wall_seconds
             stage_now = what
+            kind, value = "", None
             try:
                 conn.send((job, args))
                 while True:
