@@ -169,17 +169,18 @@ class Sandbox:
             if kind == "replace":  # finished, but left a grounding thread running
                 self._replace()
                 kind, value = value
+            if self.spare and self._spare is None:
+                self._spare = self._spawn()  # warms up between jobs, not during this one
             if kind == "error":
                 raise value
             return value
 
     def start(self) -> None:
-        """Start the child (and the spare) now, to warm up, rather than with the first job."""
+        """Start the child now, to warm up, rather than with the first job (the spare is
+        started after the first job: two interpreters importing at once would delay it)."""
         with self._lock:
             if self._child is None:
                 self._child = self._spawn()
-            if self.spare and self._spare is None:
-                self._spare = self._spawn()
 
     def close(self) -> None:
         """Stop the children (started again by the next job)."""
@@ -201,8 +202,6 @@ class Sandbox:
             self._discard(child)
             child, self._spare = self._spare or self._spawn(), None
             self._child = child
-        if self.spare and self._spare is None:
-            self._spare = self._spawn()  # warms up while this one works
         if not child.ready:
             # Starting and importing are not the job's: its clock starts once this is done.
             try:
@@ -238,6 +237,8 @@ class Sandbox:
         self._child, self._spare = self._spare, None
         if self._child is None:
             self._child = self._spawn()  # starts warming now, not when the next job comes
+        elif self.spare:
+            self._spare = self._spawn()  # the next bomb finds a warm child too
 
     def _kill(self) -> None:
         for child in (self._child, self._spare):
