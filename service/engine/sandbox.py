@@ -251,7 +251,14 @@ class Sandbox:
             return
         child.conn.close()
         if child.process.is_alive():
-            child.process.kill()
+            pid = child.process.pid
+            try:
+                if pid is not None and os.getpgid(pid) == pid:
+                    os.killpg(pid, signal.SIGKILL)  # with what it started (HermiT's Java)
+                else:
+                    child.process.kill()  # not its own group yet: nothing started either
+            except ProcessLookupError:
+                pass  # gone meanwhile
         child.process.join(5.0)
 
     def _died(self, stage_now: str) -> KnowledgeBaseError:
@@ -296,8 +303,13 @@ def stage(text: str) -> None:
 
 def _child_main(conn: Connection, limits: SandboxLimits, warm: tuple[str, ...]) -> None:
     global _REPORT
+    # Its own process group: a kill of the child reaches what it started (HermiT's Java).
+    os.setpgid(0, 0)
     os.nice(limits.niceness)
     resource.setrlimit(resource.RLIMIT_AS, (limits.memory_bytes, limits.memory_bytes))
+    # HermiT's JVM inherits the address-space limit; with glibc's default of one malloc arena
+    # per thread (64 MiB of address space each) its compiler threads ran out of it at 4 GiB.
+    os.environ["MALLOC_ARENA_MAX"] = "2"
     for module in warm:
         importlib.import_module(module)
     conn.send(("ready", None))
