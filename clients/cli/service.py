@@ -82,6 +82,28 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="reverse proxies whose X-Forwarded-For/-Proto are believed (uvicorn's option)",
     )
     serve.add_argument(
+        "--sandbox-wall-seconds", type=positive_seconds, default=None, metavar="S",
+        help="wall-clock seconds one check of an edit or reload may take in the sandbox "
+        "(default: $SLIPKB_SANDBOX_WALL_SECONDS or 30)",
+    )
+    serve.add_argument(
+        "--sandbox-cpu-seconds", type=positive_seconds, default=None, metavar="S",
+        help="CPU seconds one check may use (default: $SLIPKB_SANDBOX_CPU_SECONDS or 30)",
+    )
+    serve.add_argument(
+        "--sandbox-memory-bytes", type=int, default=None, metavar="N",
+        help="address space of the sandbox's child process "
+        "(default: $SLIPKB_SANDBOX_MEMORY_BYTES or 4 GiB)",
+    )
+    serve.add_argument(
+        "--max-file-bytes", type=int, default=None, metavar="N",
+        help="largest knowledge-base file read or uploaded (default: 4 MiB)",
+    )
+    serve.add_argument(
+        "--max-kb-files", type=int, default=None, metavar="N",
+        help="most files of one kind in the knowledge base (default: 512)",
+    )
+    serve.add_argument(
         "--http", default="auto", choices=["auto", "h11", "httptools"], help="HTTP parser"
     )
     serve.add_argument(
@@ -168,6 +190,11 @@ def _serve(args: argparse.Namespace) -> int:
         "watch_seconds": args.watch_seconds,
         "tokens_file": args.tokens,
         "allowed_origins": args.allow_origin,
+        "sandbox_wall_seconds": args.sandbox_wall_seconds,
+        "sandbox_cpu_seconds": args.sandbox_cpu_seconds,
+        "sandbox_memory_bytes": args.sandbox_memory_bytes,
+        "max_file_bytes": args.max_file_bytes,
+        "max_kb_files": args.max_kb_files,
     }
     # Options given on the command line win; the rest comes from SLIPKB_* variables.
     settings = _settings(Settings, {k: v for k, v in given.items() if v is not None})
@@ -243,10 +270,8 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         bad = []
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
-            option = {"kb_dir": "kb", "state_file": "state", "rules_timeout": "rules-timeout",
-                      "watch_seconds": "watch-seconds", "tokens_file": "tokens",
-                      "allowed_origins": "allow-origin", "max_robots": "max-robots",
-                      }.get(name, name)
+            option = {"kb_dir": "kb", "state_file": "state", "tokens_file": "tokens",
+                      "allowed_origins": "allow-origin"}.get(name, name.replace("_", "-"))
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc

@@ -37,7 +37,9 @@ from slipkb.service.engine.compile import (
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
+from slipkb.service.engine.sandbox import stage
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.kb.files import FileLimits
 from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
 
@@ -98,7 +100,7 @@ def check_kb(
     except KnowledgeBaseError as exc:
         return CheckReport(None, exc.problems)
 
-    loaded = _stage(timings, "load", problems, _load, paths.ontology_dir)
+    loaded = _stage(timings, "load", problems, _load, paths.ontology_dir, limits.files)
     kb: KnowledgeBase | None = None
     if loaded is not None:
         shape_problems = _stage(timings, "shacl", problems, _shapes, loaded)
@@ -112,7 +114,7 @@ def check_kb(
         if name_problems:
             facts = None
 
-    rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir)
+    rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir, limits.files)
     rules_ok = False
     if rules is not None:
         started = time.perf_counter()
@@ -121,7 +123,7 @@ def check_kb(
         problems.extend(syntax)
         rules_ok = not syntax
 
-    kb_hash = content_hash(paths)
+    kb_hash = content_hash(paths, limits.files)
     compiled: dict[str, CompileResult] = {}
     specs = strategies or {name: StrategySpec(s) for name, s in STRATEGIES.items()}
     if rules is not None:
@@ -201,6 +203,17 @@ def check_kb(
     )
 
 
+#: What each stage is, as a refusal by the sandbox names it ("... took more than 30 s").
+_STAGES = {
+    "load": "parsing the Turtle files",
+    "shacl": "checking the SHACL shapes",
+    "extract": "reading the knowledge base from its graph",
+    "rules": "reading the rules files",
+    "structure": "checking the structure (consistency.lp)",
+    "reasoner": "HermiT's OWL check",
+}
+
+
 def _stage(
     timings: dict[str, float],
     name: str,
@@ -210,6 +223,7 @@ def _stage(
     **kwargs: Any,
 ) -> Any:
     """Run one stage; its KnowledgeBaseError becomes problems and the stage result None."""
+    stage(_STAGES.get(name) or f"checking strategy {name.partition(':')[2]}")
     started = time.perf_counter()
     try:
         return fn(*args, **kwargs)
@@ -220,10 +234,10 @@ def _stage(
         timings[name] = timings.get(name, 0.0) + time.perf_counter() - started
 
 
-def _load(ontology_dir: Path) -> Any:
+def _load(ontology_dir: Path, files: FileLimits) -> Any:
     from slipkb.service.kb.loader import load_graph
 
-    return load_graph(ontology_dir)
+    return load_graph(ontology_dir, files)
 
 
 def _shapes(loaded: Any) -> list[Problem]:
