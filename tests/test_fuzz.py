@@ -25,6 +25,7 @@ from typing import Any
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis.errors import FlakyStrategyDefinition
 from kb_fixtures import copy_kb
 from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
@@ -186,9 +187,17 @@ def test_linked_operations_answer_as_documented(api: Any) -> None:
     found: list[str] = []
     try:
         _run(Machine)
+    except FlakyStrategyDefinition:
+        # The links feed the next steps from the server's answers, and the server's state
+        # moves on (each accepted write is a new ETag), so Hypothesis may see a different
+        # path for a prefix it drew before. That says nothing about the service: only a
+        # failed check does, and every one is kept in ``found``.
+        if found:
+            raise
     finally:
         for failure in found[:5]:
             print(failure)
+    assert not found, found
 
 
 def _run(machine: Any) -> None:
