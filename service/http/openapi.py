@@ -214,11 +214,11 @@ def _problems(
     responses: dict[str, Any] = operation.setdefault("responses", {})
     wanted = {str(status): text for status, text in EVERY_OPERATION.items()}
     if rule != "public":  # an operation without a rule does not exist: the app refuses it
-        wanted.update({str(status): text for status, text in GUARDED.items()})
+        wanted.update({str(code): text for code, text in GUARDED.items()})
         operation["security"] = [{"bearerToken": []}]
-    if write:
-        for status, text in WRITE_ONLY.items():
-            wanted[str(status)] = wanted.get(str(status), text) if status == 403 else text
+    if write:  # a guarded write's 403 already names the Origin among its causes
+        wanted.update({str(code): text for code, text in WRITE_ONLY.items()
+                       if code != 403 or "403" not in wanted})
     if needs_hub:
         wanted["503"] = NOT_READY
     for status, text in wanted.items():
