@@ -92,7 +92,7 @@ def _headers(secret: str | None) -> dict[str, str]:
     return {"Authorization": f"Bearer {secret}"} if secret is not None else {}
 
 
-def _http_status(base: str, route: RouteInfo, secret: str | None) -> int:
+def _http_status(http: httpx.Client, base: str, route: RouteInfo, secret: str | None) -> int:
     path = _url_path(route.path)
     headers = _headers(secret)
     request: dict[str, Any] = {}
@@ -105,9 +105,15 @@ def _http_status(base: str, route: RouteInfo, secret: str | None) -> int:
     else:
         request = {"headers": headers}
     # Streamed: an event stream that let us in would never end; the status is enough.
-    with httpx.Client(timeout=30.0) as http, http.stream(route.method, base + path,
-                                                           **request) as response:
+    with http.stream(route.method, base + path, **request) as response:
         return response.status_code
+
+
+@pytest.fixture(scope="module")
+def http() -> Iterator[httpx.Client]:
+    # One client for the whole matrix: a new one per case costs more than the request.
+    with httpx.Client(timeout=30.0) as client:
+        yield client
 
 
 #: What the route itself did with a connection the gate let in, when it answered instead of
@@ -134,8 +140,8 @@ def _matrix() -> list[tuple[RouteInfo, str]]:
 
 @pytest.mark.parametrize(("route", "who"), _matrix(),
                          ids=lambda v: f"{v.method} {v.path}" if isinstance(v, RouteInfo) else v)
-def test_permission_matrix(service: ServiceThread, tokens: Tokens, route: RouteInfo,
-                           who: str) -> None:
+def test_permission_matrix(service: ServiceThread, tokens: Tokens, http: httpx.Client,
+                           route: RouteInfo, who: str) -> None:
     rule = PERMISSIONS[(route.method, route.path)]
     passes = who in PASSES[rule]
     secret = tokens.secrets[who]
@@ -147,7 +153,7 @@ def test_permission_matrix(service: ServiceThread, tokens: Tokens, route: RouteI
             expected = 4401 if who in UNAUTHENTICATED else 4403
             assert code == expected, f"{who} on {route.path}: close {code}"
         return
-    status = _http_status(service.url, route, secret)
+    status = _http_status(http, service.url, route, secret)
     if passes:
         assert status not in (401, 403, 415, 429), f"{who} on {route}: {status}"
     else:
