@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import shutil
 import signal
 import socket
 import subprocess
@@ -12,6 +13,8 @@ import time
 import urllib.request
 from pathlib import Path
 from typing import Any
+
+from slipkb.service.kb.paths import kb_paths
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -130,3 +133,12 @@ class Server:
             self.proc.kill()
             self.proc.wait()
         self._close_pipe()
+
+
+def copy_kb(root: Path) -> Path:
+    """The packaged knowledge base (``ontology/`` and ``rules/``) copied to ``root/kb``."""
+    shipped = kb_paths(None)
+    kb = root / "kb"
+    for source, name in ((shipped.ontology_dir, "ontology"), (shipped.rules_dir, "rules")):
+        shutil.copytree(source, kb / name, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
+    return kb

@@ -52,10 +52,9 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, NotReady, Server, free_port, machine
+from _common import RESULTS, NotReady, Server, copy_kb, free_port, machine
 from bench_service import lua_script, run_wrk
 from slipkb.ontology.protocol import Ack, DecisionMessage, Hello
-from slipkb.service.kb.paths import kb_paths
 from slipkb.service.kb.revisions import GitRevisionStore
 from websockets.asyncio.client import connect
 
@@ -77,14 +76,6 @@ def ranking(first: str, second: str) -> bytes:
 #: The two states a change alternates between: (body, the detector robot bench then gets).
 STATES = [(ranking(TACTILE, COMBINED), TACTILE), (ranking(COMBINED, TACTILE), COMBINED)]
 
-
-def copy_kb(root: Path) -> Path:
-    """The packaged knowledge base (``ontology/`` and ``rules/``) copied to ``root/kb``."""
-    shipped = kb_paths(None)
-    kb = root / "kb"
-    for source, name in ((shipped.ontology_dir, "ontology"), (shipped.rules_dir, "rules")):
-        shutil.copytree(source, kb / name, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
-    return kb
 
 
 def spread(values: list[float]) -> dict[str, float]:

@@ -36,7 +36,6 @@ import argparse
 import http.client
 import json
 import os
-import shutil
 import statistics
 import sys
 import tempfile
@@ -46,8 +45,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, Server, free_port, machine
-from slipkb.service.kb.paths import kb_paths
+from _common import RESULTS, Server, copy_kb, free_port, machine
 
 DECIDE = json.dumps({"motion": "move_base", "task": "carry"}).encode()
 HEADERS = {"content-type": "application/json"}
@@ -57,13 +55,6 @@ CROSS = ("\ncross(A,B,C,D,E,F,X,Y) :- detector_rank(A,_,_), detector_rank(B,_,_)
          "detector_rank(C,_,_), detector_rank(D,_,_), detector_rank(E,_,_), "
          "detector_rank(F,_,_), X = 1..1000, Y = 1..1000.\n")
 
-
-def copy_kb(root: Path) -> Path:
-    shipped = kb_paths(None)
-    kb = root / "kb"
-    for source, name in ((shipped.ontology_dir, "ontology"), (shipped.rules_dir, "rules")):
-        shutil.copytree(source, kb / name, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
-    return kb
 
 
 def rss_bytes(pid: int) -> int:
