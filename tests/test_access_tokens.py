@@ -7,6 +7,7 @@ import json
 import logging
 import os
 import stat
+import threading
 from pathlib import Path
 
 import pytest
@@ -20,6 +21,7 @@ from slipkb.service.access import (
     granted,
     new_token,
     read_tokens,
+    update_tokens,
     write_tokens,
 )
 from slipkb.service.access import tokens as tokens_module
@@ -173,3 +175,45 @@ def test_the_rate_limiter_is_a_token_bucket() -> None:
     # A token's own rate overrides the default, its burst in proportion.
     assert all(limiter.take("c", 20.0) == 0.0 for _ in range(30))
     assert limiter.take("c", 20.0) > 0.0
+
+
+def test_token_adds_at_the_same_moment_all_land(tmp_path: Path) -> None:
+    # Each read-modify-write holds the lock beside the file: none overwrites another's token.
+    path = tmp_path / "tokens.json"
+    start = threading.Barrier(8)
+
+    def add(n: int) -> None:
+        start.wait()
+        update_tokens(path, lambda records: [
+            *records, new_token(f"planner-{n}", ["plan"], None, taken=[r.id for r in records])[0]
+        ])
+
+    threads = [threading.Thread(target=add, args=(n,)) for n in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert sorted(r.subject for r in read_tokens(path)) == [f"planner-{n}" for n in range(8)]
+
+
+def test_a_removed_tokens_rate_bucket_is_dropped_at_the_next_request(tmp_path: Path) -> None:
+    from slipkb.service.http.auth import AccessGate
+
+    path = tmp_path / "tokens.json"
+    kept, kept_secret = new_token("kept", ["read"], None)
+    gone, gone_secret = new_token("gone", ["read"], None)
+    write_tokens(path, [kept, gone])
+    clock = Clock()
+    registry = TokenRegistry(path, clock=clock)
+    limiter = RateLimiter(100.0, 200)
+    gate = AccessGate(lambda *a: None, routes=[], tokens=registry, limiter=limiter,  # type: ignore[arg-type]
+                      allowed_origins=frozenset())
+    for secret in (kept_secret, gone_secret):
+        headers = {b"authorization": f"Bearer {secret}".encode()}
+        assert gate._check("GET", "read", None, None, "/v1/kb", headers, {}) is None
+    assert set(limiter._buckets) == {kept.id, gone.id}
+    write_tokens(path, [kept])
+    clock.now += 2.0  # past the registry's once-a-second look at the file
+    headers = {b"authorization": f"Bearer {kept_secret}".encode()}
+    assert gate._check("GET", "read", None, None, "/v1/kb", headers, {}) is None
+    assert set(limiter._buckets) == {kept.id}

@@ -63,14 +63,19 @@ def _split(text: str) -> list[str]:
 
 
 def _add(args: argparse.Namespace) -> int:
-    from slipkb.service.access import new_token, read_tokens, write_tokens
+    from slipkb.service.access import TokenRecord, new_token, update_tokens
 
     path = _path(args)
-    records = read_tokens(path) if path.exists() else []
     robots = None if args.robots is None else _split(args.robots)
-    record, secret = new_token(args.subject, _split(args.roles), robots, rate=args.rate,
-                               taken=[r.id for r in records])
-    write_tokens(path, [*records, record])
+    made: list[tuple[TokenRecord, str]] = []
+
+    def add(records: list[TokenRecord]) -> list[TokenRecord]:
+        made.append(new_token(args.subject, _split(args.roles), robots, rate=args.rate,
+                              taken=[r.id for r in records]))
+        return [*records, made[0][0]]
+
+    update_tokens(path, add)
+    record, secret = made[0]
     if args.json:
         print(json.dumps({**record.public(), "secret": secret}, indent=2))
         return 0
@@ -100,14 +105,18 @@ def _list(args: argparse.Namespace) -> int:
 
 def _remove(args: argparse.Namespace) -> int:
     from slipkb.ontology.errors import SlipkbError
-    from slipkb.service.access import read_tokens, write_tokens
+    from slipkb.service.access import TokenRecord, read_tokens, update_tokens
 
     path = _path(args)
-    records = read_tokens(path)
-    kept = [r for r in records if r.id != args.id]
-    if len(kept) == len(records):
-        known = ", ".join(r.id for r in records) or "none"
-        raise SlipkbError(f"{path}: no token {args.id!r} (ids: {known})")
-    write_tokens(path, kept)
+    read_tokens(path)  # a missing or malformed file is said as such, before any lock
+
+    def remove(records: list[TokenRecord]) -> list[TokenRecord]:
+        kept = [r for r in records if r.id != args.id]
+        if len(kept) == len(records):
+            known = ", ".join(r.id for r in records) or "none"
+            raise SlipkbError(f"{path}: no token {args.id!r} (ids: {known})")
+        return kept
+
+    update_tokens(path, remove)
     print(f"token {args.id} removed from {path}")
     return 0

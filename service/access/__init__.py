@@ -19,6 +19,7 @@ from slipkb.service.access.tokens import (
     TokensFileError,
     new_token,
     read_tokens,
+    update_tokens,
     write_tokens,
 )
 
@@ -34,5 +35,6 @@ __all__ = [
     "granted",
     "new_token",
     "read_tokens",
+    "update_tokens",
     "write_tokens",
 ]

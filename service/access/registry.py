@@ -60,6 +60,8 @@ class TokenRegistry:
         self._checked = clock()
         #: The problem of the newest version of the file, when it did not read (else None).
         self.problem: str | None = None
+        #: Counts the versions read, so a user of the ids can tell they changed.
+        self.version = 0
         self.reload()
 
     @property
@@ -85,7 +87,13 @@ class TokenRegistry:
             for r in records
         }
         self._stamp, self.problem = stamp, None
+        self.version += 1
         return records
+
+    @property
+    def ids(self) -> set[str]:
+        """The ids of the tokens in force."""
+        return set(self._entries)
 
     def verify(self, secret: str) -> Principal | None:
         """The principal of ``secret``, or None when it is no valid token's."""

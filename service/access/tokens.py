@@ -16,6 +16,7 @@ temporary file in the same folder, fsync, rename; none left behind on error) wit
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -248,6 +249,26 @@ def _record(item: Any, path: Path | str, index: int) -> TokenRecord:
 
 
 # --- writing -----------------------------------------------------------------------------------
+
+
+def update_tokens(
+    path: Path, change: Callable[[list[TokenRecord]], list[TokenRecord]]
+) -> list[TokenRecord]:
+    """Read the tokens file (none yet: no tokens), apply ``change`` and write the result, with
+    an exclusive lock held throughout, so two ``slipkb token add`` at once both land.
+
+    The lock is a file beside (``.NAME.lock``, kept): the tokens file itself is replaced by
+    a rename, so a lock on it would guard an inode that is gone. Returns what was written.
+    """
+    folder = path.parent if str(path.parent) else Path(".")
+    lock = os.open(folder / f".{path.name}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        records = change(read_tokens(path) if path.exists() else [])
+        write_tokens(path, records)
+        return records
+    finally:
+        os.close(lock)  # releases the lock
 
 
 def write_tokens(path: Path, records: Iterable[TokenRecord]) -> None:

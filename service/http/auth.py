@@ -160,6 +160,8 @@ class AccessGate:
         self.tokens = tokens
         self.limiter = limiter
         self.origins = allowed_origins
+        #: The tokens file's version whose removed tokens' buckets were last dropped.
+        self._rates_of = tokens.version if tokens is not None else 0
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         kind = scope["type"]
@@ -212,6 +214,9 @@ class AccessGate:
                     f"{principal.token_id} ({principal.subject}) has "
                     f"{', '.join(sorted(principal.roles)) or 'none'}{bound}", None)
         if principal.token_id is not None and self.tokens is not None:
+            if self.tokens.version != self._rates_of:  # a token removed: forget its bucket
+                self._rates_of = self.tokens.version
+                self.limiter.forget(self.tokens.ids)
             wait = self.limiter.take(principal.token_id, self.tokens.rate(principal.token_id))
             if wait > 0.0:
                 return (429, "rate-limited", "Too many requests",
