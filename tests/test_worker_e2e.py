@@ -6,9 +6,9 @@ a proxy, the service is restarted, a sensor stream stops; each converges to the 
 from __future__ import annotations
 
 import contextlib
+import re
 import socket
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -220,9 +220,12 @@ def test_a_stopped_sensor_stream_gets_a_decision_that_does_not_need_it(
     assert "tactile_sensor stopped" in worker.output()
 
 
-def test_a_replaced_worker_does_not_fight_the_new_one(
+def test_a_replaced_worker_holds_off_and_comes_back_without_a_fight(
     service: Service, snapshot: Any, client: PlannerClient, start_worker: StartWorker
 ) -> None:
+    # A displaced worker is never left off for good (it may be the legitimate one, pushed
+    # off by a stale twin), but it waits a growing hold-off first, so two workers of one
+    # robot take long turns instead of fighting; the robot always has one of them.
     first = start_worker(service.url, "sim:hold", "first")
     client.set_task(ROBOT, "carry")
     detector = snapshot.decide("hold", "carry").detector
@@ -230,10 +233,14 @@ def test_a_replaced_worker_does_not_fight_the_new_one(
     second = start_worker(service.url, "sim:hold", "second")
     wait_for("the first worker to be told it was replaced",
              lambda: "replaced by a newer worker" in first.output())
-    wait_for("the second worker to run hold/carry",
+    holdoffs = re.findall(r"replaced by another connection; reconnecting in ([0-9.]+) s",
+                          first.output())
+    assert holdoffs and float(holdoffs[0]) >= 0.8 * 1.0, first.output()  # 1 s +-20 %
+    wait_for("the first worker to come back after its hold-off",
+             lambda: first.output().count("link: connected") == 2)
+    wait_for("the second worker, displaced in turn, to hold off too",
+             lambda: "replaced by another connection; reconnecting in" in second.output())
+    assert first.alive() and second.alive()
+    wait_for("the robot to run hold/carry with a worker connected",
              settled(client, "hold", "carry", detector))
-    time.sleep(1.0)  # a worker that reconnected would show up here
-    assert first.alive(), first.output()  # it goes on with its last decision
-    assert first.output().count("link: connected") == 1
-    assert second.output().count("link: connected") == 1
     assert client.robot(ROBOT).worker_connected
