@@ -101,6 +101,19 @@ from pydantic import (
 )
 from slipkb.ontology.model import SlipKind
 
+#: The longest close reason, in bytes of UTF-8 (RFC 6455: a control frame's payload is 125
+#: bytes, two of them the code).
+MAX_CLOSE_REASON = 123
+
+
+def close_reason(text: str) -> str:
+    """``text`` cut to fit a close frame (:data:`MAX_CLOSE_REASON` bytes of UTF-8)."""
+    data = text.encode()
+    if len(data) <= MAX_CLOSE_REASON:
+        return text
+    return data[: MAX_CLOSE_REASON - 3].decode(errors="ignore") + "..."
+
+
 #: Close codes of the channel (the table above).
 CLOSE_REPLACED = 4000
 CLOSE_UNKNOWN_ROBOT = 4004

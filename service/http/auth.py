@@ -29,7 +29,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from fastapi import FastAPI
-from slipkb.ontology.protocol import CLOSE_FORBIDDEN, CLOSE_UNAUTHORIZED
+from slipkb.ontology.protocol import CLOSE_FORBIDDEN, CLOSE_UNAUTHORIZED, close_reason
 from slipkb.service.access import LOCAL, Principal, RateLimiter, TokenRegistry
 from slipkb.service.http.permissions import PERMISSIONS, ROLE_OF, RULES, UNROUTED
 from slipkb.service.http.problems import field_error, problem_response
@@ -252,7 +252,7 @@ class AccessGate:
                 return
             code = CLOSE_UNAUTHORIZED if status == 401 else CLOSE_FORBIDDEN
             await send({"type": "websocket.accept"})
-            await send({"type": "websocket.close", "code": code, "reason": _reason(detail)})
+            await send({"type": "websocket.close", "code": code, "reason": close_reason(detail)})
             return
         errors = [field_error(_field(slug), detail)]
         response = problem_response(scope["path"], status, slug, title, detail, errors, headers)
@@ -310,11 +310,6 @@ def _what(method: str, path: str) -> str:
 def _needed(rule: str) -> str:
     return "worker (for this robot)" if rule == "worker-of-robot" else str(ROLE_OF[rule])
 
-
-def _reason(text: str) -> str:
-    """A close reason fits in 123 bytes of UTF-8 (RFC 6455 control frame limit)."""
-    data = text.encode()
-    return text if len(data) <= 123 else data[:120].decode(errors="ignore") + "..."
 
 
 def install(

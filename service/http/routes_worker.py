@@ -29,6 +29,7 @@ from slipkb.ontology.protocol import (
     MotionChange,
     SensorsChange,
     SlipMessage,
+    close_reason,
     parse_worker_message,
 )
 from slipkb.service.access import Principal
@@ -51,13 +52,6 @@ _ROBOT_RE = re.compile(ROBOT_PATTERN)
 #: How much of one piece of a worker's input a close reason quotes.
 _QUOTED = 40
 
-
-def _reason(text: str) -> str:
-    """A close reason fits in 123 bytes of UTF-8 (RFC 6455 control frame limit)."""
-    data = text.encode()
-    if len(data) <= 123:
-        return text
-    return data[:120].decode(errors="ignore") + "..."
 
 
 def _quote(text: object) -> str:
@@ -113,7 +107,7 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
         await websocket.close(1013, "the service is not ready; try again")
         return
     if not _ROBOT_RE.match(robot):
-        await websocket.close(POLICY_VIOLATION, _reason(f"bad robot id {robot!r}"))
+        await websocket.close(POLICY_VIOLATION, close_reason(f"bad robot id {robot!r}"))
         return
     timeout = runtime.settings.hello_timeout_seconds
     try:
@@ -142,16 +136,16 @@ async def worker(websocket: WebSocket, robot: str, runtime: RuntimeDep) -> None:
             holder=principal.token_id,
         )
     except ChannelTaken as exc:
-        await websocket.close(CLOSE_TAKEN, _reason(str(exc)))
+        await websocket.close(CLOSE_TAKEN, close_reason(str(exc)))
         return
     except UnknownRobotError as exc:
-        await websocket.close(CLOSE_UNKNOWN_ROBOT, _reason(str(exc)))
+        await websocket.close(CLOSE_UNKNOWN_ROBOT, close_reason(str(exc)))
         return
     except FleetFullError as exc:
-        await websocket.close(CLOSE_FLEET_FULL, _reason(str(exc)))
+        await websocket.close(CLOSE_FLEET_FULL, close_reason(str(exc)))
         return
     except (ValidationError, UnknownNameError, ProtocolViolation) as exc:
-        await websocket.close(POLICY_VIOLATION, _reason(_describe(exc)))
+        await websocket.close(POLICY_VIOLATION, close_reason(_describe(exc)))
         return
     sender = asyncio.create_task(_send_loop(websocket, session, runtime.metrics))
     try:
@@ -205,7 +199,7 @@ async def _send_loop(websocket: WebSocket, session: WorkerSession, metrics: Metr
         item = await session.outbox.get()
         try:
             if item.kind == "close":
-                await websocket.close(item.close_code, _reason(item.close_reason))
+                await websocket.close(item.close_code, close_reason(item.close_reason))
                 return
             await websocket.send_text(item.text)
         except (RuntimeError, WebSocketDisconnect, OSError):
