@@ -14,6 +14,8 @@ Worker -> service::
     sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6}
     slip     {"type": "slip", "detector": "...", "kind": "slip_down", "value": -2.1, "t": 13.0}
     action   {"type": "action", "controller": "...", "action": "tighten", "grip": 0.7, "t": 13.0}
+    signal   {"type": "signal", "detector": "...", "threshold": 1.5,
+              "points": [[12.55, 0.31], [12.6, 0.42], ...], "t": 13.0}
     ack      {"type": "ack", "decision_seq": 4, "detector": "...", "controller": "..."}
 
 Service -> worker::
@@ -45,6 +47,11 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   runs once it applied every decision sent: its acknowledged state while nothing newer is
   unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
+* ``signal`` is the active detector's output, downsampled for the people watching (the
+  operator's page draws it against ``threshold``): at most :data:`MAX_SIGNAL_POINTS`
+  ``[t, value]`` points, in time order, ``t`` the last one's. It is published to the robot's
+  event stream only (not the fleet's, which would carry every robot's), and neither stored nor
+  held back while the channel is down: it is for the live view, the slip events are the record.
 * Other close codes: 1001 = the service is shutting down, 1013 = not ready yet, 1003 = a
   binary frame (the channel is JSON text), 1009 = a message over :data:`MAX_MESSAGE_BYTES`,
   and (4000 + the HTTP status of the same refusal, where there is one)
@@ -89,6 +96,7 @@ knowledge base it serves; a message that breaks a rule is refused whole, closed 
 
 from __future__ import annotations
 
+import itertools
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -143,6 +151,8 @@ MAX_HELLO_SEQ = MAX_SEQ - 2**32
 MAX_TIME = 1e10
 #: A detector's signal value (N/s, pressure units, ...) is far below this in any real hand.
 MAX_SLIP_VALUE = 1e9
+#: Points of one ``signal`` message (the worker sends about 10 per 0.5 s).
+MAX_SIGNAL_POINTS = 256
 #: The largest text frame a worker may send (a hello with every sensor is well below 8 KiB).
 MAX_MESSAGE_BYTES = 65536
 
@@ -214,6 +224,24 @@ class ControllerAction(_Message):
     t: Time
 
 
+class SignalMessage(_Message):
+    type: Literal["signal"] = "signal"
+    detector: Name
+    threshold: Annotated[float, Field(gt=0.0, le=MAX_SLIP_VALUE)]
+    points: Annotated[
+        list[tuple[Time, Annotated[float, Field(ge=-MAX_SLIP_VALUE, le=MAX_SLIP_VALUE)]]],
+        Field(min_length=1, max_length=MAX_SIGNAL_POINTS),
+    ]
+    t: Time
+
+    @field_validator("points")
+    @classmethod
+    def _in_order(cls, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        if any(b[0] < a[0] for a, b in itertools.pairwise(points)):
+            raise ValueError("points must be in time order")
+        return points
+
+
 class Ack(_Message):
     type: Literal["ack"] = "ack"
     decision_seq: Seq
@@ -222,7 +250,7 @@ class Ack(_Message):
 
 
 WorkerMessage = Annotated[
-    Hello | MotionChange | SensorsChange | SlipMessage | ControllerAction | Ack,
+    Hello | MotionChange | SensorsChange | SlipMessage | ControllerAction | SignalMessage | Ack,
     Field(discriminator="type"),
 ]
 worker_message = TypeAdapter(WorkerMessage)

@@ -35,6 +35,8 @@ from websockets.sync.client import connect
 PASSES = {
     "public": {"none", "wrong", "garbage", "read", "plan", "edit", "worker", "admin",
                "worker@r1", "worker@r2"},
+    # Without a token too, but a token sent must be a valid one.
+    "anyone": {"none", "read", "plan", "edit", "worker", "admin", "worker@r1", "worker@r2"},
     "read": {"read", "plan", "edit", "admin"},
     "plan": {"plan", "admin"},
     "edit": {"edit", "admin"},

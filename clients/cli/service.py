@@ -73,6 +73,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="a browser origin (https://host:port) that may write and open the worker channel; "
         "repeat for more (default: $SLIPKB_ALLOWED_ORIGINS, none)",
     )
+    serve.add_argument(
+        "--anonymous-read", action="store_true", default=None,
+        help="with --tokens: callers without a token may read (the fleet, decisions, the "
+        "knowledge base, the operator's page read-only), nothing more",
+    )
+    serve.add_argument(
+        "--allow-host", action="append", default=None, metavar="NAME",
+        help="a Host name the service answers to (repeat for more); default without tokens: "
+        "the loopback names only (a guard against DNS rebinding), with tokens: any",
+    )
     serve.add_argument("--ssl-certfile", default=None, metavar="PEM",
                        help="serve https/wss with this certificate (docs/security.md)")
     serve.add_argument("--ssl-keyfile", default=None, metavar="PEM",
@@ -190,6 +200,8 @@ def _serve(args: argparse.Namespace) -> int:
         "watch_seconds": args.watch_seconds,
         "tokens_file": args.tokens,
         "allowed_origins": args.allow_origin,
+        "allowed_hosts": args.allow_host,
+        "anonymous_read": args.anonymous_read,
         "sandbox_wall_seconds": args.sandbox_wall_seconds,
         "sandbox_cpu_seconds": args.sandbox_cpu_seconds,
         "sandbox_memory_bytes": args.sandbox_memory_bytes,
@@ -271,7 +283,8 @@ def _settings(settings_class: Any, given: dict[str, Any]) -> Any:
         for err in exc.errors():
             name = ".".join(str(part) for part in err["loc"])
             option = {"kb_dir": "kb", "state_file": "state", "tokens_file": "tokens",
-                      "allowed_origins": "allow-origin"}.get(name, name.replace("_", "-"))
+                      "allowed_origins": "allow-origin", "allowed_hosts": "allow-host",
+                      }.get(name, name.replace("_", "-"))
             source = f"--{option}" if name in given else f"SLIPKB_{name.upper()}"
             bad.append(f"{source}: {err['msg']} (got {err.get('input')!r})")
         raise SlipkbError("invalid setting: " + "; ".join(bad)) from exc

@@ -50,6 +50,7 @@ from slipkb.detectors.algorithms.frames import (
 from slipkb.detectors.algorithms.motion import MotionMonitor
 from slipkb.detectors.algorithms.params import motion_space
 from slipkb.detectors.algorithms.registry import DETECTORS, SlipDetector
+from slipkb.detectors.runtime.signal import SignalSampler
 from slipkb.ontology.errors import SignalError, SlipkbError, WorkerError
 from slipkb.ontology.model import KnowledgeBase, ParameterValue
 from slipkb.ontology.protocol import (
@@ -60,10 +61,13 @@ from slipkb.ontology.protocol import (
     Hello,
     MotionChange,
     SensorsChange,
+    SignalMessage,
     SlipMessage,
 )
 
-OutMessage: TypeAlias = MotionChange | SensorsChange | SlipMessage | ControllerAction | Ack
+OutMessage: TypeAlias = (
+    MotionChange | SensorsChange | SlipMessage | ControllerAction | SignalMessage | Ack
+)
 DETECTOR_SENSORS = ("tactile_sensor", "wrench_sensor")
 #: Seconds a relax or keep must last before it is reported as a controller action.
 ACTION_SETTLE = 0.3
@@ -192,6 +196,7 @@ class Worker:
         self._pending_since = 0.0
         self._threshold = 1.0
         self._signal_threshold = 1.0
+        self._signal = SignalSampler()
         self._discrete = False
         #: Set when a change that should bring a decision was sent; cleared by the decision.
         self.awaiting_decision = False
@@ -453,6 +458,10 @@ class Worker:
         self.samples.append(
             Sample(out.t, name, out.value, self._signal_threshold, out.state, self.grip)
         )
+        if out.available:
+            signal = self._signal.add(out.t, name, out.value, self._signal_threshold)
+            if signal is not None:
+                self._send(signal)
 
     def _command(self, t: float, command: GripCommand) -> None:
         self.grip = command.grip

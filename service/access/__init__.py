@@ -12,7 +12,7 @@ Domain code: no web framework here (``service/http/auth.py`` applies it to reque
 
 from slipkb.service.access.rate import RateLimiter
 from slipkb.service.access.registry import TokenRegistry
-from slipkb.service.access.roles import LOCAL, ROLES, Principal, granted
+from slipkb.service.access.roles import LOCAL, ROLES, Principal, anonymous, granted
 from slipkb.service.access.tokens import (
     TokenInputError,
     TokenRecord,
@@ -32,6 +32,7 @@ __all__ = [
     "TokenRecord",
     "TokenRegistry",
     "TokensFileError",
+    "anonymous",
     "granted",
     "new_token",
     "read_tokens",

@@ -42,13 +42,15 @@ class Principal:
         robots: the robots a robot-scoped action may concern; None = not bound to robots.
         token_id: the token's id; None for :data:`LOCAL`, the principal of a service that has
             no tokens configured (it listens on loopback only, and everyone local may do
-            everything).
+            everything), and for an anonymous caller.
+        anonymous: a caller without a token on a service with tokens (:func:`anonymous`).
     """
 
     subject: str
     roles: frozenset[str]
     robots: frozenset[str] | None
     token_id: str | None
+    anonymous: bool = False
 
     def __post_init__(self) -> None:
         # Worked out once per token, not on every request.
@@ -56,7 +58,7 @@ class Principal:
 
     @property
     def local(self) -> bool:
-        return self.token_id is None
+        return self.token_id is None and not self.anonymous
 
     def may(self, role: str, robot: str | None = None) -> bool:
         """Whether this principal holds ``role`` (directly or implied), for ``robot`` if given."""
@@ -75,3 +77,9 @@ class Principal:
 
 #: The principal of a service without tokens: may do everything, on every robot.
 LOCAL = Principal("local", frozenset({"admin", "worker"}), None, None)
+
+
+def anonymous(read: bool) -> Principal:
+    """A caller without a token on a service with tokens: may read when the service allows
+    anonymous reading (``--anonymous-read``), else nothing."""
+    return Principal("anonymous", frozenset({"read"} if read else ()), None, None, anonymous=True)

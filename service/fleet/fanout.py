@@ -39,7 +39,7 @@ MAX_SUBSCRIBERS = 1024
 #: The types of a robot's events; a fleet event (robot None) must not take one of these names,
 #: nor ``state`` or ``lost``, which the event streams send themselves.
 ROBOT_EVENT_TYPES = frozenset(
-    {"decision", "slip", "action", "task", "worker", "registered", "removed"}
+    {"decision", "slip", "action", "signal", "task", "worker", "registered", "removed"}
 )
 STREAM_EVENT_TYPES = frozenset({"state", "lost"})
 
@@ -278,16 +278,19 @@ class EventFeed:
         """Whether anyone follows ``robot`` (so an event need not even be built)."""
         return bool(self._fleet) or bool(self._subscribers.get(robot))
 
-    def publish(self, robot: str, kind: str, data: Mapping[str, Any]) -> None:
-        """A robot's event, to the robot's subscribers and the fleet's."""
+    def publish(
+        self, robot: str, kind: str, data: Mapping[str, Any], *, fleet: bool = True
+    ) -> None:
+        """A robot's event, to the robot's subscribers and (unless not ``fleet``) the fleet's."""
         self._stats.events += 1
         subs = self._subscribers.get(robot)
-        if not subs and not self._fleet:
+        fleet_subs = self._fleet if fleet else ()
+        if not subs and not fleet_subs:
             return
         event = Event(next(self._seq), robot, kind, data, time.time())
         for sub in subs or ():
             sub.offer(event)
-        for sub in self._fleet:
+        for sub in fleet_subs:
             sub.offer(event)
 
     def announce(self, kind: str, data: Mapping[str, Any]) -> None:

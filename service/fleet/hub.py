@@ -48,6 +48,7 @@ from slipkb.ontology.protocol import (
     Hello,
     MotionChange,
     SensorsChange,
+    SignalMessage,
     SlipMessage,
 )
 from slipkb.service.fleet.fanout import (
@@ -343,6 +344,7 @@ class Hub:
         session = WorkerSession(robot, next(self._session_ids), holder)
         state.session = session
         state.motion, state.confidence = hello.motion, hello.confidence
+        state.motion_source = "worker" if hello.motion is not None else None
         state.sensors = tuple(sorted(set(hello.sensors)))
         state.acked = hello.active
         if hello.active is not None:
@@ -372,6 +374,7 @@ class Hub:
             return False
         decision = self._push.decide(change.motion, state.task, state.sensors)
         state.motion, state.confidence = change.motion, change.confidence
+        state.motion_source = "worker"
         return self._push.apply(state, decision, origin=origin)
 
     def on_sensors(
@@ -396,16 +399,32 @@ class Hub:
         state.acked = session.acknowledge(ack, state.acked)
 
     def on_slip(self, session: WorkerSession, event: SlipMessage) -> None:
-        """A slip event, published as the checked message's fields (never the worker's text).
-        Raises :class:`UnknownNameError` for a detector the knowledge base does not have."""
+        """A slip event, published as the checked message's fields (never the worker's text)
+        with ``received``, the service's Unix time of its arrival (``t`` is the worker's clock);
+        it becomes the robot's ``last_slip``. Raises :class:`UnknownNameError` for a detector
+        the knowledge base does not have."""
         self._check_parts(event.detector, None)
-        self._events.publish(self._robots.of_session(session).name, "slip", event.model_dump())
+        state = self._robots.of_session(session)
+        data = {**event.model_dump(), "received": time.time()}
+        state.last_slip = data
+        self._events.publish(state.name, "slip", data)
 
     def on_action(self, session: WorkerSession, action: ControllerAction) -> None:
-        """A controller's action, published as the checked message's fields.
+        """A controller's action, published as the checked message's fields (and ``received``).
         Raises :class:`UnknownNameError` for a controller the knowledge base does not have."""
         self._check_parts(None, action.controller)
-        self._events.publish(self._robots.of_session(session).name, "action", action.model_dump())
+        self._events.publish(self._robots.of_session(session).name, "action",
+                             {**action.model_dump(), "received": time.time()})
+
+    def on_signal(self, session: WorkerSession, signal: SignalMessage) -> None:
+        """The active detector's downsampled output, to the robot's own subscribers only (the
+        fleet's stream would carry every robot's), with ``received``; nothing is kept. Raises
+        :class:`UnknownNameError` for a detector the knowledge base does not have."""
+        self._check_parts(signal.detector, None)
+        name = self._robots.of_session(session).name
+        if self._events.count(name):  # built only when the robot's own stream listens
+            data = {**signal.model_dump(), "received": time.time()}
+            self._events.publish(name, "signal", data, fleet=False)
 
     def _check_parts(
         self,

@@ -9,8 +9,9 @@ session. Only the hub changes records; everyone else gets a :class:`RobotState`.
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from slipkb.ontology.errors import ProtocolViolation, SlipkbError, UnknownNameError
 from slipkb.ontology.model import Decision
@@ -58,6 +59,10 @@ class RobotState:
     kb_revision: int | None = None
     #: Unix time of the robot's registration (None: a blank state, not registered).
     registered: float | None = None
+    #: Who said the motion context: ``worker`` (its motion monitor); None before any.
+    motion_source: str | None = None
+    #: The last slip event as published (detector, kind, value, t, received), or None.
+    last_slip: Mapping[str, Any] | None = None
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -66,6 +71,7 @@ class RobotState:
             "task": self.task,
             "motion": self.motion,
             "confidence": self.confidence,
+            "motion_source": self.motion_source,
             "sensors": list(self.sensors) if self.sensors is not None else None,
             "strategy": self.strategy,
             "kb_revision": self.kb_revision,
@@ -73,6 +79,7 @@ class RobotState:
             "decision": self.decision.to_json() if self.decision else None,
             "acknowledged": self.acknowledged.model_dump() if self.acknowledged else None,
             "worker_connected": self.worker_connected,
+            "last_slip": dict(self.last_slip) if self.last_slip is not None else None,
         }
 
 
@@ -92,6 +99,8 @@ class RobotRecord:
     decision_seq: int = 0
     acked: ActiveState | None = None
     session: WorkerSession | None = None
+    motion_source: str | None = None
+    last_slip: Mapping[str, Any] | None = None
 
     def view(self, strategy: str, kb_revision: int | None = None) -> RobotState:
         """This robot as it is now, decided with ``strategy``."""
@@ -108,6 +117,8 @@ class RobotRecord:
             strategy=strategy,
             kb_revision=kb_revision,
             registered=self.registered,
+            motion_source=self.motion_source,
+            last_slip=self.last_slip,
         )
 
 

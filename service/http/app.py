@@ -38,8 +38,10 @@ from slipkb.service.http import (
     routes_events,
     routes_health,
     routes_kb,
+    routes_page,
     routes_robots,
     routes_tokens,
+    routes_whoami,
     routes_worker,
 )
 from slipkb.service.http.deps import Runtime
@@ -230,10 +232,11 @@ def create_app(
         larger={"/v1/kb/files/": settings.max_file_bytes},
     )
     routes = (routes_health, routes_kb, routes_edits, routes_robots, routes_events, routes_worker,
-              routes_tokens)
+              routes_tokens, routes_whoami)
     for module in routes:
         app.include_router(module.router)
     openapi.install(app, runtime, [module.router for module in routes])
+    app.include_router(routes_page.router)
 
     @app.get("/metrics", include_in_schema=False)
     async def metrics() -> Response:
@@ -257,7 +260,10 @@ def create_app(
     # Last, so that it sees every route (and refuses to build if one has no rule); in front
     # of the body limit, so a stranger's body is never read.
     auth.install(app, tokens=runtime.tokens, limiter=RateLimiter(settings.rate_limit,
-                 settings.rate_burst), allowed_origins=frozenset(settings.allowed_origins))
+                 settings.rate_burst), allowed_origins=frozenset(settings.allowed_origins),
+                 allowed_hosts=(frozenset(h.lower() for h in settings.allowed_hosts)
+                                if settings.allowed_hosts is not None else None),
+                 anonymous_read=settings.anonymous_read)
     if settings.allowed_origins:
         # Outermost: a browser's preflight is answered before the gate asks for a token.
         app.add_middleware(

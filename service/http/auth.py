@@ -4,12 +4,19 @@
 ``permissions.PERMISSIONS`` (a dict lookup for a fixed path, a few regular expressions for
 templated ones), then, in this order:
 
-1. a write (POST/PUT/DELETE/PATCH) or a WebSocket handshake whose ``Origin`` is not in
+0. a ``Host`` not in ``settings.allowed_hosts`` (when set: ``slipkb serve`` without tokens
+   sets the loopback names): 403, before anything else, public routes included. A page on
+   another site that re-points its own host name at 127.0.0.1 (DNS rebinding) sends its own
+   name as ``Host`` and is refused;
+1. a write (POST/PUT/DELETE/PATCH) or a WebSocket handshake whose ``Origin`` is neither the
+   service's own (the operator's page at ``/``: scheme and ``Host`` of the request) nor in
    ``settings.allowed_origins``: 403 (WebSocket: close 4403). Browsers send ``Origin`` on
    every cross-origin write, so a web page a user opens cannot drive the service;
 2. the principal: :data:`~slipkb.service.access.LOCAL` when no tokens are configured, else the
-   ``Authorization: Bearer`` token's; none or a wrong one: 401 with ``WWW-Authenticate:
-   Bearer`` (WebSocket: close 4401);
+   ``Authorization: Bearer`` token's; a wrong one: 401 with ``WWW-Authenticate: Bearer``
+   (WebSocket: close 4401); none: the anonymous principal, which may read when
+   ``settings.anonymous_read`` and nothing else, so it gets 401 for anything it may not do;
+   the rule ``anyone`` (``GET /v1/whoami``) lets every principal through, anonymous included;
 3. the role (and the robot of a ``{robot}`` path): 403 naming the role needed (close 4403);
 4. the token's request rate: 429 with ``Retry-After``;
 5. a write with a body declares ``application/json`` (a knowledge-base file upload: the
@@ -30,7 +37,7 @@ from dataclasses import dataclass
 
 from fastapi import FastAPI
 from slipkb.ontology.protocol import CLOSE_FORBIDDEN, CLOSE_UNAUTHORIZED, close_reason
-from slipkb.service.access import LOCAL, Principal, RateLimiter, TokenRegistry
+from slipkb.service.access import LOCAL, Principal, RateLimiter, TokenRegistry, anonymous
 from slipkb.service.http.permissions import PERMISSIONS, ROLE_OF, RULES, UNROUTED
 from slipkb.service.http.problems import field_error, problem_response
 from starlette.routing import BaseRoute, WebSocketRoute, compile_path
@@ -46,6 +53,8 @@ FILE_TYPES = {
     ".toml": frozenset({"application/toml", "text/plain"}),
 }
 FILE_ROUTE = "/v1/kb/files/{path:path}"
+#: The rate bucket every caller without a token shares.
+ANONYMOUS_BUCKET = "(anonymous)"
 
 
 class UnguardedRouteError(RuntimeError):
@@ -143,7 +152,9 @@ class AccessGate:
         routes: the app's operations (each must have a rule).
         tokens: the tokens in force; None = no tokens configured (everyone is LOCAL).
         limiter: the per-token request rates.
-        allowed_origins: the browser origins that may write.
+        allowed_origins: the browser origins that may write (besides the service's own).
+        allowed_hosts: the ``Host`` names accepted; None = any.
+        anonymous_read: whether a caller without a token may read (with tokens configured).
     """
 
     def __init__(
@@ -154,12 +165,16 @@ class AccessGate:
         tokens: TokenRegistry | None,
         limiter: RateLimiter,
         allowed_origins: frozenset[str],
+        allowed_hosts: frozenset[str] | None = None,
+        anonymous_read: bool = False,
     ) -> None:
         self.app = app
         self.rules = _Rules(routes)
         self.tokens = tokens
         self.limiter = limiter
         self.origins = allowed_origins
+        self.hosts = allowed_hosts
+        self.anonymous = anonymous(anonymous_read)
         #: The tokens file's version whose removed tokens' buckets were last dropped.
         self._rates_of = tokens.version if tokens is not None else 0
 
@@ -175,11 +190,19 @@ class AccessGate:
             await self.app(scope, receive, send)
             return
         path: str = scope["path"]
+        headers = _headers(scope)
+        if self.hosts is not None:
+            host = _hostname(headers.get(b"host", b"").decode("latin-1"))
+            if host not in self.hosts:
+                await self._refuse(
+                    scope, receive, send, 403, "host-not-allowed", "Host not allowed",
+                    f"this service answers to {', '.join(sorted(self.hosts))}, not Host "
+                    f"{host!r} (settings.allowed_hosts)", None)
+                return
         rule, robot, template = self.rules.find(method, path)
         if rule == "public":
             await self.app(scope, receive, send)
             return
-        headers = _headers(scope)
         refusal = self._check(method, rule, robot, template, path, headers, scope)
         if refusal is not None:
             await self._refuse(scope, receive, send, *refusal)
@@ -193,7 +216,8 @@ class AccessGate:
         """None to let the request through, else (status, slug, title, detail, headers)."""
         write = method in WRITES or method == "WS"
         origin = headers.get(b"origin")
-        if write and origin is not None and origin.decode("latin-1") not in self.origins:
+        if (write and origin is not None and origin.decode("latin-1") not in self.origins
+                and origin != _own_origin(scope, headers)):
             allowed = ", ".join(sorted(self.origins)) or "none"
             return (403, "origin-not-allowed", "Origin not allowed",
                     f"Origin {origin.decode('latin-1')!r} may not write to this service "
@@ -205,6 +229,11 @@ class AccessGate:
                     "Authorization: Bearer <token> (slipkb token add)",
                     {"WWW-Authenticate": 'Bearer realm="slipkb"'})
         role = ROLE_OF[rule]
+        if principal.anonymous and role is not None and not principal.may(role, robot):
+            return (401, "unauthorized", "Unauthorized",
+                    f"{_what(method, path)} needs a token with role {_needed(rule)}: send "
+                    "Authorization: Bearer <token> (slipkb token add)",
+                    {"WWW-Authenticate": 'Bearer realm="slipkb"'})
         if role is not None and not principal.may(role, robot):
             bound = (f"; token {principal.token_id} is bound to robots "
                      f"{', '.join(sorted(principal.robots))}"
@@ -213,14 +242,18 @@ class AccessGate:
                     f"{_what(method, path)} needs role {_needed(rule)}; token "
                     f"{principal.token_id} ({principal.subject}) has "
                     f"{', '.join(sorted(principal.roles)) or 'none'}{bound}", None)
-        if principal.token_id is not None and self.tokens is not None:
+        if self.tokens is not None and (principal.token_id is not None or principal.anonymous):
             if self.tokens.version != self._rates_of:  # a token removed: forget its bucket
                 self._rates_of = self.tokens.version
-                self.limiter.forget(self.tokens.ids)
-            wait = self.limiter.take(principal.token_id, self.tokens.rate(principal.token_id))
+                self.limiter.forget(self.tokens.ids | {ANONYMOUS_BUCKET})
+            # Every anonymous caller shares one bucket: they are told apart by nothing.
+            bucket = principal.token_id or ANONYMOUS_BUCKET
+            rate = self.tokens.rate(principal.token_id) if principal.token_id else None
+            wait = self.limiter.take(bucket, rate)
             if wait > 0.0:
+                who = f"token {principal.token_id}" if principal.token_id else "anonymous reading"
                 return (429, "rate-limited", "Too many requests",
-                        f"token {principal.token_id} is over its request rate; retry in "
+                        f"{who} is over its request rate; retry in "
                         f"{wait:.2f} s", {"Retry-After": str(max(1, math.ceil(wait)))})
         if method in WRITES:
             refusal = _content_type(headers, method, template, path)
@@ -234,7 +267,7 @@ class AccessGate:
             return LOCAL
         value = headers.get(b"authorization")
         if value is None:
-            return None
+            return self.anonymous
         scheme, _, secret = value.decode("latin-1").partition(" ")
         if scheme.lower() != "bearer" or not secret:
             return None
@@ -262,12 +295,30 @@ class AccessGate:
 def _headers(scope: Scope) -> dict[bytes, bytes]:
     # Only the few headers the gate reads (the first of each, as Starlette's Headers does).
     wanted = {b"authorization", b"origin", b"content-type", b"content-length",
-              b"transfer-encoding"}
+              b"transfer-encoding", b"host"}
     out: dict[bytes, bytes] = {}
     for name, value in scope["headers"]:
         if name in wanted and name not in out:
             out[name] = value
     return out
+
+
+def _hostname(host: str) -> str:
+    """The name of a ``Host`` header, without its port (``[::1]:8000`` -> ``::1``)."""
+    host = host.strip().lower()
+    if host.startswith("["):
+        return host[1:host.find("]")] if "]" in host else host
+    return host.rpartition(":")[0] if host.count(":") == 1 else host
+
+
+def _own_origin(scope: Scope, headers: dict[bytes, bytes]) -> bytes | None:
+    """The origin of the service as this request reached it (its page's origin)."""
+    host = headers.get(b"host")
+    if host is None:
+        return None
+    scheme = {"ws": "http", "wss": "https"}.get(scope.get("scheme", "http"),
+                                                scope.get("scheme", "http"))
+    return scheme.encode() + b"://" + host.lower()
 
 
 def _content_type(
@@ -314,7 +365,8 @@ def _needed(rule: str) -> str:
 
 def install(
     app: FastAPI, *, tokens: TokenRegistry | None, limiter: RateLimiter,
-    allowed_origins: frozenset[str],
+    allowed_origins: frozenset[str], allowed_hosts: frozenset[str] | None = None,
+    anonymous_read: bool = False,
 ) -> None:
     """Put the gate in front of ``app``, after every route was added.
 
@@ -330,5 +382,6 @@ def install(
         )
     app.add_middleware(
         AccessGate, routes=routes_of(app), tokens=tokens, limiter=limiter,
-        allowed_origins=allowed_origins,
+        allowed_origins=allowed_origins, allowed_hosts=allowed_hosts,
+        anonymous_read=anonymous_read,
     )

@@ -2,7 +2,10 @@
 
 Rules:
 
-* ``public`` -- anyone, no token (liveness, readiness, the API's own description);
+* ``public`` -- anyone, no token (liveness, readiness, the API's own description, the
+  operator's page and its assets: the page holds no data, it reads the API like any client);
+* ``anyone`` -- any caller, with or without a token, but a token sent must be valid (who am
+  I: the page asks it to know what to show);
 * ``read``, ``plan``, ``edit``, ``admin`` -- a token holding that role (implied roles count:
   ``docs/security.md`` and ``service/access/roles.py``);
 * ``worker-of-robot`` -- a ``worker`` token that may serve the robot of the path (bound to it,
@@ -18,7 +21,9 @@ from __future__ import annotations
 from typing import Final
 
 #: Every rule a route may have.
-RULES: Final = frozenset({"public", "read", "plan", "edit", "admin", "worker-of-robot"})
+RULES: Final = frozenset(
+    {"public", "anyone", "read", "plan", "edit", "admin", "worker-of-robot"}
+)
 
 PERMISSIONS: Final[dict[tuple[str, str], str]] = {
     # The API's own description and the probes: nothing in them is secret.
@@ -28,6 +33,9 @@ PERMISSIONS: Final[dict[tuple[str, str], str]] = {
     ("GET", "/redoc"): "public",
     ("GET", "/v1/health"): "public",
     ("GET", "/v1/ready"): "public",
+    ("GET", "/"): "public",
+    ("GET", "/ui/{name}"): "public",
+    ("GET", "/v1/whoami"): "anyone",
     # Reading the knowledge base, the fleet and what-if decisions.
     ("GET", "/v1/motion-contexts"): "read",
     ("GET", "/v1/task-contexts"): "read",
@@ -68,8 +76,8 @@ PERMISSIONS: Final[dict[tuple[str, str], str]] = {
 
 #: The role a rule needs (``public`` needs none; ``worker-of-robot`` is ``worker``, per robot).
 ROLE_OF: Final[dict[str, str | None]] = {
-    "public": None, "read": "read", "plan": "plan", "edit": "edit", "admin": "admin",
-    "worker-of-robot": "worker",
+    "public": None, "anyone": None, "read": "read", "plan": "plan", "edit": "edit",
+    "admin": "admin", "worker-of-robot": "worker",
 }
 
 #: What a request that matches no route needs: it would be a 404 or 405, and only a caller

@@ -73,6 +73,7 @@ _STATE_EXAMPLE = {
     "task": "carry",
     "motion": "move_base",
     "confidence": 0.93,
+    "motion_source": "worker",
     "sensors": ["tactile_sensor", "wrench_sensor"],
     "strategy": "ranked",
     "decision_seq": 4,
@@ -83,6 +84,8 @@ _STATE_EXAMPLE = {
         "controller": "tighten_on_slip_controller",
     },
     "worker_connected": True,
+    "last_slip": {"type": "slip", "detector": "tactile_slip_detector", "kind": "slip",
+                  "value": 0.021, "t": 13.0, "received": 1718000013.5},
 }
 
 
@@ -203,10 +206,12 @@ async def robot(robot: RobotName, hub: HubDep) -> dict[str, Any]:
 @router.get(
     "/{robot}/events",
     summary="Server-sent events of one robot, also one not registered yet: state, registered, "
-    "decision, task, slip, action, worker, removed, lost",
+    "decision, task, slip, action, signal, worker, removed, lost",
     description="Opens for any valid robot name: a robot not registered yet starts "
     "with its blank `state` and streams its events once it is registered "
-    "(subscribing does not register it). When the robot is removed the stream sends "
+    "(subscribing does not register it). `signal` (the active detector's output, "
+    "downsampled, with its threshold) comes on this stream only, not the fleet's. "
+    "When the robot is removed the stream sends "
     "`removed` and ends. The data of every event names its robot "
     '(`"robot"`) and has a time `"t"`; ids grow across the service. At most '
     "`max_event_streams` streams (this and `GET /v1/events` together) are open at once.",

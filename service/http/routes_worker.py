@@ -28,6 +28,7 @@ from slipkb.ontology.protocol import (
     Hello,
     MotionChange,
     SensorsChange,
+    SignalMessage,
     SlipMessage,
     close_reason,
     parse_worker_message,
@@ -184,6 +185,8 @@ async def _receive_loop(websocket: WebSocket, session: WorkerSession, hub: Hub) 
                 hub.on_slip(session, parsed)
             elif isinstance(parsed, ControllerAction):
                 hub.on_action(session, parsed)
+            elif isinstance(parsed, SignalMessage):
+                hub.on_signal(session, parsed)
             else:  # a second hello on the same connection
                 raise ProtocolViolation("hello was already received on this connection")
         except (ValidationError, UnknownNameError, ProtocolViolation) as exc:

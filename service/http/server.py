@@ -66,6 +66,23 @@ def check_exposure(settings: Settings) -> None:
         )
 
 
+#: The names a browser on this machine uses for a loopback service (``Host`` without port).
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def guard_hosts(settings: Settings) -> Settings:
+    """Without tokens, answer only to loopback names (unless ``allowed_hosts`` is set).
+
+    Every local caller may do everything there, and a browser is a local caller: a page on
+    another site whose name it re-points at 127.0.0.1 (DNS rebinding) would reach the service
+    as a same-origin page. Its requests carry its own name as ``Host``, and are refused.
+    """
+    if settings.tokens_file is not None or settings.allowed_hosts is not None:
+        return settings
+    hosts = sorted({*LOOPBACK_HOSTS, settings.host.strip("[]").lower()})
+    return settings.model_copy(update={"allowed_hosts": hosts})
+
+
 @dataclass(frozen=True)
 class ServerOptions:
     """How uvicorn runs the app: the choices that are not settings of the service.
@@ -128,6 +145,7 @@ class Server(uvicorn.Server):
         """
         opts = options or ServerOptions()
         check_exposure(settings)
+        settings = guard_hosts(settings)
         # The default loader's reloads are checked in the sandbox first; a loader given is
         # the caller's own (a test's) and is used as it is.
         sandboxed = loader is None

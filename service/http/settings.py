@@ -136,6 +136,16 @@ class Settings(BaseSettings):
         "worker channel, and answered with CORS headers; empty = none (a JSON list from "
         "SLIPKB_ALLOWED_ORIGINS)",
     )
+    allowed_hosts: list[str] | None = Field(
+        default=None,
+        description="the Host names the service answers to (a guard against DNS rebinding); "
+        "None = any; `slipkb serve` without tokens sets the loopback names",
+    )
+    anonymous_read: bool = Field(
+        default=False,
+        description="with tokens: callers without a token may read (the fleet, decisions, "
+        "the knowledge base and its history), nothing more",
+    )
     bench_routes: bool = Field(
         default=False,
         description="mount POST /bench/trivial and WS /bench/echo, the benchmarks' baselines",
