@@ -181,7 +181,7 @@ async def live(page: Page, bare: Page, fleet: Fleet, rate: float, seconds: float
     load = asyncio.create_task(fleet.change(rate, seconds))
     halves: list[dict[str, Any]] = []
     keystroke_ms: list[float] = []
-    for half in range(2):
+    for _ in range(2):
         await bare.evaluate("window.bare.lag.length = 0")
         await page.evaluate("window.slipkbStats.lagMs.length = 0")
         lags: list[float] = []

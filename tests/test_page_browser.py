@@ -138,7 +138,8 @@ class Tab:
     def expected_refusal(self, status: int) -> None:
         """Chromium logs every refused request as a console error; this test provoked one
         with ``status`` on purpose, so that line is the test's, not the page's."""
-        line = f"console error: Failed to load resource: the server responded with a status of {status}"
+        line = ("console error: Failed to load resource: the server responded with a status "
+                f"of {status}")
         self.errors[:] = [e for e in self.errors if not e.startswith(line)]
 
     def assert_clean(self) -> None:

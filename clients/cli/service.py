@@ -253,6 +253,8 @@ def _serve(args: argparse.Namespace) -> int:
             "Ctrl-C stops it",
             flush=True,
         )
+        shown = f"[{host}]" if ":" in host else host
+        print(f"slipkb serve: the operator's page is at {scheme}://{shown}:{port}/", flush=True)
         if settings.tokens_file is None:
             print(
                 "slipkb serve: no tokens configured (--tokens FILE): loopback only, and every "

@@ -45,9 +45,7 @@ class SignalSampler:
             self._detector, self._threshold = detector, threshold
         if not math.isfinite(value) or not (threshold > 0):
             return out  # nothing a page could draw (and nothing the channel accepts)
-        # Rounded: a plot needs no more, and the message stays small (t to 0.1 ms).
-        value = float(f"{max(-MAX_SLIP_VALUE, min(MAX_SLIP_VALUE, value)):.6g}")
-        t = round(t, 4)
+        value = max(-MAX_SLIP_VALUE, min(MAX_SLIP_VALUE, value))
         if not self._points:
             self._since = t
         index = math.floor(t / self.bin_seconds)
@@ -67,6 +65,9 @@ class SignalSampler:
         if not self._points or self._detector is None:
             self._points = []
             return None
-        points, self._points, self._bin = self._points, [], None
+        # Rounded once per point sent, not per sample: a plot needs no more, and the message
+        # stays small (t to 0.1 ms, six significant digits).
+        points = [(round(t, 4), float(f"{v:.6g}")) for t, v in self._points]
+        self._points, self._bin = [], None
         return SignalMessage(detector=self._detector, threshold=self._threshold, points=points,
                              t=points[-1][0])

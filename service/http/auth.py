@@ -316,8 +316,8 @@ def _own_origin(scope: Scope, headers: dict[bytes, bytes]) -> bytes | None:
     host = headers.get(b"host")
     if host is None:
         return None
-    scheme = {"ws": "http", "wss": "https"}.get(scope.get("scheme", "http"),
-                                                scope.get("scheme", "http"))
+    scheme = str(scope.get("scheme", "http"))
+    scheme = {"ws": "http", "wss": "https"}.get(scheme, scheme)
     return scheme.encode() + b"://" + host.lower()
 
 
