@@ -131,9 +131,14 @@ class Tab:
         self.page.click("#signin-button")
         self.page.wait_for_selector("#signin-state >> text=signed in as")
 
-    def shot(self, name: str) -> None:
+    def shot(self, name: str, selector: str | None = None) -> None:
+        """The window (or the element ``selector``) as ``SCREENSHOTS/name.png``."""
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-        self.page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=False)
+        path = str(SCREENSHOTS / f"{name}.png")
+        if selector is None:
+            self.page.screenshot(path=path)
+        else:
+            self.page.locator(selector).screenshot(path=path)
 
     def expected_refusal(self, status: int) -> None:
         """Chromium logs every refused request as a console error; this test provoked one
@@ -229,7 +234,9 @@ def test_the_robot_view_shows_a_slip_the_worker_raised_and_its_signal(
     assert "rank" in rejected or "no rank" in rejected or "cannot" in rejected
     # A read token sees no planner controls.
     assert tab.page.locator("#task-set").count() == 0
+    tab.page.wait_for_timeout(4000)  # more of the run on the timeline
     tab.shot("robot")
+    tab.shot("robot-timeline", "#timeline >> xpath=..")
     tab.assert_clean()
 
 
@@ -246,6 +253,7 @@ def test_a_rank_change_from_the_page_switches_the_worker_and_a_rollback_switches
     tab.page.wait_for_selector('#rank-detectors td[data-detector="tactile_slip_detector"]'
                                '[data-motion="hold"]')
     tab.shot("kb")
+    tab.shot("kb-detectors", "#detectors")
     tab.page.click("#edit-toggle")
     # Ranks in a context stay distinct: tactile first for hold, the others after it.
     for detector, rank in (("tactile_slip_detector", "1"), ("force_slip_detector", "2"),

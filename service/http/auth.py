@@ -223,10 +223,13 @@ class AccessGate:
                     f"Origin {origin.decode('latin-1')!r} may not write to this service "
                     f"(allowed origins: {allowed}; settings.allowed_origins)", None)
         principal = self._principal(headers)
-        if principal is None:
+        if principal is None:  # a token was sent, and it is none of the tokens in force
+            needs = ("a valid token, or none" if ROLE_OF[rule] is None
+                     else f"a token with role {_needed(rule)}")
             return (401, "unauthorized", "Unauthorized",
-                    f"{_what(method, path)} needs a token with role {_needed(rule)}: send "
-                    "Authorization: Bearer <token> (slipkb token add)",
+                    f"the token sent is not valid (unknown, removed or malformed); "
+                    f"{_what(method, path)} needs {needs}: send Authorization: Bearer <token> "
+                    "(slipkb token add)",
                     {"WWW-Authenticate": 'Bearer realm="slipkb"'})
         role = ROLE_OF[rule]
         if principal.anonymous and role is not None and not principal.may(role, robot):
