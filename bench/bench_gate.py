@@ -2,8 +2,8 @@
 
 A ``POST /v1/decide`` scope goes through ``auth.AccessGate`` in front of an ASGI app that
 only answers 200, built from the real app's routes: without tokens (the local principal) and
-with a tokens file (a ``read`` token: its SHA-256, the constant-time compare, its rate
-bucket), beside the same app called without the gate (the baseline, measured in the same
+with the ``Host`` guard ``slipkb serve`` sets without tokens, and with a tokens file (a
+``read`` token: its SHA-256, the constant-time compare, its rate bucket), beside the same app called without the gate (the baseline, measured in the same
 run). Each figure is the median of ``--rounds`` runs of ``--calls`` requests.
 
     python bench/bench_gate.py [--calls 20000] [--rounds 5]
@@ -26,6 +26,7 @@ from _common import RESULTS, machine
 from slipkb.service.access import RateLimiter, TokenRegistry, new_token, write_tokens
 from slipkb.service.http.app import create_app
 from slipkb.service.http.auth import AccessGate, routes_of
+from slipkb.service.http.server import LOOPBACK_HOSTS
 from slipkb.service.http.settings import Settings
 
 
@@ -71,11 +72,16 @@ def main() -> int:
         registry = TokenRegistry(path)
         local = AccessGate(_ok, routes=routes, tokens=None, limiter=limiter,
                            allowed_origins=frozenset())
+        # As `slipkb serve` runs without tokens: only loopback names as Host.
+        guarded = AccessGate(_ok, routes=routes, tokens=None, limiter=limiter,
+                             allowed_origins=frozenset(),
+                             allowed_hosts=frozenset(LOOPBACK_HOSTS))
         tokens = AccessGate(_ok, routes=routes, tokens=registry, limiter=limiter,
                             allowed_origins=frozenset())
         cases = {
             "no gate": (_ok, _scope("/v1/decide", None)),
             "gate, no tokens (local principal)": (local, _scope("/v1/decide", None)),
+            "gate, no tokens, Host guard (serve)": (guarded, _scope("/v1/decide", None)),
             "gate, read token": (tokens, _scope("/v1/decide", secret)),
             "gate, templated path, read token": (tokens, _scope("/v1/robots/r1", secret)),
         }

@@ -234,7 +234,7 @@ def test_the_robot_view_shows_a_slip_the_worker_raised_and_its_signal(
     assert "rank" in rejected or "no rank" in rejected or "cannot" in rejected
     # A read token sees no planner controls.
     assert tab.page.locator("#task-set").count() == 0
-    tab.page.wait_for_timeout(4000)  # more of the run on the timeline
+    tab.page.wait_for_timeout(1500)  # the slip and what followed it on the timeline
     tab.shot("robot")
     tab.shot("robot-timeline", "#timeline >> xpath=..")
     tab.assert_clean()
