@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import shutil
@@ -17,6 +18,15 @@ from typing import Any
 from slipkb.service.kb.paths import kb_paths
 
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def write_results(name: str, figures: dict[str, Any]) -> Path:
+    """Write a benchmark's figures to ``bench/results/NAME.json`` and say where."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps(figures, indent=2) + "\n")
+    print(f"wrote {path}")
+    return path
 
 
 def machine() -> dict[str, Any]:

@@ -1,10 +1,11 @@
 """What the access gate costs one request, in-process (no server, no network noise).
 
 A ``POST /v1/decide`` scope goes through ``auth.AccessGate`` in front of an ASGI app that
-only answers 200, built from the real app's routes: without tokens (the local principal) and
+only answers 200, built from the real app's routes: without tokens (the local principal),
 with the ``Host`` guard ``slipkb serve`` sets without tokens, and with a tokens file (a
-``read`` token: its SHA-256, the constant-time compare, its rate bucket), beside the same app called without the gate (the baseline, measured in the same
-run). Each figure is the median of ``--rounds`` runs of ``--calls`` requests.
+``read`` token: its SHA-256, the constant-time compare, its rate bucket), beside the same
+app called without the gate (the baseline, measured in the same run). Each figure is the
+median of ``--rounds`` runs of ``--calls`` requests.
 
     python bench/bench_gate.py [--calls 20000] [--rounds 5]
 """
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import statistics
 import sys
 import tempfile
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, machine
+from _common import machine, write_results
 from slipkb.service.access import RateLimiter, TokenRegistry, new_token, write_tokens
 from slipkb.service.http.app import create_app
 from slipkb.service.http.auth import AccessGate, routes_of
@@ -101,10 +101,7 @@ def main() -> int:
     report = {"benchmark": "bench_gate", "machine": machine(),
               "command": "python bench/bench_gate.py " + " ".join(sys.argv[1:]),
               "calls": args.calls, "rounds": args.rounds, "results": results}
-    RESULTS.mkdir(exist_ok=True)
-    out = RESULTS / "bench_gate.json"
-    out.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_results("bench_gate", report)
     return 0
 
 

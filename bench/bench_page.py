@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import math
 import shutil
 import statistics
@@ -37,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, Server, free_port, machine
+from _common import Server, free_port, machine, write_results
 from playwright.async_api import Page, async_playwright
 from slipkb.ontology.protocol import Hello, MotionChange
 from websockets.asyncio.client import ClientConnection, connect
@@ -289,10 +288,7 @@ def main() -> int:
               f"{half['bare_lag_ms_p99']:.0f} ms (p99 ratio {ratio:.2f})")
     print(f"  keystroke in the filter to the filtered table: "
           f"{', '.join(f'{v:.0f}' for v in live_['keystroke_to_filtered_ms'])} ms")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "bench_page.json"
-    out.write_text(json.dumps(figures, indent=2))
-    print(f"wrote {out}")
+    write_results("bench_page", figures)
     return 0
 
 

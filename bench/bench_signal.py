@@ -17,7 +17,6 @@ Writes ``bench/results/bench_signal.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -25,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, machine
+from _common import machine, write_results
 from slipkb.detectors.runtime.signal import SignalSampler
 from slipkb.detectors.runtime.worker import Worker
 from slipkb.detectors.sources import open_source
@@ -131,10 +130,7 @@ def main() -> int:
           f"{figures['signal_messages_per_robot_second']:.2f} signal messages and "
           f"{figures['signal_bytes_per_robot_second']:.0f} bytes per second of robot time "
           f"({figures['points_per_message_mean']:.1f} points each)")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "bench_signal.json"
-    out.write_text(json.dumps(figures, indent=2))
-    print(f"wrote {out}")
+    write_results("bench_signal", figures)
     return 0
 
 
