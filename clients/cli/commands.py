@@ -46,6 +46,9 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command("prototypes", "detect", "motion-monitor prototypes"),
     Command(
+        "monitor", "monitor", "score the motion monitor on a labelled recording (accuracy, recall)"
+    ),
+    Command(
         "simulate", "sim", "write labelled bags of the paper's 7-action experiment (simulated)"
     ),
     Command(

@@ -79,8 +79,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Mean joint velocity per label of a labelled recording, written as Turtle "
         "in the form of ontology/motion_space.ttl.",
     )
-    _recording_options(learn, window=False)
+    _recording_options(learn)
     learn.add_argument("--out", type=Path, help="Turtle file to write (default: stdout)")
+    learn.add_argument(
+        "--joints",
+        metavar="J1,J2,...",
+        help="the space's dimensions, in this order (a subset of the knowledge base's space "
+        "keeps its domains and weights); default: the knowledge base's space if the recording "
+        "has all its joints, else every joint of the recording. A recording the space is "
+        "applied to may have more joints, never fewer",
+    )
     learn.add_argument(
         "--map",
         action="append",
@@ -123,7 +131,9 @@ def _recording_options(parser: argparse.ArgumentParser, *, window: bool = True) 
         "(default: detected by type)",
     )
     if window:
-        win = parser.add_argument_group("time window (the detector is activated at its start)")
+        win = parser.add_argument_group(
+            "time window (a detector is activated at its start; labels in force stay in force)"
+        )
         win.add_argument("--start", type=float, default=0.0, metavar="S",
                          help="seconds from the start of the recording")
         win.add_argument("--end", type=float, default=math.inf, metavar="S",
@@ -334,7 +344,16 @@ def _print_calibration(bag: Path, result: Calibration) -> None:
 def _learn(args: argparse.Namespace) -> int:
     kb = load_kb(args.kb)
     recording = _read(args, ("joints", "labels"))
+    recording, start, end = _windowed(args, recording)
     assert recording.joints is not None and recording.labels is not None  # required above
+    outside = _labels_outside(recording, start, end)
+    if outside:
+        print(
+            f"note: labels {outside} have no segment in the window {start:g}-{end:g} s: "
+            "left out",
+            file=sys.stderr,
+        )
+    ignore = [*args.ignore, *outside]
     concepts: dict[str, str] = {}
     for item in args.map:
         label, sep, concept = item.partition("=")
@@ -343,7 +362,7 @@ def _learn(args: argparse.Namespace) -> int:
         concepts[label] = concept
     contexts = [m.name for m in kb.motion_contexts]
     unknown = sorted(
-        {concepts.get(n, n) for n in recording.labels.names if n not in args.ignore}
+        {concepts.get(n, n) for n in recording.labels.names if n not in ignore}
         - set(contexts)
     )
     if unknown:
@@ -356,7 +375,20 @@ def _learn(args: argparse.Namespace) -> int:
         )
     space = kb.conceptual_space
     joints = recording.joints
-    if space is not None and set(space.dimensions) <= set(joints.names):
+    if args.joints is not None:
+        chosen = _joint_names(args.joints, joints.names, recording)
+        if space is not None and set(chosen) <= set(space.dimensions):
+            # A subset of the knowledge base's space keeps its domains and their weights.
+            domains = [
+                DomainSpec(d.name, d.weight, tuple(x for x in d.dimensions if x in chosen))
+                for d in space.domains
+                if any(x in chosen for x in d.dimensions)
+            ]
+            space_name = space.name
+        else:
+            domains = [DomainSpec("joints", 1.0, chosen)]
+            space_name = "motion_space"
+    elif space is not None and set(space.dimensions) <= set(joints.names):
         domains = [DomainSpec(d.name, d.weight, d.dimensions) for d in space.domains]
         space_name = space.name
     else:
@@ -374,7 +406,7 @@ def _learn(args: argparse.Namespace) -> int:
         recording.labels,
         dimensions=[d for dom in domains for d in dom.dimensions],
         concepts=concepts,
-        ignore=args.ignore,
+        ignore=ignore,
         trim=args.trim,
         source=recording.source,
     )
@@ -386,6 +418,11 @@ def _learn(args: argparse.Namespace) -> int:
         f"recording: {recording.source} ({len(joints)} joint-state samples, "
         f"labels on {recording.meta.get('labels_topic', args.label_topic)})",
         f"trim: {args.trim:g} s after each label; values rounded to 4 decimals, zeros left out.",
+        *(
+            [f"window: samples with {start:g} <= t < {end:g} s"]
+            if start != 0.0 or not math.isinf(end)
+            else []
+        ),
         *[
             f"{p.name}: {p.samples} samples in {p.segments} segment(s) -> cob:{p.concept}"
             for p in learned
@@ -398,6 +435,42 @@ def _learn(args: argparse.Namespace) -> int:
         _write_text(args.out, text)
         print(f"wrote {len(learned)} prototypes to {args.out}", file=sys.stderr)
     return 0
+
+
+def _joint_names(text: str, present: tuple[str, ...], recording: Recording) -> tuple[str, ...]:
+    """``--joints J1,J2,...``: distinct names, every one in the recording's joint states."""
+    names = [n.strip() for n in text.split(",")]
+    if not text.strip() or any(not n for n in names):
+        raise ParameterError(
+            f"--joints {text!r}: expected joint names separated by commas, e.g. "
+            f"{','.join(present[:2]) or 'j1,j2'}"
+        )
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ParameterError(f"--joints {text!r}: joints named twice: {twice}")
+    missing = [n for n in names if n not in present]
+    if missing:
+        raise RecordingError(
+            f"--joints {missing} are not in the recording's joint states; it has "
+            f"{list(present)}",
+            file=recording.source,
+            topic=recording.meta.get("joints_topic"),
+        )
+    return tuple(names)
+
+
+def _labels_outside(recording: Recording, start: float, end: float) -> list[str]:
+    """Labels none of whose segments (a label lasts until the next) overlaps ``[start, end)``."""
+    labels = recording.labels
+    if labels is None or (start == 0.0 and math.isinf(end)):
+        return []
+    ends = [*labels.t[1:].tolist(), math.inf]
+    inside = {
+        name
+        for name, t0, t1 in zip(labels.names, labels.t.tolist(), ends, strict=True)
+        if t0 < end and t1 > start
+    }
+    return [n for n in dict.fromkeys(labels.names) if n not in inside]
 
 
 def _write_text(path: Path, text: str) -> None:

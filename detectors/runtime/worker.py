@@ -106,6 +106,10 @@ class Source(Protocol):
 
 # --- the worker ---------------------------------------------------------------------------------
 
+#: The worker's motion-monitor dwell (s): ``slipkb monitor`` scores the monitor with it, so its
+#: figures are those of the monitor a worker runs.
+MIN_DWELL = 0.1
+
 
 @dataclass(frozen=True)
 class TimelineEntry:
@@ -152,7 +156,7 @@ class Worker:
         *,
         stale_after: float = 0.5,
         step_dt: float = 0.01,
-        min_dwell: float = 0.1,
+        min_dwell: float = MIN_DWELL,
         initial_grip: float = 0.3,
         on_entry: Callable[[TimelineEntry], None] | None = None,
         keep: int = 100_000,
