@@ -171,7 +171,6 @@ def _mapping(
     assert recording.labels is not None
     present = list(dict.fromkeys(recording.labels.names))
     contexts = sorted({m.name for m in kb.motion_contexts} | set(concepts))
-    where = {"file": recording.source, "topic": recording.meta.get("labels_topic")}
     mapping: dict[str, str] = {}
     for item in items:
         label, sep, context = (part.strip() for part in item.partition("="))
@@ -192,7 +191,8 @@ def _mapping(
             raise RecordingError(
                 f"--map {item!r}: the recording has no label {label!r}; its labels: "
                 f"{', '.join(present) or '(none)'}",
-                **where,
+                file=recording.source,
+                topic=recording.meta.get("labels_topic"),
             )
         mapping[label] = context
     return mapping

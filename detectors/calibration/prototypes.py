@@ -48,7 +48,7 @@ class LearnedPrototype:
         values: mean velocity per dimension (all dimensions, in space order).
         spread: standard deviation per dimension over the samples used.
         samples: how many joint-state samples were averaged.
-        segments: how many times the label occurs in the recording.
+        segments: how many of the label's segments gave samples.
     """
 
     name: str
@@ -131,7 +131,8 @@ def learn_prototypes(
                 values=dict(zip(dims, (float(v) for v in mean), strict=True)),
                 spread=dict(zip(dims, (float(v) for v in std), strict=True)),
                 samples=n,
-                segments=len(segment_ids),
+                # the segments that gave samples (a time window may hold only some of them)
+                segments=len(np.unique(label_index[mask])),
             )
         )
     return tuple(learned)
