@@ -4,6 +4,12 @@ Parameters come from the knowledge base (``--kb DIR``, default the packaged one)
 is a ROS 1 bag or a ROS 2 bag folder read by :func:`slipkb.detectors.io.recordings.read_recording`
 with the topic options below. (``simulate`` and ``evaluate`` are in :mod:`.sim`.)
 
+Exit codes of ``detect`` and ``calibrate`` (:data:`EXIT_CODES`): 0 done (with or without slip
+events), 2 an error (a bad recording, option or knowledge base; one message naming what and
+where), 3 a sensor the detector needs is not healthy in the window (no data, NaN, all zero,
+frozen or far below its declared rate: :mod:`slipkb.detectors.algorithms.health`), said first
+with its reason; ``detect`` still prints what the detector saw, ``calibrate`` recommends nothing.
+
 The help texts show the defaults of :mod:`slipkb.detectors.io.recordings` and
 :mod:`slipkb.detectors.calibration.thresholds`, so even ``slipkb detect --help`` imports numpy
 and rosbags; keeping the other imports at the top costs next to nothing.
@@ -23,7 +29,7 @@ from typing import Any
 
 from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.render import slip_events
-from slipkb.detectors.algorithms import batch
+from slipkb.detectors.algorithms import batch, health
 from slipkb.detectors.algorithms.events import SlipEvent
 from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters
 from slipkb.detectors.algorithms.streams import Recording
@@ -39,6 +45,14 @@ from slipkb.detectors.io.recordings import (
 from slipkb.ontology.errors import ParameterError, RecordingError
 from slipkb.ontology.model import KnowledgeBase
 
+#: A sensor the detector needs is not healthy (distinct from 0: done, events or not).
+EXIT_SICK_SENSOR = 3
+EXIT_CODES = (
+    "exit codes: 0 done (with or without slip events); 2 an error (bad recording, option or "
+    "knowledge base); 3 a sensor the detector needs is not healthy (no data, NaN, all zero, "
+    "frozen, low rate), said first with its reason"
+)
+
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``detect``, ``calibrate`` and ``prototypes`` to the ``slipkb`` parser."""
@@ -46,7 +60,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         sub,
         "detect",
         description="Run a slip detector over a ROS bag and print the slip events (time from "
-        "the start of the recording in s, kind, value).",
+        "the start of the recording in s, kind, value). A sensor the detector needs that is "
+        "not healthy is said first.",
+        epilog=EXIT_CODES,
     )
     _recording_options(detect)
     _detector_options(detect)
@@ -58,7 +74,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "calibrate",
         description="Run a detector over a recording in which nothing slips; report the noise "
         "floor (largest |signal|), a recommended threshold = floor x (1 + margin) and the "
-        "alarms at the shipped threshold.",
+        "alarms at the shipped threshold. A sensor that is not healthy (dead, frozen, ...) is "
+        "said instead: its noise floor would mean nothing.",
+        epilog=EXIT_CODES,
     )
     _recording_options(cal)
     _detector_options(cal, thresholds=False)
@@ -243,6 +261,28 @@ def _threshold_text(params: batch.Parameters) -> str:
     return f"threshold {value:g}"
 
 
+def _health(
+    name: str, recording: Recording, kb: KnowledgeBase
+) -> dict[str, health.HealthTrace]:
+    """The health of each sensor the detector reads, over the (windowed) recording."""
+    sensors = [f"{stream}_sensor" for stream in batch.needed_streams(name)]
+    return health.check_recording(recording, sensors, kb)
+
+
+def _print_health(checks: dict[str, health.HealthTrace], *, json_out: bool) -> bool:
+    """Say every unhealthy sensor before anything else (to stderr beside JSON); True if one is."""
+    sick = False
+    for trace in checks.values():
+        for episode in trace.episodes:
+            print(f"sensor not healthy: {episode.reason}", file=sys.stderr if json_out else None)
+            sick = True
+    return sick
+
+
+def _health_json(checks: dict[str, health.HealthTrace]) -> dict[str, Any]:
+    return {sensor: trace.to_json() for sensor, trace in checks.items()}
+
+
 def _window_json(start: float, end: float) -> dict[str, float | None]:
     return {"start": start, "end": None if math.isinf(end) else end}
 
@@ -256,6 +296,8 @@ def _detect(args: argparse.Namespace) -> int:
     params = _parameters(args, kb)
     recording = _read(args, batch.needed_streams(name), only=True)
     recording, start, end = _windowed(args, recording)
+    checks = _health(name, recording, kb)
+    code = EXIT_SICK_SENSOR if _print_health(checks, json_out=args.json) else 0
     trace = batch.run(name, recording, params)
     stats = trace.stats
     if args.json:
@@ -269,9 +311,10 @@ def _detect(args: argparse.Namespace) -> int:
             "signal_max": float(abs(trace.value).max()) if len(trace.value) else None,
             "events": [e.to_json() for e in trace.events],
             "stats": stats,
+            "health": _health_json(checks),
         }
         print(json.dumps(out, indent=2))
-        return 0
+        return code
     print(
         f"{name} on {args.bag}: {len(trace.t)} frames, "
         f"{int(stats.get('dropped_frames', 0))} dropped, {_threshold_text(params)}"
@@ -280,7 +323,9 @@ def _detect(args: argparse.Namespace) -> int:
         k = int(abs(trace.value).argmax())
         print(f"largest |signal| {abs(trace.value[k]):.6g} at t={trace.t[k]:.3f} s")
     _print_events(trace.events)
-    return 0
+    if code:
+        print("(what a sensor that is not healthy gives says nothing about slips: see above)")
+    return code
 
 
 def _print_events(events: list[SlipEvent] | tuple[SlipEvent, ...]) -> None:
@@ -297,6 +342,21 @@ def _calibrate(args: argparse.Namespace) -> int:
     params = _parameters(args, kb)
     recording = _read(args, batch.needed_streams(name), only=True)
     recording, start, end = _windowed(args, recording)
+    checks = _health(name, recording, kb)
+    if _print_health(checks, json_out=args.json):
+        # A dead or frozen sensor's "noise floor" would recommend a meaningless threshold.
+        if args.json:
+            out = {
+                "detector": name,
+                "bag": str(args.bag),
+                "window": _window_json(start, end),
+                "health": _health_json(checks),
+                "recommended": None,
+            }
+            print(json.dumps(out, indent=2))
+        else:
+            print(f"{name} on {args.bag}: not calibrated, a sensor it needs is not healthy")
+        return EXIT_SICK_SENSOR
     result = calibrate(name, recording, params, margin=args.margin)
     if args.json:
         out = result.to_json()
