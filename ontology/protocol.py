@@ -9,9 +9,12 @@ Worker -> service::
 
     hello    {"type": "hello", "motion": "hold", "confidence": 0.9,
               "sensors": ["wrench_sensor", "tactile_sensor"],
+              "unhealthy": {"wrench_sensor": "..."} (optional),
               "active": {"decision_seq": 3, "detector": "...", "controller": "..."} | null}
     motion   {"type": "motion", "motion": "move_base", "confidence": 0.7, "t": 12.5}
-    sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6}
+    sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6,
+              "unhealthy": {"wrench_sensor": "wrench_sensor: every value is 0.0 in 25
+                            messages in a row (dead or unplugged?)"} (optional)}
     slip     {"type": "slip", "detector": "...", "kind": "slip_down", "value": -2.1, "t": 13.0}
     action   {"type": "action", "controller": "...", "action": "tighten", "grip": 0.7, "t": 13.0}
     signal   {"type": "signal", "detector": "...", "threshold": 1.5,
@@ -47,6 +50,11 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   runs once it applied every decision sent: its acknowledged state while nothing newer is
   unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
+* ``sensors`` lists the sensors that deliver healthy data now; ``unhealthy`` (optional, also
+  in ``hello``) gives the reason for each sensor left out because its data are not healthy
+  (dead, frozen, NaN, too slow: :mod:`slipkb.detectors.algorithms.health`). The service
+  decides on ``sensors`` alone; it keeps ``unhealthy`` in the robot's record
+  (``sensor_health``) and publishes a ``sensors`` robot event when either changes.
 * ``signal`` is the active detector's output, downsampled for the people watching (the
   operator's page draws it against ``threshold``): at most :data:`MAX_SIGNAL_POINTS`
   ``[t, value]`` points, in time order, ``t`` the last one's. It is published to the robot's
@@ -80,7 +88,10 @@ knowledge base it serves; a message that breaks a rule is refused whole, closed 
   :data:`MAX_NAME_LENGTH` characters, as the knowledge base's own names are; and they must be
   names the served knowledge base has: a motion context, sensors, and the detector and
   controller of ``hello.active``, ``ack``, ``slip`` and ``action``. An action is a lower-case
-  word (:data:`ACTION_PATTERN`). At most :data:`MAX_SENSORS` sensors.
+  word (:data:`ACTION_PATTERN`). At most :data:`MAX_SENSORS` sensors. ``unhealthy`` has at
+  most :data:`MAX_SENSORS` entries, each a sensor's name (checked like the others, and not
+  one of ``sensors``) and a reason of at most :data:`MAX_REASON_LENGTH` characters with no
+  control characters (:data:`REASON_PATTERN`).
 * Numbers are finite (no NaN, no infinity) and in range: ``confidence`` and ``grip`` in
   [0, 1] (grip is normalised, 0 open to 1 the hand's full force), ``t`` in
   [0, :data:`MAX_TIME`] seconds, a slip ``value`` within +-:data:`MAX_SLIP_VALUE`, and every
@@ -106,6 +117,7 @@ from pydantic import (
     StringConstraints,
     TypeAdapter,
     field_validator,
+    model_validator,
 )
 from slipkb.ontology.model import SlipKind
 
@@ -143,6 +155,9 @@ MAX_STRATEGY_LENGTH = 2 * MAX_NAME_LENGTH + 1
 ACTION_PATTERN = r"^[a-z][a-z0-9_]*$"
 MAX_ACTION_LENGTH = 32
 MAX_SENSORS = 64
+#: A sensor-health reason: one line a person reads (no control characters, bounded).
+REASON_PATTERN = r"^[^\x00-\x1f\x7f]*$"
+MAX_REASON_LENGTH = 256
 #: The largest decision_seq (and revision): 2**53 - 1, exact in every JSON parser.
 MAX_SEQ = 2**53 - 1
 #: A hello may resume at most here, so 2**32 more decisions fit below :data:`MAX_SEQ`.
@@ -159,6 +174,8 @@ MAX_MESSAGE_BYTES = 65536
 Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH)]
 Action = Annotated[str, StringConstraints(pattern=ACTION_PATTERN, max_length=MAX_ACTION_LENGTH)]
 Sensors = Annotated[list[Name], Field(max_length=MAX_SENSORS)]
+Reason = Annotated[str, StringConstraints(pattern=REASON_PATTERN, max_length=MAX_REASON_LENGTH)]
+Unhealthy = Annotated[dict[Name, Reason], Field(max_length=MAX_SENSORS)]
 Seq = Annotated[int, Field(ge=0, le=MAX_SEQ)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 Time = Annotated[float, Field(ge=0.0, le=MAX_TIME)]
@@ -167,6 +184,13 @@ Time = Annotated[float, Field(ge=0.0, le=MAX_TIME)]
 class _Message(BaseModel):
     # NaN and infinity would be stored and then break the JSON of the event streams.
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _unhealthy_not_listed(sensors: list[str], unhealthy: dict[str, str] | None) -> None:
+    # A sensor is either delivering healthy data (listed) or not (with a reason), never both.
+    both = sorted(set(sensors) & set(unhealthy or {}))
+    if both:
+        raise ValueError(f"unhealthy names sensors also listed as available: {', '.join(both)}")
 
 
 class ActiveState(_Message):
@@ -180,7 +204,13 @@ class Hello(_Message):
     motion: Name | None = None
     confidence: Unit = 1.0
     sensors: Sensors
+    unhealthy: Unhealthy | None = None
     active: ActiveState | None = None
+
+    @model_validator(mode="after")
+    def _health_apart(self) -> Hello:
+        _unhealthy_not_listed(self.sensors, self.unhealthy)
+        return self
 
     @field_validator("active")
     @classmethod
@@ -206,6 +236,12 @@ class SensorsChange(_Message):
     type: Literal["sensors"] = "sensors"
     sensors: Sensors
     t: Time | None = None
+    unhealthy: Unhealthy | None = None
+
+    @model_validator(mode="after")
+    def _health_apart(self) -> SensorsChange:
+        _unhealthy_not_listed(self.sensors, self.unhealthy)
+        return self
 
 
 class SlipMessage(_Message):

@@ -22,8 +22,12 @@ What one :meth:`Worker.step` does, in order:
    every joint-state sample goes to the motion monitor and only a *change* of the reported
    context is sent; wrench and tactile frames go to the active detector, whose output feeds
    the active controller, whose grip command goes to the gripper (closed loop for ``sim:``);
-3. a detector sensor with no frame for ``stale_after`` seconds is reported unavailable (and
-   available again when its frames return).
+3. a detector sensor with no frame for ``stale_after`` seconds, or whose frames are not
+   healthy (all zero, frozen, NaN, far below its declared rate:
+   :mod:`slipkb.detectors.algorithms.health`), is reported unavailable with the reason
+   (``SensorsChange.unhealthy``), so the service's rules choose a detector that does not need
+   it; it is reported available again when healthy frames return. A frame with a NaN is not
+   fed to the detector (it would poison its history).
 
 Slip events go out at their rising edge (the detector's own hold-off applies); a controller
 action goes out when it differs from the previous step's (keep -> tighten -> relax, release).
@@ -47,6 +51,7 @@ from slipkb.detectors.algorithms.frames import (
     TactileFrame,
     WrenchSample,
 )
+from slipkb.detectors.algorithms.health import SensorHealth, limits_for
 from slipkb.detectors.algorithms.motion import MotionMonitor
 from slipkb.detectors.algorithms.params import motion_space
 from slipkb.detectors.algorithms.registry import DETECTORS, SlipDetector
@@ -54,6 +59,7 @@ from slipkb.detectors.runtime.signal import SignalSampler
 from slipkb.ontology.errors import SignalError, SlipkbError, WorkerError
 from slipkb.ontology.model import KnowledgeBase, ParameterValue
 from slipkb.ontology.protocol import (
+    MAX_REASON_LENGTH,
     Ack,
     ActiveState,
     ControllerAction,
@@ -191,6 +197,10 @@ class Worker:
         self._lock = threading.Lock()
         self._last_seen: dict[str, float] = {}
         self._available: tuple[str, ...] = ()
+        self._health: dict[str, SensorHealth] = {}
+        #: Sensor -> why it is not available now (stopped, or not healthy).
+        self._unhealthy: dict[str, str] = {}
+        self._sick_states: dict[str, str] = {}
         self._last_action = "keep"
         self._pending_action: str | None = None
         self._pending_since = 0.0
@@ -214,6 +224,9 @@ class Worker:
         self._available = tuple(sorted(s for s in self.source.sensors if s in known))
         for sensor in self._available:
             self._last_seen[sensor] = 0.0
+            self._health[sensor] = SensorHealth(
+                sensor, limits_for(sensor, self.kb, silence=self.stale_after)
+            )
         self.source.set_grip(self.grip)
         self.state = "ready"
         self._log("info", f"worker for robot {self.robot} ready on {self.source.spec}")
@@ -231,6 +244,7 @@ class Worker:
             motion=self.motion,
             confidence=self.confidence,
             sensors=list(self._available),
+            unhealthy=dict(self._unhealthy) or None,
             active=active,
         )
 
@@ -434,7 +448,12 @@ class Worker:
             self.awaiting_decision = True
 
     def _on_sensor_frame(self, frame: WrenchSample | TactileFrame) -> None:
-        self._last_seen[SENSOR_OF_FRAME[type(frame)]] = frame.t
+        sensor = SENSOR_OF_FRAME[type(frame)]
+        self._last_seen[sensor] = frame.t
+        watch = self._health.get(sensor)
+        values = frame.force if isinstance(frame, WrenchSample) else frame.pads
+        if watch is not None and watch.feed(frame.t, values).state == "nan":
+            return
         if self.detector is None:
             return
         out = self.detector.feed(frame)
@@ -492,25 +511,56 @@ class Worker:
         )
 
     def _check_stale(self) -> None:
-        available = tuple(
-            sorted(s for s, seen in self._last_seen.items() if self.t - seen <= self.stale_after)
+        reasons: dict[str, str] = {}
+        states: dict[str, str] = {}
+        for sensor, seen in self._last_seen.items():
+            if self.t - seen > self.stale_after:
+                states[sensor] = "stopped"
+                reasons[sensor] = f"{sensor}: no frame for {self.stale_after:g} s"
+                continue
+            watch = self._health.get(sensor)
+            # A stream with no frame yet is the stale rule's (it starts as available).
+            if watch is not None and watch.health.state not in ("healthy", "no_data"):
+                states[sensor] = watch.health.state
+                reasons[sensor] = watch.health.reason[:MAX_REASON_LENGTH]
+        available = tuple(sorted(s for s in self._last_seen if s not in states))
+        if available == self._available and states == self._sick_states:
+            return
+        lost = sorted(set(self._available) - set(available))
+        back = sorted(set(available) - set(self._available))
+        changed = sorted(
+            s for s in states if s not in lost and self._sick_states.get(s) != states[s]
         )
-        if available != self._available:
-            lost = sorted(set(self._available) - set(available))
-            back = sorted(set(available) - set(self._available))
-            self._available = available
-            text = ", ".join(
-                [f"{s} stopped (no frame for {self.stale_after:g} s)" for s in lost]
-                + [f"{s} back" for s in back]
-            )
-            self._log("sensors", f"sensors: {text}; available: {', '.join(available) or 'none'}")
-            self._send(SensorsChange(sensors=list(available), t=self.t))
+        self._available = available
+        self._sick_states = states
+        self._unhealthy = reasons
+        text = "; ".join(
+            [
+                f"{s} stopped (no frame for {self.stale_after:g} s)"
+                if states[s] == "stopped"
+                else f"{s} not healthy: {reasons[s]}"
+                for s in [*lost, *changed]
+            ]
+            + [f"{s} back" for s in back]
+        )
+        self._log(
+            "sensors",
+            f"sensors: {text}; available: {', '.join(available) or 'none'}",
+            {"sensors": list(available), "unhealthy": dict(reasons)},
+        )
+        self._send(SensorsChange(sensors=list(available), t=self.t, unhealthy=reasons or None))
+        if lost or back:
             self.awaiting_decision = True
 
     @property
     def sensors(self) -> tuple[str, ...]:
-        """The detector sensors currently delivering frames."""
+        """The detector sensors currently delivering healthy frames."""
         return self._available
+
+    @property
+    def unhealthy(self) -> dict[str, str]:
+        """Why each detector sensor left out of :attr:`sensors` is (sensor -> reason)."""
+        return dict(self._unhealthy)
 
     # --- helpers -------------------------------------------------------------------------------
 

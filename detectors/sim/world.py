@@ -206,17 +206,26 @@ SCRIPTS: dict[str, tuple[str, list[Phase]]] = {
 SCRIPT_ALIASES = {"handover": "hand_over"}
 
 
+#: What can go wrong with a simulated sensor stream from ``start`` to ``end``: ``stop`` (no
+#: frames), ``dead`` (frames of zeros: an unplugged sensor's driver), ``frozen`` (the last
+#: frame before ``start`` again and again: a hung driver).
+FAULT_KINDS = ("stop", "dead", "frozen")
+
+
 @dataclass(frozen=True)
 class SensorStop:
-    """A sensor stream that stops at ``start`` s and (optionally) comes back at ``end``."""
+    """A sensor stream that goes wrong (``kind``, :data:`FAULT_KINDS`) at ``start`` s and
+    (optionally) comes back at ``end``."""
 
     sensor: str
     start: float
     end: float = math.inf
+    kind: str = "stop"
 
 
 def parse_script(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
-    """Read ``NAME[?stop=SENSOR@T0[-T1][,SENSOR@T0[-T1]]]``.
+    """Read ``NAME[?KIND=SENSOR@T0[-T1][,SENSOR@T0[-T1]][&KIND=...]]``, KIND one of
+    ``stop``, ``dead``, ``frozen`` (:data:`FAULT_KINDS`).
 
     Raises:
         WorldError: unknown script, sensor or a malformed option (says what is valid).
@@ -228,13 +237,16 @@ def parse_script(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
     stops: list[SensorStop] = []
     for option in filter(None, query.split("&")):
         key, _, value = option.partition("=")
-        if key != "stop":
-            raise WorldError(f"script option {key!r} unknown; valid: stop=SENSOR@T0[-T1]")
+        if key not in FAULT_KINDS:
+            raise WorldError(
+                f"script option {key!r} unknown; valid: stop=SENSOR@T0[-T1], "
+                "dead=SENSOR@T0[-T1], frozen=SENSOR@T0[-T1]"
+            )
         for item in value.split(","):
             sensor, _, times = item.partition("@")
             if sensor not in ("wrench_sensor", "tactile_sensor"):
                 raise WorldError(
-                    f"stop={item!r}: sensor {sensor!r} unknown; valid: tactile_sensor, "
+                    f"{key}={item!r}: sensor {sensor!r} unknown; valid: tactile_sensor, "
                     "wrench_sensor"
                 )
             start_s, _, end_s = times.partition("-")
@@ -243,12 +255,12 @@ def parse_script(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
                 end = float(end_s) if end_s else math.inf
             except ValueError:
                 raise WorldError(
-                    f"stop={item!r}: times must be seconds, e.g. wrench_sensor@2.5 or "
+                    f"{key}={item!r}: times must be seconds, e.g. wrench_sensor@2.5 or "
                     "wrench_sensor@2.5-6"
                 ) from None
             if not 0 <= start < end:
-                raise WorldError(f"stop={item!r}: need 0 <= start < end")
-            stops.append(SensorStop(sensor, start, end))
+                raise WorldError(f"{key}={item!r}: need 0 <= start < end")
+            stops.append(SensorStop(sensor, start, end, key))
     return name, tuple(stops)
 
 
@@ -295,6 +307,8 @@ class World:
         self, script: str = "hand_over", *, config: WorldConfig | None = None, seed: int = 0
     ) -> None:
         self.script, self.stops = parse_script(script)
+        #: The last frame each sensor sent before a fault (what a frozen stream repeats).
+        self._last_good: dict[str, WrenchSample | TactileFrame] = {}
         self.description, phases = SCRIPTS[self.script]
         self.phases: Sequence[Phase] = tuple(phases)
         self.config = config or WorldConfig()
@@ -367,7 +381,13 @@ class World:
         return phase.gate if phase is not None and self._phase_start is None else None
 
     def sensor_stopped(self, sensor: str, t: float) -> bool:
-        return any(s.sensor == sensor and s.start <= t < s.end for s in self.stops)
+        return self.sensor_fault(sensor, t) == "stop"
+
+    def sensor_fault(self, sensor: str, t: float) -> str | None:
+        """What is wrong with ``sensor``'s stream at ``t`` (:data:`FAULT_KINDS`), if anything."""
+        return next(
+            (s.kind for s in self.stops if s.sensor == sensor and s.start <= t < s.end), None
+        )
 
     # --- simulation ----------------------------------------------------------------------------
 
@@ -513,13 +533,31 @@ class World:
         if t + 1e-9 >= self._next["wrench"]:
             self._next["wrench"] += 1.0 / WRENCH_RATE
             self._seq["wrench"] += 1
-            if not self.sensor_stopped("wrench_sensor", t):
-                yield self._wrench_frame(t)
+            fault = self.sensor_fault("wrench_sensor", t)
+            if fault != "stop":
+                yield self._faulty(fault, self._wrench_frame(t))
         if t + 1e-9 >= self._next["tactile"]:
             self._next["tactile"] += 1.0 / TACTILE_RATE
             self._seq["tactile"] += 1
-            if not self.sensor_stopped("tactile_sensor", t):
-                yield self._tactile_frame(t)
+            fault = self.sensor_fault("tactile_sensor", t)
+            if fault != "stop":
+                yield self._faulty(fault, self._tactile_frame(t))
+
+    def _faulty(self, fault: str | None, frame: WrenchSample | TactileFrame) -> Frame:
+        """The frame as a dead or frozen sensor would send it (time and seq stay real)."""
+        sensor = "wrench_sensor" if isinstance(frame, WrenchSample) else "tactile_sensor"
+        if fault is None:
+            self._last_good[sensor] = frame
+            return frame
+        if fault == "frozen":
+            good = self._last_good.setdefault(sensor, frame)
+            if isinstance(good, WrenchSample):
+                return WrenchSample(frame.t, frame.seq, np.array(good.force, copy=True))
+            assert isinstance(good, TactileFrame)
+            return TactileFrame(frame.t, frame.seq, tuple(p.copy() for p in good.pads))
+        if isinstance(frame, WrenchSample):
+            return WrenchSample(frame.t, frame.seq, np.zeros(3))
+        return TactileFrame(frame.t, frame.seq, tuple(np.zeros_like(p) for p in frame.pads))
 
     def _joint_frame(self, t: float) -> JointFrame:
         noise = self._rng.normal(0.0, self.config.joint_noise, len(JOINT_NAMES))

@@ -5,6 +5,8 @@ scheme     argument                                    source
 =========  ==========================================  ==========================================
 ``sim``    a world script, e.g. ``hand_over``, with    :class:`~.sim.SimSource` (closed loop)
            ``?stop=SENSOR@T0[-T1]`` to stop a stream
+           (``dead=`` sends zeros, ``frozen=``
+           repeats the last frame)
 ``bag``    a ROS 1 ``.bag``, a ROS 2 bag folder or     :class:`~.recording.RecordingSource`
            file                                        (replay, open loop)
 =========  ==========================================  ==========================================

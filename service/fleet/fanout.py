@@ -39,7 +39,17 @@ MAX_SUBSCRIBERS = 1024
 #: The types of a robot's events; a fleet event (robot None) must not take one of these names,
 #: nor ``state`` or ``lost``, which the event streams send themselves.
 ROBOT_EVENT_TYPES = frozenset(
-    {"decision", "slip", "action", "signal", "task", "worker", "registered", "removed"}
+    {
+        "decision",
+        "slip",
+        "action",
+        "signal",
+        "task",
+        "worker",
+        "registered",
+        "removed",
+        "sensors",
+    }
 )
 STREAM_EVENT_TYPES = frozenset({"state", "lost"})
 

@@ -330,6 +330,7 @@ class Hub:
             # What this robot ran under an earlier knowledge base is no stranger either.
             known = _names(state.acked) | _names(state.decision)
             self._check_parts(hello.active.detector, hello.active.controller, "active.", known)
+        health = self._checked_health(hello.unhealthy)
         # The sensors as the worker listed them, so an unknown one is located in its list.
         decision = self._push.decide(hello.motion, state.task, hello.sensors)
         old = state.session
@@ -346,12 +347,16 @@ class Hub:
         state.motion, state.confidence = hello.motion, hello.confidence
         state.motion_source = "worker" if hello.motion is not None else None
         state.sensors = tuple(sorted(set(hello.sensors)))
+        health_changed = health != state.sensor_health
+        state.sensor_health = health
         state.acked = hello.active
         if hello.active is not None:
             state.decision_seq = max(state.decision_seq, hello.active.decision_seq)
         self._events.publish(
             robot, "worker", {"connected": True, "replaced": old is not None, "session": session.id}
         )
+        if health_changed:
+            self._publish_sensors(state)
         # Level-triggered: a fresh connection always gets the full current decision.
         self._push.apply(state, decision, origin=origin, force=True)
         return session
@@ -380,14 +385,47 @@ class Hub:
     def on_sensors(
         self, session: WorkerSession, change: SensorsChange, *, origin: float | None = None
     ) -> bool:
-        """The worker's available sensors changed; returns whether a decision was pushed."""
+        """The worker's available sensors (or their health) changed; returns whether a
+        decision was pushed. A change is published as a ``sensors`` robot event."""
         state = self._robots.of_session(session)
         sensors = tuple(sorted(set(change.sensors)))
+        health = self._checked_health(change.unhealthy)
         if sensors == state.sensors:  # known already, so known names
+            if health != state.sensor_health:
+                state.sensor_health = health
+                self._publish_sensors(state)
             return False
         decision = self._push.decide(state.motion, state.task, change.sensors)
         state.sensors = sensors
+        state.sensor_health = health
+        self._publish_sensors(state)
         return self._push.apply(state, decision, origin=origin)
+
+    def _checked_health(self, unhealthy: Mapping[str, str] | None) -> dict[str, str]:
+        """The worker's ``unhealthy`` reasons, sorted by sensor, the names checked against the
+        knowledge base's sensors (located as ``unhealthy.NAME``)."""
+        if not unhealthy:
+            return {}
+        valid = tuple(sorted(s.name for s in self.snapshot.kb.sensors))
+        bad = [
+            BadName(f"unhealthy.{name}", "sensor", name, valid)
+            for name in unhealthy
+            if name not in valid
+        ]
+        if bad:
+            raise UnknownNamesError(bad)
+        return {name: unhealthy[name] for name in sorted(unhealthy)}
+
+    def _publish_sensors(self, state: RobotRecord) -> None:
+        # Built from the checked fields (names of the knowledge base, bounded reasons).
+        self._events.publish(
+            state.name,
+            "sensors",
+            {
+                "sensors": list(state.sensors or ()),
+                "sensor_health": dict(state.sensor_health),
+            },
+        )
 
     def on_ack(self, session: WorkerSession, ack: Ack) -> None:
         """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from slipkb.ontology.errors import ProtocolViolation, SlipkbError, UnknownNameError
@@ -63,6 +63,8 @@ class RobotState:
     motion_source: str | None = None
     #: The last slip event as published (detector, kind, value, t, received), or None.
     last_slip: Mapping[str, Any] | None = None
+    #: Why each sensor its worker left out is not healthy (sensor -> reason); empty: none.
+    sensor_health: Mapping[str, str] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -73,6 +75,7 @@ class RobotState:
             "confidence": self.confidence,
             "motion_source": self.motion_source,
             "sensors": list(self.sensors) if self.sensors is not None else None,
+            "sensor_health": dict(self.sensor_health),
             "strategy": self.strategy,
             "kb_revision": self.kb_revision,
             "decision_seq": self.decision_seq,
@@ -101,6 +104,8 @@ class RobotRecord:
     session: WorkerSession | None = None
     motion_source: str | None = None
     last_slip: Mapping[str, Any] | None = None
+    #: Sensor -> reason, as the worker last reported (sorted by sensor); empty: all healthy.
+    sensor_health: dict[str, str] = field(default_factory=dict)
 
     def view(self, strategy: str, kb_revision: int | None = None) -> RobotState:
         """This robot as it is now, decided with ``strategy``."""
@@ -119,6 +124,7 @@ class RobotRecord:
             registered=self.registered,
             motion_source=self.motion_source,
             last_slip=self.last_slip,
+            sensor_health=dict(self.sensor_health),
         )
 
 

@@ -74,7 +74,11 @@ _STATE_EXAMPLE = {
     "motion": "move_base",
     "confidence": 0.93,
     "motion_source": "worker",
-    "sensors": ["tactile_sensor", "wrench_sensor"],
+    "sensors": ["tactile_sensor"],
+    "sensor_health": {
+        "wrench_sensor": "wrench_sensor: every value is 0.0 in 25 messages in a row "
+        "(dead or unplugged?)"
+    },
     "strategy": "ranked",
     "decision_seq": 4,
     "decision": {"detector": "combined_slip_detector", "controller": "tighten_on_slip_controller"},
