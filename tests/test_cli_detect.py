@@ -46,7 +46,8 @@ def tactile_bag(path: Path, *, moving: bool) -> Path:
 
 
 def run_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, object]:
-    assert main([*argv, "--json"]) == 0
+    # These bags are noiseless, so their constant stretches look frozen to the health check.
+    assert main([*argv, "--json", "--ignore-health"]) == 0
     return json.loads(capsys.readouterr().out)
 
 
@@ -88,7 +89,7 @@ def test_detect_prints_a_table_of_events(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bag = wrench_bag(tmp_path / "slip.bag", slipping_fx())
-    assert main(["detect", "--bag", str(bag), "--detector", "force"]) == 0
+    assert main(["detect", "--bag", str(bag), "--detector", "force", "--ignore-health"]) == 0
     text = capsys.readouterr().out
     assert "force_slip_detector" in text and "200 frames" in text and "threshold 1.5" in text
     assert "2 slip events" in text
@@ -148,7 +149,7 @@ def test_calibrate_counts_alarms_at_the_shipped_threshold(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bag = wrench_bag(tmp_path / "slip.bag", slipping_fx())
-    assert main(["calibrate", "--bag", str(bag), "--detector", "force"]) == 0
+    assert main(["calibrate", "--bag", str(bag), "--detector", "force", "--ignore-health"]) == 0
     text = capsys.readouterr().out
     assert "noise floor (largest) 3 " in text
     assert "recommended threshold = floor x (1 + 9) -> 30" in text

@@ -9,6 +9,7 @@ events), 2 an error (a bad recording, option or knowledge base; one message nami
 where), 3 a sensor the detector needs is not healthy in the window (no data, NaN, all zero,
 frozen or far below its declared rate: :mod:`slipkb.detectors.algorithms.health`), said first
 with its reason; ``detect`` still prints what the detector saw, ``calibrate`` recommends nothing.
+``--ignore-health`` says it and goes on (exit 0), for noiseless synthetic recordings.
 
 The help texts show the defaults of :mod:`slipkb.detectors.io.recordings` and
 :mod:`slipkb.detectors.calibration.thresholds`, so even ``slipkb detect --help`` imports numpy
@@ -50,7 +51,7 @@ EXIT_SICK_SENSOR = 3
 EXIT_CODES = (
     "exit codes: 0 done (with or without slip events); 2 an error (bad recording, option or "
     "knowledge base); 3 a sensor the detector needs is not healthy (no data, NaN, all zero, "
-    "frozen, low rate), said first with its reason"
+    "frozen, low rate), said first with its reason (--ignore-health: said, then exit 0)"
 )
 
 
@@ -167,6 +168,12 @@ def _detector_options(parser: argparse.ArgumentParser, *, thresholds: bool = Tru
                         help="force/combined: slip axis in the grasp frame (overrides the KB)")
     parser.add_argument("--tare-samples", type=int, metavar="N",
                         help="force/combined: wrench samples tared at activation (0: no tare)")
+    parser.add_argument(
+        "--ignore-health",
+        action="store_true",
+        help="say a sensor that is not healthy but go on and exit 0 (e.g. a noiseless "
+        "synthetic recording, whose constant values look frozen)",
+    )
 
 
 # --- shared steps -------------------------------------------------------------------------------
@@ -297,7 +304,8 @@ def _detect(args: argparse.Namespace) -> int:
     recording = _read(args, batch.needed_streams(name), only=True)
     recording, start, end = _windowed(args, recording)
     checks = _health(name, recording, kb)
-    code = EXIT_SICK_SENSOR if _print_health(checks, json_out=args.json) else 0
+    sick = _print_health(checks, json_out=args.json)
+    code = EXIT_SICK_SENSOR if sick and not args.ignore_health else 0
     trace = batch.run(name, recording, params)
     stats = trace.stats
     if args.json:
@@ -323,7 +331,7 @@ def _detect(args: argparse.Namespace) -> int:
         k = int(abs(trace.value).argmax())
         print(f"largest |signal| {abs(trace.value[k]):.6g} at t={trace.t[k]:.3f} s")
     _print_events(trace.events)
-    if code:
+    if sick:
         print("(what a sensor that is not healthy gives says nothing about slips: see above)")
     return code
 
@@ -343,7 +351,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     recording = _read(args, batch.needed_streams(name), only=True)
     recording, start, end = _windowed(args, recording)
     checks = _health(name, recording, kb)
-    if _print_health(checks, json_out=args.json):
+    if _print_health(checks, json_out=args.json) and not args.ignore_health:
         # A dead or frozen sensor's "noise floor" would recommend a meaningless threshold.
         if args.json:
             out = {
