@@ -244,3 +244,49 @@ def test_a_replaced_worker_holds_off_and_comes_back_without_a_fight(
     wait_for("the robot to run hold/carry with a worker connected",
              settled(client, "hold", "carry", detector))
     assert client.robot(ROBOT).worker_connected
+
+
+def test_a_dead_wrench_gets_a_decision_without_it_within_one_push_and_force_back(
+    service: Service, snapshot: Any, client: PlannerClient, start_worker: StartWorker
+) -> None:
+    # The simulated wrench sends zeros (a dead sensor) from 8 s to 14 s: frames keep coming,
+    # so only the worker's health check can tell; the robot's event stream is followed live.
+    events: list[Any] = []
+
+    def follow() -> None:
+        with contextlib.suppress(Exception), PlannerClient(service.url, timeout=30.0) as reader:
+            for event in reader.events(ROBOT):
+                events.append(event)
+
+    threading.Thread(target=follow, daemon=True).start()
+    worker = start_worker(service.url, "sim:hold?dead=wrench_sensor@8-14")
+    client.set_task(ROBOT, "pick")
+    both = snapshot.decide("hold", "pick")
+    assert "wrench_sensor" in snapshot.kb.detector(both.detector).sensors
+    wait_for("hold/pick with both sensors",
+             settled(client, "hold", "pick", both.detector,
+                     sensors=["tactile_sensor", "wrench_sensor"]))
+    without = snapshot.decide("hold", "pick", ["tactile_sensor"])
+    assert without.detector is not None
+    assert "wrench_sensor" not in snapshot.kb.detector(without.detector).sensors
+    wait_for("a decision without the dead wrench",
+             settled(client, "hold", "pick", without.detector, sensors=["tactile_sensor"]))
+    reason = client.robot(ROBOT).raw["sensor_health"]["wrench_sensor"]
+    assert "every value is 0.0" in reason and "dead or unplugged?" in reason
+    wait_for("the force detector back once the wrench recovers",
+             settled(client, "hold", "pick", both.detector,
+                     sensors=["tactile_sensor", "wrench_sensor"]))
+    assert client.robot(ROBOT).raw["sensor_health"] == {}
+    assert "wrench_sensor not healthy: wrench_sensor: every value is 0.0" in worker.output()
+    # Within one push: the first decision after the wrench was reported unhealthy runs without
+    # it, and the first after it recovered brings the force detector back.
+    kinds = [(e.type, e.data) for e in list(events) if e.type in ("sensors", "decision")]
+    dead = next(i for i, (kind, data) in enumerate(kinds)
+                if kind == "sensors" and "wrench_sensor" in data["sensor_health"])
+    first_after = next(data for kind, data in kinds[dead:] if kind == "decision")
+    assert first_after["detector"]["name"] == without.detector
+    assert "wrench_sensor" not in first_after["sensors"]
+    back = next(i for i, (kind, data) in enumerate(kinds)
+                if i > dead and kind == "sensors" and data["sensor_health"] == {})
+    first_back = next(data for kind, data in kinds[back:] if kind == "decision")
+    assert first_back["detector"]["name"] == both.detector
