@@ -403,7 +403,8 @@ def test_the_sensors_message_carries_bounded_checked_reasons() -> None:
         '{"type": "sensors", "sensors": ["tactile_sensor"], '
         '"unhealthy": {"wrench_sensor": "wrench_sensor: dead"}}'
     )
-    assert isinstance(ok, SensorsChange) and ok.unhealthy == {"wrench_sensor": "wrench_sensor: dead"}
+    assert isinstance(ok, SensorsChange)
+    assert ok.unhealthy == {"wrench_sensor": "wrench_sensor: dead"}
     bad = [
         '{"type": "sensors", "sensors": ["wrench_sensor"], "unhealthy": {"wrench_sensor": "x"}}',
         '{"type": "sensors", "sensors": [], "unhealthy": {"wrench sensor": "x"}}',
@@ -414,3 +415,39 @@ def test_the_sensors_message_carries_bounded_checked_reasons() -> None:
     for text in bad:
         with pytest.raises(ValidationError):
             parse_worker_message(text)
+
+
+def test_the_service_keeps_the_reasons_as_sensor_health_and_refuses_unknown_names(
+    snapshot: Any,
+) -> None:
+    from fastapi.testclient import TestClient
+    from slipkb.ontology.protocol import Hello
+    from slipkb.service.http.app import create_app
+    from slipkb.service.http.settings import Settings
+    from starlette.websockets import WebSocketDisconnect
+
+    reason = "wrench_sensor: every value is 0.0 in 25 messages in a row (dead or unplugged?)"
+    with TestClient(create_app(Settings(), loader=lambda _: snapshot)) as client:
+        client.put("/v1/robots/cob3/task", json={"task": "pick"})
+        with client.websocket_connect("/v1/robots/cob3/worker") as ws:
+            ws.send_json(Hello(motion="hold", sensors=["tactile_sensor", "wrench_sensor"])
+                         .model_dump(mode="json"))
+            assert ws.receive_json()["detector"]["name"] == "force_slip_detector"
+            change = SensorsChange(sensors=["tactile_sensor"], t=3.0,
+                                   unhealthy={"wrench_sensor": reason})
+            ws.send_json(change.model_dump(mode="json"))
+            pushed = ws.receive_json()
+            assert pushed["detector"]["name"] == "tactile_slip_detector"
+            state = client.get("/v1/robots/cob3").json()
+            assert state["sensors"] == ["tactile_sensor"]
+            assert state["sensor_health"] == {"wrench_sensor": reason}
+            ws.send_json(SensorsChange(sensors=["tactile_sensor", "wrench_sensor"], t=4.0)
+                         .model_dump(mode="json"))
+            assert ws.receive_json()["detector"]["name"] == "force_slip_detector"
+            assert client.get("/v1/robots/cob3").json()["sensor_health"] == {}
+            ws.send_json({"type": "sensors", "sensors": [], "unhealthy": {"sonar": "x"}})
+            with pytest.raises(WebSocketDisconnect) as closed:
+                ws.receive_json()
+        assert closed.value.code == 1008
+        assert "unhealthy.sonar" in closed.value.reason
+        assert client.get("/v1/robots/cob3").json()["sensor_health"] == {}
