@@ -72,6 +72,9 @@ function sensorText(r) {
     const missing = kbSensors.filter((x) => !have.includes(x));
     if (missing.length) text += ` · missing ${missing.join(", ")}`;
   }
+  // Why the worker left a sensor out (its health check's reasons, sensor names included).
+  const sick = Object.values(r.sensor_health || {});
+  if (sick.length) text += ` · ${sick.join("; ")}`;
   return text;
 }
 
@@ -341,7 +344,7 @@ export function mountFleet(root, signal) {
       return;
     }
     if (!row) {
-      const state = { robot: name, registered: data.t ?? null, task: null, motion: null, confidence: null, motion_source: null, sensors: [], kb_revision: null, decision: null, worker_connected: false, last_slip: null };
+      const state = { robot: name, registered: data.t ?? null, task: null, motion: null, confidence: null, motion_source: null, sensors: [], sensor_health: {}, kb_revision: null, decision: null, worker_connected: false, last_slip: null };
       row = makeRow(state);
       rows.set(name, row);
       // Appended (and sorted into place) in the next frame.
@@ -372,6 +375,10 @@ export function mountFleet(root, signal) {
       case "worker":
         s.worker_connected = !!data.connected;
         if (Array.isArray(data.sensors)) s.sensors = data.sensors;
+        break;
+      case "sensors":
+        if (Array.isArray(data.sensors)) s.sensors = data.sensors;
+        s.sensor_health = data.sensor_health || {};
         break;
       case "slip":
         s.last_slip = { detector: data.detector, kind: data.kind, value: data.value, t: data.t, received: data.received, seen: serviceNow() };

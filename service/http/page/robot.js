@@ -116,7 +116,9 @@ export function mountRobot(root, name, signal) {
     contexts.motion.textContent = (s.motion ?? DASH) + (extra ? ` · ${extra}` : "");
     contexts.worker.textContent = s.worker_connected ? "connected" : "offline";
     contexts.worker.dataset.state = s.worker_connected ? "ok" : "bad";
-    contexts.sensors.textContent = s.sensors && s.sensors.length ? s.sensors.join(", ") : DASH;
+    const sick = Object.values(s.sensor_health || {});
+    contexts.sensors.textContent = (s.sensors && s.sensors.length ? s.sensors.join(", ") : DASH)
+      + (sick.length ? ` · not healthy: ${sick.join("; ")}` : "");
     contexts.kb_revision.textContent = s.kb_revision ?? DASH;
     contexts.decision_seq.textContent = s.decision_seq ?? DASH;
     contexts.strategy.textContent = s.strategy ?? s.decision?.strategy ?? DASH;
@@ -223,6 +225,14 @@ export function mountRobot(root, name, signal) {
         renderContexts();
         addEvent("worker", serviceT, `worker ${data.connected ? "connected" : "disconnected"}`);
         break;
+      case "sensors": {
+        if (Array.isArray(data.sensors)) state.sensors = data.sensors;
+        state.sensor_health = data.sensor_health || {};
+        renderContexts();
+        const sick = Object.values(state.sensor_health);
+        addEvent("sensors", serviceT, `sensors ${(state.sensors || []).join(", ") || "none"}${sick.length ? ` · not healthy: ${sick.join("; ")}` : ""}`);
+        break;
+      }
       case "slip":
         state.last_slip = { detector: data.detector, kind: data.kind, value: data.value, t: data.t, received: data.received, seen: serviceT };
         renderLastSlip();
