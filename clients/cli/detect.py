@@ -354,14 +354,14 @@ def _calibrate(args: argparse.Namespace) -> int:
     if _print_health(checks, json_out=args.json) and not args.ignore_health:
         # A dead or frozen sensor's "noise floor" would recommend a meaningless threshold.
         if args.json:
-            out = {
+            sick: dict[str, object] = {
                 "detector": name,
                 "bag": str(args.bag),
                 "window": _window_json(start, end),
                 "health": _health_json(checks),
                 "recommended": None,
             }
-            print(json.dumps(out, indent=2))
+            print(json.dumps(sick, indent=2))
         else:
             print(f"{name} on {args.bag}: not calibrated, a sensor it needs is not healthy")
         return EXIT_SICK_SENSOR

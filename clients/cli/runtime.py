@@ -44,7 +44,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         required=True,
         metavar="sim:SCRIPT|bag:PATH",
         help="sim:hand_over, sim:carry, sim:hold, sim:drop (closed-loop simulated world; "
-        "add ?stop=wrench_sensor@T0[-T1] to stop a stream) or bag:PATH (replay a recording)",
+        "add ?stop=wrench_sensor@T0[-T1] to stop a stream, dead= to send zeros, frozen= to repeat "
+        "the last frame) or bag:PATH (replay a recording)",
     )
     worker.add_argument("--service", required=True, metavar="URL", help="http://HOST:PORT")
     add_token(worker)

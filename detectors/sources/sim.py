@@ -1,4 +1,5 @@
-"""The closed-loop simulated world as a worker's source: ``sim:SCRIPT[?stop=SENSOR@T0[-T1]]``.
+"""The closed-loop simulated world as a worker's source: ``sim:SCRIPT[?stop=SENSOR@T0[-T1]]``
+(also ``dead=`` and ``frozen=``, :func:`slipkb.detectors.sim.world.parse_script`).
 
 The world (:mod:`slipkb.detectors.sim.world`) reacts to the grip the controller commands and
 waits for the planner's task where its script says so.
