@@ -51,8 +51,9 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
   unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
   valid ones; so do an ack older than the last acknowledged one, and a second hello.
 * ``sensors`` lists the sensors that deliver healthy data now; ``unhealthy`` (optional, also
-  in ``hello``) gives the reason for each sensor left out because its data are not healthy
-  (dead, frozen, NaN, too slow: :mod:`slipkb.detectors.algorithms.health`). The service
+  in ``hello``) gives the reason for each sensor left out: stopped (no frame for the
+  worker's ``stale_after``) or its data not healthy (dead, frozen, NaN, too slow:
+  :mod:`slipkb.detectors.algorithms.health`). The service
   decides on ``sensors`` alone; it keeps ``unhealthy`` in the robot's record
   (``sensor_health``) and publishes a ``sensors`` robot event when either changes.
 * ``signal`` is the active detector's output, downsampled for the people watching (the
