@@ -12,7 +12,8 @@
     ├── ControllerError             a grasp controller's parameter or input (names it)
     ├── WorldError                  a simulated-world script or option (says what is valid)
     ├── RecordingError              a recording that cannot be read (file, topic, message index)
-    │   └── LabelError              a ground-truth label that names no known action
+    │   ├── LabelError              a ground-truth label that names no known action
+    │   └── CsvError                a CSV recording's cell or header (file, line, column)
     ├── WorkerError                 a worker that cannot start or go on (source, lifecycle)
     ├── ProtocolViolation           a worker broke the push-channel contract (closed with 1008)
     ├── ChannelTaken                a robot's worker channel is held with another token (4409)
@@ -172,6 +173,30 @@ class RecordingError(SlipkbError):
 
 class LabelError(RecordingError):
     """A label on the ground-truth topic that names no known action."""
+
+
+class CsvError(RecordingError):
+    """A CSV recording that cannot be read, located by file, line (1-based) and column."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        self.line = line
+        self.column = column
+        where = ", ".join(
+            part
+            for part in (
+                f"line {line}" if line is not None else None,
+                f"column {column}" if column is not None else None,
+            )
+            if part
+        )
+        super().__init__(f"{where}: {message}" if where else message, file=file)
 
 
 class WorkerError(SlipkbError):

@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 from slipkb.detectors.algorithms.frames import SlipTrace
+from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters
 from slipkb.detectors.algorithms.registry import (
     Parameters,
     detector_spec,
@@ -28,12 +29,13 @@ from slipkb.detectors.algorithms.streams import (
     TactileStream,
     WrenchStream,
 )
-from slipkb.ontology.errors import RecordingError, SignalError
+from slipkb.ontology.errors import ParameterError, RecordingError, SignalError
 from slipkb.ontology.model import KnowledgeBase
 
 __all__ = [
     "Parameters",
     "clip",
+    "fit_tare",
     "label_window",
     "needed_streams",
     "parameters",
@@ -117,3 +119,53 @@ def clip(recording: Recording, start: float = 0.0, end: float = float("inf")) ->
         m = keep(j.t)
         joints = JointStream(j.t[m], j.names, j.position[m], j.velocity[m])
     return replace(recording, tactile=tactile, wrench=wrench, joints=joints)
+
+
+# --- tare per recording -------------------------------------------------------------------------
+
+
+def fit_tare(
+    params: Parameters,
+    recording: Recording,
+    *,
+    seconds: float | None = None,
+    where: str = "",
+) -> Parameters:
+    """The parameters with a tare that fits this recording (a whole bag or one CSV window).
+
+    Args:
+        params: the detector's parameters; only force and combined ones have a tare.
+        recording: the recording the detector is about to run over.
+        seconds: when given, the tare is the wrench samples within this many seconds of the
+            first one (0: no tare); else ``tare_samples`` as it is.
+        where: the recording or window, for messages.
+
+    Raises:
+        ParameterError: a negative or non-finite ``seconds``, or a tare that covers every
+            wrench sample (the detector would never become available); says what is valid.
+    """
+    force = params.force if isinstance(params, CombinedParameters) else params
+    if not isinstance(force, ForceParameters):
+        return params
+    wrench = recording.wrench
+    n_tare = force.tare_samples
+    if seconds is not None:
+        if not np.isfinite(seconds) or seconds < 0:
+            raise ParameterError(f"tare seconds must be a finite number >= 0, got {seconds}")
+        if wrench is None or len(wrench) == 0 or seconds == 0:
+            n_tare = 0
+        else:
+            n_tare = int(np.count_nonzero(wrench.t < wrench.t[0] + seconds))
+    n = len(wrench) if wrench is not None else 0
+    if n and n_tare >= n:
+        span = float(wrench.t[-1] - wrench.t[0]) if wrench is not None else 0.0
+        raise ParameterError(
+            f"{where or recording.source or 'the recording'}: the tare ({n_tare} wrench samples) "
+            f"covers all {n} wrench samples, so the detector would never become available; "
+            f"valid: a tare of 0 to {n - 1} samples (--tare-samples) or under {span:g} s "
+            "(--tare-seconds)"
+        )
+    new_force = replace(force, tare_samples=n_tare)
+    if isinstance(params, CombinedParameters):
+        return CombinedParameters(force=new_force, tactile=params.tactile)
+    return new_force

@@ -1,7 +1,9 @@
-"""ROS bag recordings in and out, without a ROS installation (``rosbags``).
+"""Recordings in: ROS bags without a ROS installation (``rosbags``), and CSV files.
 
 :func:`read_recording` turns a ROS 1 bag (``.bag``) or a ROS 2 bag (a folder with
-``metadata.yaml``, or a single ``.db3``/``.mcap`` file) into a :class:`Recording`;
+``metadata.yaml``, or a single ``.db3``/``.mcap`` file) into a :class:`Recording`, and so
+does it with a CSV file (``csv:PATH`` or a name ending in ``.csv``; the layout is
+:mod:`.csvfile`'s); :func:`read_windows` gives every window of a CSV file (a bag is one);
 :func:`write_bag` writes one back with the same topics, so simulated recordings are ordinary
 bags. Topics and message types:
 
@@ -97,6 +99,7 @@ from slipkb.detectors.io.bagtypes import (
     typestore,
 )
 from slipkb.detectors.io.bagwrite import write_bag
+from slipkb.detectors.io.csvfile import Window, read_csv_windows
 from slipkb.ontology.errors import LabelError, RecordingError
 
 __all__ = [
@@ -114,7 +117,10 @@ __all__ = [
     "WRENCH_TOPIC",
     "WRENCH_TYPE",
     "BagFormat",
+    "Window",
     "read_recording",
+    "read_windows",
+    "recording_kind",
     "typestore",
     "write_bag",
 ]
@@ -574,6 +580,49 @@ def _translated(file: str, where: Callable[[], tuple[str | None, int | None]]) -
         ) from exc
 
 
+#: How a recording's spec names its format: ``csv:PATH``, ``bag:PATH`` (or a bare path).
+RECORDING_KINDS = ("bag", "csv")
+
+
+def recording_kind(path_or_spec: str | os.PathLike[str]) -> tuple[str, Path]:
+    """``("csv" | "bag", path)`` of a spec: a ``csv:``/``bag:`` prefix decides, else a name
+    ending in ``.csv`` is a CSV file and anything else a bag."""
+    text = os.fspath(path_or_spec)
+    kind, sep, rest = text.partition(":")
+    if sep and kind in RECORDING_KINDS and rest:
+        return kind, Path(rest)
+    return ("csv" if text.lower().endswith(".csv") else "bag"), Path(text)
+
+
+def read_windows(
+    path_or_spec: str | os.PathLike[str],
+    *,
+    require: Collection[str] = (),
+    streams: Collection[str] | None = None,
+    known_actions: Collection[str] | None = None,
+    **topics: Any,
+) -> tuple[Window, ...]:
+    """Every window of a recording: the ``window`` groups of a CSV file, a bag as one.
+
+    Args:
+        path_or_spec: ``csv:PATH``, ``bag:PATH`` or a path (see :func:`recording_kind`).
+        require, streams, known_actions: as for :func:`read_recording`.
+        topics: the bag reader's topic options (ignored for CSV).
+
+    Raises:
+        RecordingError: as :func:`read_recording` (``CsvError`` for CSV, with line and column).
+    """
+    kind, path = recording_kind(path_or_spec)
+    if kind == "csv":
+        return read_csv_windows(
+            path, require=require, streams=streams, known_actions=known_actions
+        )
+    recording = read_recording(
+        path, require=require, streams=streams, known_actions=known_actions, **topics
+    )
+    return (Window(name=None, label=None, recording=recording),)
+
+
 def read_recording(
     path: str | os.PathLike[str],
     *,
@@ -586,10 +635,12 @@ def read_recording(
     streams: Collection[str] | None = None,
     known_actions: Collection[str] | None = None,
 ) -> Recording:
-    """Read a ROS 1 or ROS 2 bag into a :class:`Recording`.
+    """Read a ROS 1 or ROS 2 bag, or a CSV file of one window, into a :class:`Recording`.
 
     Args:
-        path: a ROS 1 ``.bag`` file, a ROS 2 bag folder, or a ROS 2 ``.db3``/``.mcap`` file.
+        path: a ROS 1 ``.bag`` file, a ROS 2 bag folder, or a ROS 2 ``.db3``/``.mcap`` file;
+            or a CSV file (``csv:PATH``, or a name ending in ``.csv``; the topics are then
+            ignored). ``bag:PATH`` is a bag whatever its name.
         tactile_topic: ``schunk_sdh/TactileSensor`` topic.
         wrench_topic: ``geometry_msgs/WrenchStamped`` topic.
         joint_topic: ``sensor_msgs/JointState`` topic.
@@ -615,7 +666,20 @@ def read_recording(
     unknown = wanted - set(STREAMS)
     if unknown:
         raise ValueError(f"unknown streams: {sorted(unknown)}; valid: {STREAMS}")
-    bag = Path(path)
+    kind, bag = recording_kind(path)
+    if kind == "csv":
+        windows = read_csv_windows(
+            bag, require=require, streams=streams, known_actions=known_actions
+        )
+        if len(windows) > 1:
+            names = ", ".join(str(w.name) for w in windows[:5])
+            raise RecordingError(
+                f"the file holds {len(windows)} windows ({names}{', ...' if len(windows) > 5 else ''}); "
+                "this reads one recording: give a file without a window column, or one "
+                "window's rows",
+                file=str(bag),
+            )
+        return windows[0].recording
     file = str(bag)
     if not bag.exists():
         raise RecordingError("no such file or folder", file=file)

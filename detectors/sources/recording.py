@@ -1,4 +1,4 @@
-"""A recording replayed as a worker's source: ``bag:PATH`` (open loop).
+"""A recording replayed as a worker's source: ``bag:PATH`` or ``csv:PATH`` (open loop).
 
 Frames come out in time order, wrench before tactile at equal times, as the combined detector
 needs them; the grip the controller commands goes nowhere.
@@ -85,3 +85,10 @@ def open_bag(path: str | Path, **options: Any) -> RecordingSource:
     from slipkb.detectors.io.recordings import read_recording
 
     return RecordingSource(read_recording(path, **options), spec=f"bag:{path}")
+
+
+def open_csv(path: str | Path) -> RecordingSource:
+    """A CSV recording (one window) replayed."""
+    from slipkb.detectors.io.recordings import read_recording
+
+    return RecordingSource(read_recording(f"csv:{path}"), spec=f"csv:{path}")

@@ -7,6 +7,8 @@ scheme     argument                                    source
            ``?stop=SENSOR@T0[-T1]`` to stop a stream
 ``bag``    a ROS 1 ``.bag``, a ROS 2 bag folder or     :class:`~.recording.RecordingSource`
            file                                        (replay, open loop)
+``csv``    a CSV recording of one window (the layout   :class:`~.recording.RecordingSource`
+           of :mod:`slipkb.detectors.io.csvfile`)      (replay, open loop)
 =========  ==========================================  ==========================================
 
 The runtime (:mod:`slipkb.detectors.runtime`) takes any object with the
@@ -36,11 +38,18 @@ def _bag(argument: str, kb: KnowledgeBase | None, seed: int, options: dict[str, 
     return open_bag(argument, **options)
 
 
+def _csv(argument: str, kb: KnowledgeBase | None, seed: int, options: dict[str, Any]) -> Source:
+    from slipkb.detectors.sources.recording import open_csv
+
+    return open_csv(argument)
+
+
 #: Scheme -> factory ``(argument, kb, seed, options) -> Source``; the simulator and the bag
 #: reader are imported only when their scheme is asked for.
 SOURCES: dict[str, Callable[[str, KnowledgeBase | None, int, dict[str, Any]], Source]] = {
     "sim": _sim,
     "bag": _bag,
+    "csv": _csv,
 }
 
 
@@ -50,7 +59,7 @@ def open_source(
     """The source a spec names (see the module docstring).
 
     Args:
-        spec: ``sim:SCRIPT[?stop=...]`` or ``bag:PATH``.
+        spec: ``sim:SCRIPT[?stop=...]``, ``bag:PATH`` or ``csv:PATH``.
         kb: the knowledge base (the simulated world takes its grasp geometry).
         seed: the simulated world's noise seed.
         options: passed to the bag reader (topic names, ...).
@@ -63,6 +72,6 @@ def open_source(
     if not sep or not argument or scheme not in SOURCES:
         raise WorkerError(
             f"source {spec!r}: expected SCHEME:ARGUMENT with scheme "
-            f"{' or '.join(sorted(SOURCES))} (e.g. sim:hand_over, bag:recording.bag)"
+            f"{' or '.join(sorted(SOURCES))} (e.g. sim:hand_over, bag:recording.bag, csv:recording.csv)"
         )
     return SOURCES[scheme](argument, kb, seed, options)
