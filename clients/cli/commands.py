@@ -42,8 +42,9 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command("detect", "detect", "run a slip detector over a recording and print its slip events"),
     Command(
-        "calibrate", "detect", "noise floor and recommended threshold from a recording without slip"
+        "calibrate", "detect", "a detector's threshold from no-slip or labelled recordings"
     ),
+    Command("convert", "detect", "write a ROS bag as a CSV recording"),
     Command("prototypes", "detect", "motion-monitor prototypes"),
     Command(
         "simulate", "sim", "write labelled bags of the paper's 7-action experiment (simulated)"

@@ -1,8 +1,11 @@
-"""``slipkb detect``, ``slipkb calibrate`` and ``slipkb prototypes learn`` (recordings).
+"""``slipkb detect``, ``calibrate``, ``convert`` and ``prototypes learn`` (recordings).
 
 Parameters come from the knowledge base (``--kb DIR``, default the packaged one); a recording
-is a ROS 1 bag or a ROS 2 bag folder read by :func:`slipkb.detectors.io.recordings.read_recording`
-with the topic options below. (``simulate`` and ``evaluate`` are in :mod:`.sim`.)
+is a ROS 1 bag or a ROS 2 bag folder (``--bag``) or a CSV file (``--csv``, whose ``window``
+groups are recordings of their own), read by
+:func:`slipkb.detectors.io.recordings.read_windows` with the topic options below; other
+commands take the same options through :func:`_recording_options` and
+:func:`read_windows_of`. (``simulate`` and ``evaluate`` are in :mod:`.sim`.)
 
 The help texts show the defaults of :mod:`slipkb.detectors.io.recordings` and
 :mod:`slipkb.detectors.calibration.thresholds`, so even ``slipkb detect --help`` imports numpy
@@ -12,6 +15,7 @@ and rosbags; keeping the other imports at the top costs next to nothing.
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
 import math
 import os
@@ -28,25 +32,35 @@ from slipkb.detectors.algorithms.events import SlipEvent
 from slipkb.detectors.algorithms.params import CombinedParameters, ForceParameters
 from slipkb.detectors.algorithms.streams import Recording
 from slipkb.detectors.calibration.prototypes import DomainSpec, learn_prototypes, prototypes_turtle
+from slipkb.detectors.calibration.sweep import (
+    DEFAULT_GUARD,
+    LabelledCalibration,
+    Target,
+    calibrate_labelled,
+)
 from slipkb.detectors.calibration.thresholds import DEFAULT_MARGIN, Calibration, calibrate
+from slipkb.detectors.io.csvfile import write_csv
 from slipkb.detectors.io.recordings import (
     JOINT_TOPIC,
     LABEL_TOPIC,
     TACTILE_TOPIC,
     WRENCH_TOPIC,
+    Window,
     read_recording,
+    read_windows,
 )
 from slipkb.ontology.errors import ParameterError, RecordingError
 from slipkb.ontology.model import KnowledgeBase
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``detect``, ``calibrate`` and ``prototypes`` to the ``slipkb`` parser."""
+    """Add ``detect``, ``calibrate``, ``convert`` and ``prototypes`` to the ``slipkb`` parser."""
     detect = add_command(
         sub,
         "detect",
-        description="Run a slip detector over a ROS bag and print the slip events (time from "
-        "the start of the recording in s, kind, value).",
+        description="Run a slip detector over a ROS bag or a CSV recording and print the slip "
+        "events (time from the start of the recording, or of each CSV window, in s, kind, "
+        "value).",
     )
     _recording_options(detect)
     _detector_options(detect)
@@ -60,8 +74,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "floor (largest |signal|), a recommended threshold = floor x (1 + margin) and the "
         "alarms at the shipped threshold.",
     )
-    _recording_options(cal)
+    _recording_options(cal, many=True)
     _detector_options(cal, thresholds=False)
+    labelled = cal.add_argument_group(
+        "labelled data (sweep the threshold; docs/detectors.md, calibration)"
+    )
+    labelled.add_argument("--slip-labels", type=_names, default=[], metavar="L1,L2",
+                          help="the data's labels of segments or windows in which it slips")
+    labelled.add_argument("--no-slip-labels", type=_names, default=[], metavar="L3,...",
+                          help="the data's labels of segments or windows without slip")
+    labelled.add_argument("--target-false-alarms", default="0", metavar="RATE",
+                          help="a fraction of no-slip segments (0.05 or 5%%) or alarms per "
+                          "minute of no-slip data (2/min); default 0")
+    labelled.add_argument("--guard", type=float, default=DEFAULT_GUARD, metavar="G",
+                          help="keep the threshold at least G x above the no-slip edge "
+                          f"(default {DEFAULT_GUARD:g})")
+    labelled.add_argument("--plot", type=Path, metavar="PNG",
+                          help="write the trade-off (ROC-style curve) as PNG")
+    cal.add_argument("--write-kb", type=Path, metavar="DIR",
+                     help="write a copy of the knowledge base with the recommended threshold "
+                     "and its provenance (a new or empty folder)")
     cal.add_argument(
         "--margin",
         type=float,
@@ -70,6 +102,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     cal.add_argument("--json", action="store_true", help="print one JSON object")
     cal.set_defaults(func=_calibrate)
+
+    convert = add_command(
+        sub,
+        "convert",
+        description="Write a ROS bag as a CSV recording (layout: docs/recordings.md), every "
+        "stream the bag holds on the given topics.",
+    )
+    _recording_options(convert, window=False)
+    convert.add_argument("--out", required=True, type=Path, help="CSV file to write")
+    convert.set_defaults(func=_convert)
 
     protos = add_command(sub, "prototypes")
     protos_sub = protos.add_subparsers(dest="prototypes_command", metavar="ACTION", required=True)
@@ -105,8 +147,25 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 # --- options ------------------------------------------------------------------------------------
 
 
-def _recording_options(parser: argparse.ArgumentParser, *, window: bool = True) -> None:
-    parser.add_argument("--bag", required=True, type=Path, help="ROS 1 .bag or ROS 2 bag folder")
+def _recording_options(
+    parser: argparse.ArgumentParser, *, window: bool = True, many: bool = False
+) -> None:
+    """``--bag`` or ``--csv`` (one of them, required), ``--kb``, the topics and the time window.
+
+    ``many``: each takes several files (``--bag a.bag b.bag``). :func:`recording_specs` gives
+    them as ``bag:PATH`` / ``csv:PATH`` specs, :func:`read_windows_of` reads them.
+    """
+    source = parser.add_mutually_exclusive_group(required=True)
+    if many:
+        source.add_argument("--bag", type=Path, nargs="+", action="extend", metavar="BAG",
+                            help="ROS 1 .bag files or ROS 2 bag folders")
+        source.add_argument("--csv", type=Path, nargs="+", action="extend", metavar="CSV",
+                            help="CSV recordings (layout: docs/recordings.md); each window "
+                            "of a file is a recording")
+    else:
+        source.add_argument("--bag", type=Path, help="ROS 1 .bag or ROS 2 bag folder")
+        source.add_argument("--csv", type=Path,
+                            help="CSV recording (layout: docs/recordings.md)")
     parser.add_argument("--kb", type=Path, help="knowledge-base directory (default: packaged)")
     topics = parser.add_argument_group("topics")
     topics.add_argument("--tactile-topic", default=TACTILE_TOPIC,
@@ -147,8 +206,12 @@ def _detector_options(parser: argparse.ArgumentParser, *, thresholds: bool = Tru
                             help="combined detector: tactile threshold")
     parser.add_argument("--direction", metavar="X,Y,Z",
                         help="force/combined: slip axis in the grasp frame (overrides the KB)")
-    parser.add_argument("--tare-samples", type=int, metavar="N",
-                        help="force/combined: wrench samples tared at activation (0: no tare)")
+    tare = parser.add_mutually_exclusive_group()
+    tare.add_argument("--tare-samples", type=int, metavar="N",
+                      help="force/combined: wrench samples tared at activation (0: no tare)")
+    tare.add_argument("--tare-seconds", type=float, metavar="S",
+                      help="force/combined: tare the wrench samples of the first S seconds of "
+                      "each recording or window (0: no tare)")
 
 
 # --- shared steps -------------------------------------------------------------------------------
@@ -163,24 +226,50 @@ def load_kb(kb_dir: Path | None) -> KnowledgeBase:
     return extract(load_graph(kb_paths(kb_dir).ontology_dir))
 
 
-def _read(
-    args: argparse.Namespace, require: tuple[str, ...], *, only: bool = False
-) -> Recording:
-    """The bag with the topic options; ``only``: read just ``require`` (and the labels a
-    ``--during`` window needs), so a broken topic the command does not use does not matter."""
+def recording_specs(args: argparse.Namespace) -> list[str]:
+    """The ``bag:PATH`` / ``csv:PATH`` specs of ``--bag`` / ``--csv`` (one or several)."""
+    kind = "csv" if args.csv is not None else "bag"
+    given = args.csv if args.csv is not None else args.bag
+    paths = given if isinstance(given, list) else [given]
+    return [f"{kind}:{p}" for p in paths]
+
+
+def recording_name(args: argparse.Namespace) -> str:
+    """The recording(s) as the user gave them, for output."""
+    return ", ".join(spec.partition(":")[2] for spec in recording_specs(args))
+
+
+def _read_options(
+    args: argparse.Namespace, require: tuple[str, ...], only: bool
+) -> dict[str, Any]:
     streams = None
     if only:
         streams = (*require, "labels") if getattr(args, "during", None) else require
-    return read_recording(
-        args.bag,
-        tactile_topic=args.tactile_topic,
-        wrench_topic=args.wrench_topic,
-        joint_topic=args.joint_topic,
-        label_topic=args.label_topic,
-        multimodal_topic=args.multimodal_topic,
-        require=require,
-        streams=streams,
-    )
+    return {
+        "tactile_topic": args.tactile_topic,
+        "wrench_topic": args.wrench_topic,
+        "joint_topic": args.joint_topic,
+        "label_topic": args.label_topic,
+        "multimodal_topic": args.multimodal_topic,
+        "require": require,
+        "streams": streams,
+    }
+
+
+def _read(
+    args: argparse.Namespace, require: tuple[str, ...], *, only: bool = False
+) -> Recording:
+    """The recording with the topic options; ``only``: read just ``require`` (and the labels a
+    ``--during`` window needs), so a broken topic the command does not use does not matter."""
+    return read_recording(recording_specs(args)[0], **_read_options(args, require, only))
+
+
+def read_windows_of(
+    args: argparse.Namespace, require: tuple[str, ...], *, only: bool = False
+) -> list[Window]:
+    """Every window of every ``--bag`` / ``--csv`` given (a bag is one window)."""
+    options = _read_options(args, require, only)
+    return [w for spec in recording_specs(args) for w in read_windows(spec, **options)]
 
 
 def _windowed(args: argparse.Namespace, recording: Recording) -> tuple[Recording, float, float]:
@@ -254,33 +343,62 @@ def _detect(args: argparse.Namespace) -> int:
     kb = load_kb(args.kb)
     name = batch.resolve_detector_name(args.detector)
     params = _parameters(args, kb)
-    recording = _read(args, batch.needed_streams(name), only=True)
-    recording, start, end = _windowed(args, recording)
-    trace = batch.run(name, recording, params)
-    stats = trace.stats
+    windows = read_windows_of(args, batch.needed_streams(name), only=True)
+    kind = "csv" if args.csv is not None else "bag"
+    results = []
+    for win in windows:
+        recording, start, end = _windowed(args, win.recording)
+        fitted = batch.fit_tare(params, recording, seconds=args.tare_seconds)
+        results.append((win, fitted, start, end, batch.run(name, recording, fitted)))
     if args.json:
-        out = {
-            "bag": str(args.bag),
-            "detector": name,
-            "threshold": _thresholds(params),
-            "window": _window_json(start, end),
-            "frames": len(trace.t),
-            "dropped_frames": int(stats.get("dropped_frames", 0)),
-            "signal_max": float(abs(trace.value).max()) if len(trace.value) else None,
-            "events": [e.to_json() for e in trace.events],
-            "stats": stats,
-        }
+        out: dict[str, Any] = {kind: recording_name(args), "detector": name,
+                               "threshold": _thresholds(params)}
+        if len(windows) == 1 and windows[0].name is None:
+            _, fitted, start, end, trace = results[0]
+            out.update(_trace_json(trace, fitted))
+            out["window"] = _window_json(start, end)
+        else:
+            # One entry per window (CSV ``window`` column): time restarts in each.
+            out["window"] = _window_json(float(args.start), float(args.end))
+            out["windows"] = [
+                {"name": w.name, "label": w.label, **_trace_json(trace, fitted)}
+                for w, fitted, _, _, trace in results
+            ]
+            out["events"] = [
+                {"window": w.name, **e.to_json()}
+                for w, _, _, _, trace in results
+                for e in trace.events
+            ]
         print(json.dumps(out, indent=2))
         return 0
-    print(
-        f"{name} on {args.bag}: {len(trace.t)} frames, "
-        f"{int(stats.get('dropped_frames', 0))} dropped, {_threshold_text(params)}"
-    )
-    if len(trace.value):
-        k = int(abs(trace.value).argmax())
-        print(f"largest |signal| {abs(trace.value[k]):.6g} at t={trace.t[k]:.3f} s")
-    _print_events(trace.events)
+    for win, fitted, _, _, trace in results:
+        stats = trace.stats
+        where = recording_name(args) + (f" window {win.name}" if win.name is not None else "")
+        label = f" (label {win.label})" if win.label is not None else ""
+        print(
+            f"{name} on {where}{label}: {len(trace.t)} frames, "
+            f"{int(stats.get('dropped_frames', 0))} dropped, {_threshold_text(fitted)}"
+        )
+        if len(trace.value):
+            k = int(abs(trace.value).argmax())
+            print(f"largest |signal| {abs(trace.value[k]):.6g} at t={trace.t[k]:.3f} s")
+        _print_events(trace.events)
     return 0
+
+
+def _trace_json(trace: Any, params: batch.Parameters) -> dict[str, Any]:
+    stats = trace.stats
+    out: dict[str, Any] = {
+        "frames": len(trace.t),
+        "dropped_frames": int(stats.get("dropped_frames", 0)),
+        "signal_max": float(abs(trace.value).max()) if len(trace.value) else None,
+        "events": [e.to_json() for e in trace.events],
+        "stats": stats,
+    }
+    force = params.force if isinstance(params, CombinedParameters) else params
+    if isinstance(force, ForceParameters):
+        out["tare_samples"] = force.tare_samples
+    return out
 
 
 def _print_events(events: list[SlipEvent] | tuple[SlipEvent, ...]) -> None:
@@ -291,24 +409,151 @@ def _print_events(events: list[SlipEvent] | tuple[SlipEvent, ...]) -> None:
 # --- calibrate ----------------------------------------------------------------------------------
 
 
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected label names separated by commas")
+    return names
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     kb = load_kb(args.kb)
     name = batch.resolve_detector_name(args.detector)
     params = _parameters(args, kb)
-    recording = _read(args, batch.needed_streams(name), only=True)
-    recording, start, end = _windowed(args, recording)
+    needed = batch.needed_streams(name)
+    if args.slip_labels or args.no_slip_labels:
+        return _calibrate_labelled(args, name, params, needed)
+    windows = read_windows_of(args, needed, only=True)
+    if len(windows) > 1:
+        raise ParameterError(
+            f"{len(windows)} recordings or windows: say which hold slips and which do not with "
+            "--slip-labels and --no-slip-labels (the data's label names), or calibrate one "
+            "no-slip recording at a time"
+        )
+    recording, start, end = _windowed(args, windows[0].recording)
+    params = batch.fit_tare(params, recording, seconds=args.tare_seconds)
     result = calibrate(name, recording, params, margin=args.margin)
+    values = {f.parameter: f.recommended for f in result.floors}
     if args.json:
         out = result.to_json()
-        out["bag"] = str(args.bag)
+        out["csv" if args.csv is not None else "bag"] = recording_name(args)
         out["window"] = _window_json(start, end)
+        if args.write_kb is not None:
+            out["kb_written"] = str(_write_kb(args, name, values, result.to_json()["rule"]))
         print(json.dumps(out, indent=2))
         return 0
-    _print_calibration(args.bag, result)
+    _print_calibration(recording_name(args), result)
+    if args.write_kb is not None:
+        print(f"wrote {_write_kb(args, name, values, str(result.to_json()['rule']))}")
     return 0
 
 
-def _print_calibration(bag: Path, result: Calibration) -> None:
+def _calibrate_labelled(
+    args: argparse.Namespace, name: str, params: batch.Parameters, needed: tuple[str, ...]
+) -> int:
+    windows = read_windows_of(args, (*needed, "labels"), only=True)
+    if args.start != 0.0 or not math.isinf(args.end) or args.during:
+        windows = [replace(w, recording=_windowed(args, w.recording)[0]) for w in windows]
+    result = calibrate_labelled(
+        name,
+        windows,
+        params,
+        slip_labels=args.slip_labels,
+        no_slip_labels=args.no_slip_labels,
+        target=Target.parse(args.target_false_alarms),
+        margin=args.margin,
+        tare_seconds=args.tare_seconds,
+        guard=args.guard,
+    )
+    plot = None
+    if args.plot is not None:
+        from slipkb.detectors.calibration.figures import plot_tradeoff  # matplotlib: only here
+
+        plot = plot_tradeoff(result, args.plot)
+    written = None
+    if args.write_kb is not None:
+        written = _write_kb(args, result.detector, {"threshold": result.recommended},
+                            result.rule, result=result)
+    if args.json:
+        out = result.to_json()
+        out["csv" if args.csv is not None else "bag"] = recording_name(args)
+        out["plot"] = None if plot is None else str(plot)
+        out["kb_written"] = None if written is None else str(written)
+        print(json.dumps(out, indent=2))
+        return 0
+    _print_labelled(recording_name(args), result)
+    if plot is not None:
+        print(f"wrote {plot}")
+    if written is not None:
+        print(f"wrote {written}")
+    return 0
+
+
+def _figures(result: LabelledCalibration, point: Any) -> str:
+    slips, quiet = result.slips, result.no_slips
+    minutes = result.no_slip_minutes
+    per_min = f"{point.false_alarms / minutes:.3g}/min" if minutes > 0 else "-"
+    return (
+        f"caught {point.slips_caught}/{slips} slips, alarmed {point.alarmed_segments}/{quiet} "
+        f"no-slip segments, {point.false_alarms} false alarms ({per_min})"
+    )
+
+
+def _print_labelled(where: str, result: LabelledCalibration) -> None:
+    ignored = ", ".join(f"{k} x{v}" for k, v in sorted(result.ignored.items())) or "none"
+    print(
+        f"{result.detector} on {where}: {result.slips} slip and {result.no_slips} no-slip "
+        f"segments ({result.no_slip_minutes:.3g} min of no-slip data; labels left out: "
+        f"{ignored}; {result.unscored} segments without an available sample)"
+    )
+    if len(result.points) > 1:
+        print(f"  {'threshold':>12}  {'caught':>9}  {'alarmed':>9}  {'alarms/min':>10}")
+        step = max(1, len(result.points) // 12)
+        shown = list(result.points[::step])
+        minutes = result.no_slip_minutes
+        for p in shown:
+            rate = f"{p.false_alarms / minutes:.3g}" if minutes > 0 else "-"
+            print(
+                f"  {p.threshold:>12.4g}  {p.slips_caught:>4}/{result.slips:<4}  "
+                f"{p.alarmed_segments:>4}/{result.no_slips:<4}  {rate:>10}"
+            )
+        if step > 1:
+            print(f"  ({len(result.points)} thresholds in all: --json or --plot for every one)")
+    below = f"{result.margin_below:.3g}x" if result.margin_below else "-"
+    above = f"{result.margin_above:.3g}x" if result.margin_above else "-"
+    print(
+        f"  recommended {result.parameter} {result.recommended:g} for "
+        f"{result.target.text()}: {_figures(result, result.chosen)}; {below} above the "
+        f"no-slip edge, {above} below the next slip peak"
+    )
+    if result.at_shipped is not None:
+        print(f"  shipped {result.shipped:g}: {_figures(result, result.at_shipped)}")
+    print(f"  rule: {result.rule}")
+
+
+def _write_kb(
+    args: argparse.Namespace,
+    detector: str,
+    values: dict[str, float],
+    rule: str,
+    *,
+    result: LabelledCalibration | None = None,
+) -> Path:
+    from slipkb.clients.cli.calibration_kb import write_calibrated_kb
+
+    command = " ".join(["slipkb", *sys.argv[1:]]) if sys.argv else "slipkb calibrate"
+    lines = [
+        f"{detector}: " + ", ".join(f"{k} = {v:g}" for k, v in values.items()),
+        f"calibrated on {dt.date.today().isoformat()} from {recording_name(args)}",
+        f"command: {command}",
+        f"rule: {rule}",
+    ]
+    if result is not None:
+        lines.append(f"figures: {_figures(result, result.chosen)} (target: {result.target.text()})")
+    return write_calibrated_kb(args.write_kb, args.kb, detector, values, lines)
+
+
+def _print_calibration(bag: str, result: Calibration) -> None:
     print(f"{result.detector} on {bag} (assumed: nothing slips in this recording)")
     for f in result.floors:
         over = "inf" if math.isinf(f.shipped_margin) else f"{f.shipped_margin:.1f}"
@@ -326,6 +571,19 @@ def _print_calibration(bag: Path, result: Calibration) -> None:
     )
     if result.alarms_shipped:
         _print_events(result.alarms_shipped)
+
+
+# --- convert ------------------------------------------------------------------------------------
+
+
+def _convert(args: argparse.Namespace) -> int:
+    if args.csv is not None:
+        raise ParameterError("convert reads a bag (--bag) and writes CSV (--out FILE.csv)")
+    recording = _read(args, ())
+    rows = write_csv(recording, args.out)
+    streams = [s for s in ("tactile", "wrench", "joints", "labels") if getattr(recording, s)]
+    print(f"wrote {args.out}: {rows} rows ({', '.join(streams)}) from {args.bag}")
+    return 0
 
 
 # --- prototypes learn ---------------------------------------------------------------------------

@@ -162,7 +162,7 @@ def fit_tare(
         raise ParameterError(
             f"{where or recording.source or 'the recording'}: the tare ({n_tare} wrench samples) "
             f"covers all {n} wrench samples, so the detector would never become available; "
-            f"valid: a tare of 0 to {n - 1} samples (--tare-samples) or under {span:g} s "
+            f"valid: a tare of 0 to {n - 1} samples (--tare-samples) or at most {span:g} s "
             "(--tare-seconds)"
         )
     new_force = replace(force, tare_samples=n_tare)

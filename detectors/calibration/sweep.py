@@ -41,7 +41,6 @@ from slipkb.detectors.algorithms.batch import (
     fit_tare,
     resolve_detector_name,
     run,
-    with_thresholds,
 )
 from slipkb.detectors.algorithms.events import events_from_states, signed_states, unsigned_states
 from slipkb.detectors.algorithms.params import (
@@ -154,6 +153,7 @@ class LabelledCalibration:
     margin_below: float | None
     margin_above: float | None
     no_slip_minutes: float
+    at_shipped: SweepPoint | None = None
     ignored: dict[str, int] = field(default_factory=dict)
     unscored: int = 0
     sources: tuple[str, ...] = ()
@@ -191,6 +191,8 @@ class LabelledCalibration:
                     **{k: v for k, v in chosen.items() if k != "threshold"},
                 }
             ],
+            "at_shipped": None if self.at_shipped is None
+            else self.at_shipped.to_json(no_slips, minutes, slips),
             "segments": {"slip": slips, "no_slip": no_slips, "unscored": self.unscored,
                          "ignored_labels": self.ignored},
             "no_slip_minutes": minutes,
@@ -344,6 +346,7 @@ def calibrate_labelled(
             target=target, recommended=recommended, segments=tuple(segments),
             points=(point,), chosen=point, margin_below=recommended / floor if floor else None,
             margin_above=None, no_slip_minutes=minutes, ignored=ignored, unscored=unscored,
+            at_shipped=outcome(shipped, shipped, shipped),
             sources=tuple(r.window.recording.source for r in runs),
         )
     bounds = list(zip(peaks, [*peaks[1:], math.inf], strict=True))
@@ -386,6 +389,7 @@ def calibrate_labelled(
         margin_below=recommended / edge,
         margin_above=upper / recommended if math.isfinite(upper) else None,
         no_slip_minutes=minutes, ignored=ignored, unscored=unscored,
+        at_shipped=outcome(shipped, shipped, shipped),
         sources=tuple(r.window.recording.source for r in runs),
     )
 
@@ -397,8 +401,3 @@ def _inside(value: float, lower: float, upper: float) -> float:
         if lower < rounded < upper:
             return rounded
     return value
-
-
-def thresholds_of(params: Parameters, threshold: float) -> Parameters:
-    """The parameters with the calibrated threshold (to run the detector at it)."""
-    return with_thresholds(params, threshold=threshold)

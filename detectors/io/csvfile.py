@@ -466,7 +466,7 @@ class _Reader:
             name=win.name,
             label=win.label_names[0] if len(distinct) == 1 else None,
             recording=Recording(
-                start_ns=int(round(t0 * 1e9)),
+                start_ns=round(t0 * 1e9),
                 tactile=tactile,
                 wrench=wrench,
                 joints=joints,

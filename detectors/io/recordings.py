@@ -673,8 +673,9 @@ def read_recording(
         )
         if len(windows) > 1:
             names = ", ".join(str(w.name) for w in windows[:5])
+            more = ", ..." if len(windows) > 5 else ""
             raise RecordingError(
-                f"the file holds {len(windows)} windows ({names}{', ...' if len(windows) > 5 else ''}); "
+                f"the file holds {len(windows)} windows ({names}{more}); "
                 "this reads one recording: give a file without a window column, or one "
                 "window's rows",
                 file=str(bag),

@@ -72,6 +72,7 @@ def open_source(
     if not sep or not argument or scheme not in SOURCES:
         raise WorkerError(
             f"source {spec!r}: expected SCHEME:ARGUMENT with scheme "
-            f"{' or '.join(sorted(SOURCES))} (e.g. sim:hand_over, bag:recording.bag, csv:recording.csv)"
+            f"{' or '.join(sorted(SOURCES))} (e.g. sim:hand_over, bag:recording.bag, "
+            "csv:recording.csv)"
         )
     return SOURCES[scheme](argument, kb, seed, options)
