@@ -50,12 +50,21 @@ def register(sub: Any) -> None:
         "adaptive selection on labelled trials; print Tables 1-2 and the motion monitor's "
         "confusion matrix; write CSV, JSON and PNG figures.",
     )
-    ev.add_argument(
+    given = ev.add_mutually_exclusive_group()
+    given.add_argument(
         "--recordings",
         type=Path,
         default=None,
-        help="folder of labelled bags (e.g. from `slipkb simulate`); default: "
-        "simulate a fresh set in memory",
+        help="folder of labelled bags or one-window CSV files (e.g. from `slipkb simulate`); "
+        "default: simulate a fresh set in memory",
+    )
+    given.add_argument(
+        "--csv",
+        type=Path,
+        nargs="+",
+        action="extend",
+        metavar="CSV",
+        help="CSV recordings (docs/recordings.md) whose windows are labelled trials",
     )
     ev.add_argument(
         "--out",
@@ -202,11 +211,12 @@ def _recorded_trials(folder: Path) -> tuple[list[tuple[Any, Path]], dict[str, An
     bags = sorted(
         p
         for p in folder.iterdir()
-        if p.suffix in (".bag", ".db3", ".mcap") or (p / "metadata.yaml").is_file()
+        if p.suffix in (".bag", ".db3", ".mcap", ".csv") or (p / "metadata.yaml").is_file()
     )
     if not bags:
         raise RecordingError(
-            "no bags (.bag files or ROS 2 bag folders) and no manifest.json", file=str(folder)
+            "no bags (.bag files or ROS 2 bag folders), no .csv files and no manifest.json",
+            file=str(folder),
         )
     # Without a manifest the action comes from the labels when the bag is read.
     return [(TrialInfo("", source=str(p)), p) for p in bags], {}
@@ -219,30 +229,53 @@ def _read_trials(entries: list[tuple[Any, Path]]) -> Iterator[tuple[Any, Any]]:
         RecordingError: a bag without an action label, or whose action is not the one its
             manifest entry states.
     """
-    from dataclasses import replace
-
     from slipkb.detectors.io.recordings import LABEL_TOPIC, read_recording
-    from slipkb.detectors.sim.simulator import HOLD, LABELS
+    from slipkb.detectors.sim.simulator import LABELS
 
     for info, path in entries:
         recording = read_recording(
             path, require=("tactile", "wrench", "joints", "labels"), known_actions=LABELS
         )
-        names = recording.labels.names if recording.labels is not None else ()
-        actions = [n for n in names if n != HOLD]
-        if not actions:
-            raise RecordingError(
-                f"only {HOLD!r} labels; need one of {', '.join(LABELS[1:])}",
-                file=str(path),
-                topic=LABEL_TOPIC,
-            )
-        if info.action and info.action != actions[0]:
-            raise RecordingError(
-                f"the manifest says action {info.action!r}, the labels say {actions[0]!r}",
-                file=str(path),
-                topic=LABEL_TOPIC,
-            )
-        yield replace(info, action=actions[0]), recording
+        yield _trial(info, recording, str(path), LABEL_TOPIC)
+
+
+def _trial(info: Any, recording: Any, where: str, topic: str | None) -> tuple[Any, Any]:
+    """The trial with its action: the first label that is not ``hold`` (checked against
+    the manifest's when there is one)."""
+    from dataclasses import replace
+
+    from slipkb.detectors.sim.simulator import HOLD, LABELS
+
+    names = recording.labels.names if recording.labels is not None else ()
+    actions = [n for n in names if n != HOLD]
+    if not actions:
+        raise RecordingError(
+            f"only {HOLD!r} labels; need one of {', '.join(LABELS[1:])}",
+            file=where,
+            topic=topic,
+        )
+    if info.action and info.action != actions[0]:
+        raise RecordingError(
+            f"the manifest says action {info.action!r}, the labels say {actions[0]!r}",
+            file=where,
+            topic=topic,
+        )
+    return replace(info, action=actions[0]), recording
+
+
+def _csv_trials(paths: list[Path]) -> dict[str, Any]:
+    """Every window of the CSV files, by its source (``FILE (window W)``)."""
+    from slipkb.detectors.io.recordings import read_windows
+    from slipkb.detectors.sim.simulator import LABELS
+
+    out: dict[str, Any] = {}
+    for path in paths:
+        for window in read_windows(
+            f"csv:{path}", require=("tactile", "wrench", "joints", "labels"),
+            known_actions=LABELS,
+        ):
+            out[window.recording.source] = window.recording
+    return out
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
@@ -257,7 +290,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     harness = ev.Harness(snapshot, task=task, strategy=args.strategy, min_dwell=args.min_dwell)
     provenance: dict[str, Any]
     trials: Iterable[tuple[Any, Any]]
-    if args.recordings is None:
+    if args.recordings is None and not args.csv:
         specs = trial_specs(args.trials, args.seed)
         config = SimulationConfig(grasp_rotation=_grasp_rotation(snapshot))
 
@@ -281,6 +314,22 @@ def run_evaluate(args: argparse.Namespace) -> int:
             "generator": "slipkb.detectors.sim.simulator",
             "seed": args.seed,
             "trials_per_cell": args.trials,
+        }
+    elif args.csv:
+        windows = _csv_trials(args.csv)
+        trials = (
+            _trial(ev.TrialInfo("", source=src), rec, src, None) for src, rec in windows.items()
+        )
+        total = len(windows)
+
+        def fetch(info: Any) -> Any:
+            return windows[info.source]
+
+        provenance = {
+            "recordings": ", ".join(str(p) for p in args.csv),
+            "simulated": False,
+            "seed": None,
+            "trials_per_cell": None,
         }
     else:
         entries, manifest = _recorded_trials(args.recordings)
