@@ -33,7 +33,7 @@ def write_calibrated_kb(
     target: Path,
     source: Path | None,
     detector: str,
-    values: Mapping[str, float],
+    values: Mapping[str, float | int],
     provenance: list[str],
 ) -> Path:
     """Write the copy of ``source`` with ``values`` set on ``detector``; returns the new file.

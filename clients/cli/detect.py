@@ -433,13 +433,13 @@ def _calibrate(args: argparse.Namespace) -> int:
     recording, start, end = _windowed(args, windows[0].recording)
     params = batch.fit_tare(params, recording, seconds=args.tare_seconds)
     result = calibrate(name, recording, params, margin=args.margin)
-    values = {f.parameter: f.recommended for f in result.floors}
+    values: dict[str, float | int] = {f.parameter: f.recommended for f in result.floors}
     if args.json:
         out = result.to_json()
         out["csv" if args.csv is not None else "bag"] = recording_name(args)
         out["window"] = _window_json(start, end)
         if args.write_kb is not None:
-            out["kb_written"] = str(_write_kb(args, name, values, result.to_json()["rule"]))
+            out["kb_written"] = str(_write_kb(args, name, values, str(result.to_json()["rule"])))
         print(json.dumps(out, indent=2))
         return 0
     _print_calibration(recording_name(args), result)
@@ -534,7 +534,7 @@ def _print_labelled(where: str, result: LabelledCalibration) -> None:
 def _write_kb(
     args: argparse.Namespace,
     detector: str,
-    values: dict[str, float],
+    values: dict[str, float | int],
     rule: str,
     *,
     result: LabelledCalibration | None = None,
@@ -542,6 +542,9 @@ def _write_kb(
     from slipkb.clients.cli.calibration_kb import write_calibrated_kb
 
     command = " ".join(["slipkb", *sys.argv[1:]]) if sys.argv else "slipkb calibrate"
+    values = dict(values)
+    if args.tare_samples is not None and detector != "tactile_slip_detector":
+        values["tare_samples"] = args.tare_samples  # the threshold holds with this tare
     lines = [
         f"{detector}: " + ", ".join(f"{k} = {v:g}" for k, v in values.items()),
         f"calibrated on {dt.date.today().isoformat()} from {recording_name(args)}",
@@ -550,6 +553,9 @@ def _write_kb(
     ]
     if result is not None:
         lines.append(f"figures: {_figures(result, result.chosen)} (target: {result.target.text()})")
+    if args.tare_seconds is not None:
+        lines.append(f"tare: the first {args.tare_seconds:g} s of each recording (the knowledge "
+                     "base's tare_samples is unchanged: it counts samples)")
     return write_calibrated_kb(args.write_kb, args.kb, detector, values, lines)
 
 
