@@ -1,6 +1,6 @@
 """``slipkb worker`` and ``slipkb demo``: the detector worker and the end-to-end demo.
 
-* ``worker --robot ID --source sim:SCRIPT|bag:PATH --service URL [--kb DIR]
+* ``worker --robot ID --source sim:SCRIPT|bag:PATH|csv:PATH --service URL [--kb DIR]
   [--realtime|--fast] [--duration S]`` runs one robot's detector worker against a running
   service (``slipkb serve``) and prints its timeline.
 * ``demo [--out DIR] [--no-figure]`` runs everything on this machine: the service (the real
@@ -42,9 +42,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     worker.add_argument(
         "--source",
         required=True,
-        metavar="sim:SCRIPT|bag:PATH",
+        metavar="sim:SCRIPT|bag:PATH|csv:PATH",
         help="sim:hand_over, sim:carry, sim:hold, sim:drop (closed-loop simulated world; "
-        "add ?stop=wrench_sensor@T0[-T1] to stop a stream) or bag:PATH (replay a recording)",
+        "add ?stop=wrench_sensor@T0[-T1] to stop a stream), bag:PATH or csv:PATH (replay a "
+        "recording)",
     )
     worker.add_argument("--service", required=True, metavar="URL", help="http://HOST:PORT")
     add_token(worker)
