@@ -324,3 +324,38 @@ def test_uci_windows_as_csv_run_through_detect(
     assert all(0.0 <= e["t"] <= (SAMPLES - 1) * 0.021 + 1e-9 for e in out["events"])
     fired = {e["window"] for e in out["events"]}
     assert fired and fired != set(labels)
+
+
+def test_velocities_without_positions_round_trip(tmp_path: Path) -> None:
+    path = write(tmp_path / "vel.csv", "t,a.velocity,b.velocity", "0,1,2", "0.1,3,4")
+    rec = read_recording(path)
+    assert rec.joints is not None and np.isnan(rec.joints.position).all()
+    out = tmp_path / "again.csv"
+    write_csv(rec, out)
+    assert out.read_text().splitlines()[0] == "t,a.velocity,b.velocity"
+    again = read_recording(out)
+    assert again.joints is not None
+    np.testing.assert_array_equal(again.joints.velocity, rec.joints.velocity)
+
+
+def test_an_unknown_label_names_its_line(tmp_path: Path) -> None:
+    from slipkb.ontology.errors import LabelError
+
+    path = write(tmp_path / "l.csv", "t,fx,fy,fz,tx,ty,tz,label", "0,1,2,3,4,5,6,hold",
+                 "0.1,1,2,3,4,5,6,slipp")
+    with pytest.raises(LabelError, match=r"l.csv: line 3, column 8 \(label\): label 'slipp'"):
+        read_csv_windows(path, known_actions=("hold", "slip_up"))
+
+
+@pytest.mark.real_data
+def test_the_real_baxter_bag_converted_to_csv_gives_the_same_events(
+    baxter_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    csv_path = tmp_path / "baxter.csv"
+    done = slipkb(capsys, "convert", "--bag", str(baxter_bag), "--out", str(csv_path))
+    assert done.returncode == 0 and "(wrench, joints, labels)" in done.stdout
+    from_bag = detect_json(capsys, "--bag", str(baxter_bag), "--detector", "force")
+    from_csv = detect_json(capsys, "--csv", str(csv_path), "--detector", "force")
+    assert from_bag["frames"] == from_csv["frames"] == 2841
+    assert len(from_bag["events"]) == 85  # the 1.5 N threshold under this sensor's noise
+    same_events(from_bag["events"], from_csv["events"])

@@ -95,7 +95,7 @@ def test_lifecycle(snapshot):
 
 
 def test_unknown_source_spec_says_what_is_valid(snapshot):
-    with pytest.raises(WorkerError, match=r"SCHEME:ARGUMENT with scheme bag or sim"):
+    with pytest.raises(WorkerError, match=r"SCHEME:ARGUMENT with scheme bag or csv or sim"):
         open_source("camera:front", kb=snapshot.kb)
 
 

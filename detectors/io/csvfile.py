@@ -254,6 +254,7 @@ class _WindowRows:
     velocity: list[list[float]] = field(default_factory=list)
     label_t: list[float] = field(default_factory=list)
     label_names: list[str] = field(default_factory=list)
+    label_lines: list[int] = field(default_factory=list)
     last_t: float = -math.inf
 
 
@@ -369,6 +370,7 @@ class _Reader:
             if name and (not win.label_names or win.label_names[-1] != name):
                 win.label_t.append(t)
                 win.label_names.append(name)
+                win.label_lines.append(line)
 
     def no_repeat(self, times: list[float], t: float, what: str, line: int) -> None:
         if times and times[-1] == t:
@@ -405,10 +407,12 @@ class _Reader:
                     line=win.line,
                 )
         if known is not None:
-            for name in win.label_names:
+            for name, line in zip(win.label_names, win.label_lines, strict=True):
                 if name not in known:
+                    column = _column(lay.names, lay.label or 0)
                     raise LabelError(
-                        f"label {name!r} names no known action; valid: {', '.join(known)}",
+                        f"line {line}, column {column}: label {name!r} names no known "
+                        f"action; valid: {', '.join(known)}",
                         file=self.file,
                     )
         firsts = [
@@ -618,8 +622,8 @@ def write_csv(recording: Recording, path: str | os.PathLike[str]) -> int:
 
     Times are the recording's (seconds from its start); sequence numbers go to ``tactile.seq``
     and ``wrench.seq`` so dropped frames stay visible; numbers are written so that reading
-    them back gives the same floats. Rows at equal times keep the order wrench, tactile,
-    joints, label.
+    them back gives the same floats; joint positions are left out when any is missing (NaN).
+    Rows at equal times keep the order wrench, tactile, joints, label.
 
     Returns:
         The number of data rows written.
@@ -634,8 +638,11 @@ def write_csv(recording: Recording, path: str | os.PathLike[str]) -> int:
                 f"tactile.{name}.{r}.{c}" for r in range(pad.shape[1]) for c in range(pad.shape[2])
             ]
         header.append("tactile.seq")
+    # Positions missing anywhere (NaN: a bag whose joint states carry velocities only) are
+    # left out as columns: the layout has no partial joint samples.
+    positions = j is not None and not np.isnan(j.position).any()
     if j is not None:
-        header += [*j.names, *(f"{n}.velocity" for n in j.names)]
+        header += [*(j.names if positions else ()), *(f"{n}.velocity" for n in j.names)]
     if lab is not None:
         header.append("label")
     index = {name: i for i, name in enumerate(header)}
@@ -662,13 +669,11 @@ def write_csv(recording: Recording, path: str | os.PathLike[str]) -> int:
             row[index["tactile.seq"]] = str(int(tac.seq[k]))
             rows.append((float(tac.t[k]), 1, row))
     if j is not None:
-        first = index[j.names[0]]
-        n = len(j.names)
+        first = index[j.names[0] if positions else f"{j.names[0]}.velocity"]
         for k in range(len(j)):
             row = row_at(float(j.t[k]))
-            row[first : first + 2 * n] = [
-                _cell(float(v)) for v in (*j.position[k], *j.velocity[k])
-            ]
+            values = (*j.position[k], *j.velocity[k]) if positions else tuple(j.velocity[k])
+            row[first : first + len(values)] = [_cell(float(v)) for v in values]
             rows.append((float(j.t[k]), 2, row))
     if lab is not None:
         for k, name in enumerate(lab.names):
