@@ -18,8 +18,10 @@ def plot_tradeoff(result: LabelledCalibration, path: Path) -> Path:
     target marked."""
     slips = max(result.slips, 1)
     per_minute = result.target.unit == "per_minute"
-    xs = [result.rate(p) for p in result.points]
-    ys = [p.slips_caught / slips for p in result.points]
+    # In order of rising false alarms (falling threshold), as a ROC curve is drawn.
+    curve = sorted((result.rate(p), p.slips_caught / slips) for p in result.points)
+    xs = [x for x, _ in curve]
+    ys = [y for _, y in curve]
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
     ax.step(xs, ys, where="post", color="tab:blue", label="sweep (one point per threshold)")
     ax.plot(xs, ys, ".", color="tab:blue", markersize=3)
