@@ -139,7 +139,8 @@ def test_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None
         (["robot", "show", "--help"], "usage: slipkb robot show [-h] [--json]"),
         (["strategy", "set", "--help"],
          "usage: slipkb strategy set [-h] [--url URL] [--token SECRET] name"),
-        (["prototypes", "learn", "--help"], "usage: slipkb prototypes learn [-h] (--bag BAG | --csv CSV)"),
+        (["prototypes", "learn", "--help"],
+         "usage: slipkb prototypes learn [-h] (--bag BAG | --csv CSV)"),
     ],
 )
 def test_grouped_verbs_have_their_own_help(
