@@ -244,9 +244,10 @@ def test_a_rank_change_from_the_page_switches_the_worker_and_a_rollback_switches
     tab: Tab, stack: Stack,
 ) -> None:
     with stack.planner() as planner:
-        before = planner.robot("cob4")
-        assert before.motion == "hold" and before.task == "carry"
-        assert _acknowledged(planner, "cob4") == "force_slip_detector"
+        # The earlier tests changed cob4's task and back: its worker may still be acking.
+        wait_for("cob4 to hold, carrying, with the force detector acknowledged", lambda: (
+            planner.robot("cob4").motion == "hold" and planner.robot("cob4").task == "carry"
+            and _acknowledged(planner, "cob4") == "force_slip_detector"), timeout=30)
         revision = planner.kb().kb_revision
     tab.open("/kb")
     tab.sign_in(stack.secrets["editor"])
