@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from slipkb.detectors.algorithms.events import (
     EventGate,
@@ -45,6 +47,15 @@ def test_signed_kinds_positive_is_up() -> None:
     assert [e.kind for e in events] == ["slip_up", "slip_down", "slip_up", "slip_down"]
     assert run_gate(t, value, 1.5, True, 0.25) == events
     assert events[0].to_json() == {"t": 0.5, "kind": "slip_up", "value": 2.0}
+    across = dataclasses.replace(events[0], across_gap=True, gap_seconds=0.4, gap_frames=11)
+    assert across.to_json() == {
+        "t": 0.5,
+        "kind": "slip_up",
+        "value": 2.0,
+        "across_gap": True,
+        "gap_seconds": 0.4,
+        "gap_frames": 11,
+    }
 
 
 def test_random_signals_gate_equals_batch() -> None:

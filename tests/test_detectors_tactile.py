@@ -13,7 +13,7 @@ from slipkb.detectors.algorithms.tactile import (
     literal_flow,
     literal_slip_tactile,
     pad_flow,
-    segment_resets,
+    segment_gaps,
     slip_tactile,
     tactile_trace,
 )
@@ -175,10 +175,10 @@ def read_real_tactile(path: Path) -> TactileStream:
 def test_fast_path_equals_literal_formula_on_the_real_sdh2_bag(sdh2_bag: Path) -> None:
     stream = read_real_tactile(sdh2_bag)
     assert [p.shape[1:] for p in stream.pads] == SDH2
-    reset, stats = segment_resets(stream.t, stream.seq, 0.25)
-    assert stats["gaps"] == 0
-    fast = slip_tactile(stream.pads, FULL, reset)
-    literal = literal_slip_tactile(stream.pads, FULL, reset)
+    gaps = segment_gaps(stream.t, stream.seq, 0.25, 2.0)
+    assert gaps.stats["gaps"] == 0
+    fast = slip_tactile(stream.pads, FULL, gaps.reset)
+    literal = literal_slip_tactile(stream.pads, FULL, gaps.reset)
     assert np.count_nonzero(literal) > 100
     np.testing.assert_allclose(fast, literal, rtol=1e-9, atol=1e-18)
 
@@ -207,7 +207,8 @@ def test_stream_equals_batch_with_gaps_and_a_stopped_sensor() -> None:
     t = np.arange(n) / 30.0
     seq = np.arange(n, dtype=np.int64) + 100
     seq[30:] += 3  # three dropped frames before frame 30
-    t[55:] += 1.0  # the sensor stopped for a second before frame 55
+    t[45:] += 1.0  # a pause of a second before frame 45: compared across
+    t[60:] += 3.0  # the sensor stopped for 3 s (> max_gap_seconds 2 s) before frame 60
     stream = TactileStream(t, seq, tuple(pads), tuple(f"p{i}" for i in range(6)))
     params = TactileParameters()
     trace = tactile_trace(stream, params)
@@ -216,14 +217,17 @@ def test_stream_equals_batch_with_gaps_and_a_stopped_sensor() -> None:
     np.testing.assert_allclose(streamed, trace.value, rtol=1e-9, atol=1e-18)
     assert trace.stats["gaps"] == det.stats["gaps"] == 1
     assert trace.stats["dropped_frames"] == det.stats["dropped_frames"] == 3
+    assert trace.stats["across_gaps"] == det.stats["across_gaps"] == 2
+    assert trace.stats["pauses"] == det.stats["pauses"] == 1
     assert trace.stats["stale_resets"] == det.stats["stale_resets"] == 1
-    # no flow across either gap: the frame after it and the next one give 0
-    assert trace.value[30] == trace.value[31] == 0.0
-    assert trace.value[55] == trace.value[56] == 0.0
-    reset, _ = segment_resets(t, seq, params.stale_after)
-    np.testing.assert_array_equal(np.flatnonzero(reset), [30, 55])
+    # flow across the two gaps, none across the stop: the frame after it and the next give 0
+    assert trace.value[30] > 0 and trace.value[45] > 0
+    assert trace.value[60] == trace.value[61] == 0.0
+    gaps = segment_gaps(t, seq, params.stale_after, params.max_gap_seconds)
+    np.testing.assert_array_equal(np.flatnonzero(gaps.reset), [60])
+    np.testing.assert_array_equal(np.flatnonzero(gaps.across), [30, 45])
     np.testing.assert_allclose(
-        literal_slip_tactile(pads, FULL, reset), trace.value, rtol=1e-9, atol=1e-18
+        literal_slip_tactile(pads, FULL, gaps.reset), trace.value, rtol=1e-9, atol=1e-18
     )
 
 
@@ -241,8 +245,9 @@ def test_a_seq_that_does_not_increase_is_counted_not_reset() -> None:
     raw = moving_cell((14, 6), [(5, 1), (5, 2), (5, 3)], 2000.0)
     t = np.arange(3) / 30.0
     seq = np.zeros(3, dtype=np.int64)  # a publisher that leaves seq at 0
-    reset, stats = segment_resets(t, seq, 0.25)
-    assert not reset.any() and stats["seq_not_increasing"] == 2
+    gaps = segment_gaps(t, seq, 0.25, 2.0)
+    assert not gaps.reset.any() and not gaps.across.any()
+    assert gaps.stats["seq_not_increasing"] == 2
     stream = TactileStream(t, seq, (raw,), ("p",))
     trace = tactile_trace(stream, TactileParameters(pads=(PadLayout("p", 14, 6),)))
     assert trace.value[2] > 0

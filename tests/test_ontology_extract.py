@@ -70,6 +70,7 @@ def test_detector_parameters_come_from_the_ontology(kb: KnowledgeBase) -> None:
     tactile = kb.detector("tactile_slip_detector").parameters
     assert tactile["paper_threshold"] == 0.005
     assert tactile["full_scale"] == 4095.0
+    assert tactile["max_gap_seconds"] == 2.0
     assert isinstance(tactile["threshold"], float) and tactile["threshold"] > 0
     combined = kb.detector("combined_slip_detector").parameters
     assert set(combined) == {
@@ -79,6 +80,7 @@ def test_detector_parameters_come_from_the_ontology(kb: KnowledgeBase) -> None:
         "grasp_rotation",
         "tare_samples",
         "full_scale",
+        "max_gap_seconds",
     }
     assert combined["force_threshold"] == 1.5
 

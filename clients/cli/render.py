@@ -296,8 +296,16 @@ def slip_events(events: Sequence[SlipEvent]) -> list[str]:
         f"{len(events)} slip event{'s' if len(events) != 1 else ''}:",
         f"{'t (s)':>10}  {'kind':<9}  value",
     ]
-    lines.extend(f"{e.t:10.3f}  {e.kind:<9}  {e.value:.6g}" for e in events)
+    lines.extend(f"{e.t:10.3f}  {e.kind:<9}  {e.value:.6g}{_across_gap(e)}" for e in events)
     return lines
+
+
+def _across_gap(event: SlipEvent) -> str:
+    """The mark of an event seen on the first frames after dropped frames or a pause."""
+    if not event.across_gap:
+        return ""
+    dropped = f"{event.gap_frames} frame{'s' if event.gap_frames != 1 else ''} dropped, "
+    return f"  across a gap ({dropped if event.gap_frames else ''}{event.gap_seconds:.3f} s)"
 
 
 #: The header of the demo's timeline (:func:`timeline_row`).

@@ -14,6 +14,19 @@ wrench before tactile at equal times; then it equals the batch path.
 
 The continuous ``value`` reported is ``slip_tactile``; the aligned force is in
 ``SlipTrace.signals["force"]``; events follow :mod:`.events` (rising edges with hold-off).
+
+**Across gaps.** The tactile part follows :mod:`.tactile`'s rule: after dropped tactile frames
+or a pause within ``max_gap_seconds`` the first frame after the gap is compared with the last
+one before it, and an event there is marked ``across_gap`` with the gap's length. Its
+``slip_tactile`` then measures the motion over the whole gap, so the force it is paired with
+must cover the gap too: at a frame marked ``across_gap`` (frame ``k``, comparing frames
+``k-2 .. k``) the force is the wrench sample of largest ``|slip_force|`` among the tared samples
+in ``(t[k-2], t[k]]`` (the first of equal ones), and it is available when there is one or the
+held sample is. Without this a pull that ended inside the gap would meet a force back at rest
+and the slip would be missed. Elsewhere the force is sample-and-hold as above. The force
+detector itself needs no gap rule: eq. 1-2 compare no samples (the tare is fixed at
+activation), so a wrench gap only makes it unavailable while the newest sample is older than
+``stale_after``.
 """
 
 from __future__ import annotations
@@ -93,6 +106,30 @@ def align_latest(
     return index, available
 
 
+def span_force(
+    force_at: FloatArray,
+    available: np.ndarray,
+    t_frames: FloatArray,
+    across: np.ndarray,
+    t_samples: FloatArray,
+    force: FloatArray,
+    index: np.ndarray,
+    params: CombinedParameters,
+) -> None:
+    """At frames compared across a gap, the force of largest magnitude over the comparison's span
+    (module docstring, "Across gaps"); updates ``force_at`` and ``available`` in place."""
+    first_ready = params.force.tare_samples
+    for k in np.flatnonzero(across).tolist():
+        lo = 0 if k < 2 else int(np.searchsorted(t_samples, t_frames[k - 2], side="right"))
+        lo = max(lo, first_ready)
+        hi = int(index[k]) + 1
+        if hi <= lo:
+            continue  # no tared sample inside the span: the held sample's rule stands
+        span = force[lo:hi]
+        force_at[k] = span[int(np.argmax(np.abs(span)))]
+        available[k] = True
+
+
 def combined_trace(
     tactile: TactileStream, wrench: WrenchStream, params: CombinedParameters | None = None
 ) -> SlipTrace:
@@ -104,6 +141,8 @@ def combined_trace(
         tac.t, wrench.t, params.force.stale_after, params.force.tare_samples
     )
     force_at = np.where(available, force[np.maximum(index, 0)] if force.size else 0.0, 0.0)
+    if tac.gaps is not None and tac.gaps.across.any():
+        span_force(force_at, available, tac.t, tac.gaps.across, wrench.t, force, index, params)
     states = combined_states(
         tac.value, force_at, available, params.tactile.threshold, params.force.threshold
     )
@@ -115,10 +154,11 @@ def combined_trace(
         t=tac.t,
         value=tac.value,
         states=states,
-        events=events_from_states(tac.t, states, tac.value, params.hold_off),
+        events=events_from_states(tac.t, states, tac.value, params.hold_off, tac.gaps),
         available=available,
         signals={"force": force_at, "tactile": tac.value},
         stats=stats,
+        gaps=tac.gaps,
     )
 
 
@@ -143,6 +183,11 @@ class CombinedSlipDetector:
         self._force_value = 0.0
         self._force_t = -math.inf
         self._force_ready = False
+        # The first tared slip_force of largest magnitude since the previous tactile frame, and
+        # between the two before: together, that of the span (t[k-2], t[k]] of a frame compared
+        # across a gap. Two numbers, however long the tactile stream is silent.
+        self._since: float | None = None
+        self._since_before: float | None = None
 
     def available(self, now: float) -> bool:
         return self.force.available(now) and self.tactile.available(now)
@@ -153,6 +198,8 @@ class CombinedSlipDetector:
         self._force_value = value
         self._force_t = t
         self._force_ready = self.force.ready
+        if self._force_ready and (self._since is None or abs(value) > abs(self._since)):
+            self._since = value
         return value
 
     def update_tactile(
@@ -162,6 +209,13 @@ class CombinedSlipDetector:
         tac = self.tactile.update(t, seq, pads)
         ok = self._force_ready and t - self._force_t <= self.params.force.stale_after
         force = self._force_value if ok else 0.0
+        before, since = self._since_before, self._since
+        self._since_before, self._since = since, None
+        span = [x for x in (before, since) if x is not None]
+        if self.tactile.gap is not None and span:
+            # the earlier of equal magnitudes, as np.argmax over the span in batch
+            force = span[-1] if abs(span[-1]) > abs(span[0]) else span[0]
+            ok = True
         state = NONE
         if ok and tac >= self.params.tactile.threshold:
             if force >= self.params.force.threshold:
@@ -178,5 +232,9 @@ class CombinedSlipDetector:
         if not isinstance(sample, TactileFrame):
             return None
         state, tac, _force, ok = self.update_tactile(sample.t, sample.seq, sample.pads)
-        event = self._gate.update(sample.t, state, tac)
-        return SlipOutput(sample.t, tac, STATE_NAMES[state], event, ok)
+        gap = self.tactile.gap
+        if gap is None:
+            event = self._gate.update(sample.t, state, tac)
+            return SlipOutput(sample.t, tac, STATE_NAMES[state], event, ok)
+        event = self._gate.update(sample.t, state, tac, gap[0], gap[1])
+        return SlipOutput(sample.t, tac, STATE_NAMES[state], event, ok, True, gap[0], gap[1])

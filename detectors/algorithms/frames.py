@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from slipkb.detectors.algorithms.events import SlipEvent, StateArray
+from slipkb.detectors.algorithms.events import GapMarks, SlipEvent, StateArray
 from slipkb.detectors.algorithms.streams import FloatArray
 
 
@@ -62,6 +62,8 @@ class SlipOutput:
         state: ``none``, ``slip``, ``slip_up`` or ``slip_down`` for this sample.
         event: the slip event this sample starts (rising edge after the hold-off), if any.
         available: False when a stream the detector needs is missing or stale.
+        across_gap: this sample's value compares frames on either side of a gap (dropped
+            frames or a pause); ``gap_seconds`` and ``gap_frames`` are its length.
     """
 
     t: float
@@ -69,6 +71,9 @@ class SlipOutput:
     state: str
     event: SlipEvent | None = None
     available: bool = True
+    across_gap: bool = False
+    gap_seconds: float = 0.0
+    gap_frames: int = 0
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,8 @@ class SlipTrace:
         signals: the detector's other per-sample signals by name, e.g. ``force`` (aligned
             to ``t``) for the combined detector.
         stats: counts a user should see (gaps, dropped frames, stale resets, ...).
+        gaps: per sample, the gap its value was compared across (tactile and combined; None
+            for detectors that compare no frames).
     """
 
     detector: str
@@ -95,3 +102,4 @@ class SlipTrace:
     available: np.ndarray
     signals: dict[str, FloatArray] = field(default_factory=dict)
     stats: dict[str, float] = field(default_factory=dict)
+    gaps: GapMarks | None = None

@@ -14,7 +14,9 @@ Parameter keys (see the brief and the ontology):
 * combined: ``force_threshold``, ``tactile_threshold``, ``direction``, ``grasp_rotation``,
   ``tare_samples``, ``full_scale``;
 * optional on every detector: ``stale_after`` (s, a stream older than this is unavailable)
-  and ``hold_off`` (s, the refractory time between two slip events).
+  and ``hold_off`` (s, the refractory time between two slip events);
+* optional on tactile and combined: ``max_gap_seconds`` (s, a tactile stream that stops for
+  longer is stale and its flow history restarts; shorter gaps are compared across).
 
 Every check raises :class:`ParameterError` naming the detector and the parameter.
 """
@@ -45,6 +47,10 @@ DEFAULT_TARE_SAMPLES = 25
 #: A stream whose newest sample is older than this is treated as stopped (about 7 tactile
 #: frames at 30 Hz, 12 wrench samples at 50 Hz).
 DEFAULT_STALE_AFTER = 0.25
+#: A stream that stops for longer than this is stale: the tactile flow history restarts
+#: instead of comparing the frames either side. 2 s covers the SDH-2's dropout bursts (tens of
+#: frames; 50 frames at 30 Hz are 1.7 s) and is far shorter than a grasp changes in.
+DEFAULT_MAX_GAP_SECONDS = 2.0
 #: One slip is one event: a new event needs this long since the last one.
 DEFAULT_HOLD_OFF = 0.25
 
@@ -152,8 +158,11 @@ class TactileParameters:
         threshold: ``slip_tactile`` at or above this is a slip (readings normalised).
         full_scale: raw readings are divided by it (SDH-2 DSA: 12 bit, 4095).
         pads: the pads in stream order.
-        stale_after: a gap between frames longer than this resets the flow history.
+        stale_after: a time step longer than this is a pause: a gap, like dropped frames,
+            compared across (the tactile stream counts as unavailable meanwhile).
         hold_off: seconds between two slip events.
+        max_gap_seconds: a time step longer than this is a stopped sensor: the flow history
+            restarts (stale) instead of comparing the frames either side.
     """
 
     threshold: float = DEFAULT_TACTILE_THRESHOLD
@@ -163,6 +172,7 @@ class TactileParameters:
     )
     stale_after: float = DEFAULT_STALE_AFTER
     hold_off: float = DEFAULT_HOLD_OFF
+    max_gap_seconds: float = DEFAULT_MAX_GAP_SECONDS
 
     def __post_init__(self) -> None:
         where = "tactile parameters"
@@ -170,6 +180,7 @@ class TactileParameters:
         _positive(where, "full_scale", self.full_scale)
         _positive(where, "stale_after", self.stale_after)
         _non_negative(where, "hold_off", self.hold_off)
+        _positive(where, "max_gap_seconds", self.max_gap_seconds)
         if not self.pads:
             raise ParameterError(f"{where}: pads is empty; a tactile sensor needs >= 1 pad")
         for pad in self.pads:
@@ -203,6 +214,7 @@ class TactileParameters:
                 pads=pads_of(detector, kb),
                 stale_after=_number(where, p, "stale_after", DEFAULT_STALE_AFTER),
                 hold_off=_number(where, p, "hold_off", DEFAULT_HOLD_OFF),
+                max_gap_seconds=_number(where, p, "max_gap_seconds", DEFAULT_MAX_GAP_SECONDS),
             ),
         )
 

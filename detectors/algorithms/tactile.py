@@ -37,11 +37,33 @@ the pressure centroid moved over two frames (a blob moving one cell per frame gi
   ``mean(P) = 0`` and contributes nothing to eq. 7 anyway.
 * *First frames*: ``flow[k]`` needs ``P[k-1]`` and ``flow_tactile[k]`` needs ``flow[k-1]``, so
   after the start (or a reset) the first two frames give ``slip_tactile = 0``.
-* *Dropped frames and stopped sensors*: a header ``seq`` step > 1 (dropped frames) or a time
-  step > ``stale_after`` resets the flow history at that frame (it is treated as a first
-  frame), so no flow is computed across the gap; gaps, dropped frames and stale resets are
-  counted in the trace's ``stats``. A ``seq`` that does not increase (publishers that leave it
-  0, ROS 2 headers) is counted, not reset. Time going backwards is a SignalError.
+* *Dropped frames and stopped sensors (across gaps)*: a header ``seq`` step > 1 (dropped
+  frames) or a time step > ``stale_after`` (a pause) is a *gap*. It does not restart the
+  history: the first frame after it is compared with the last one before it, as if the gap
+  were one frame step. ``flow[k]`` is eq. 3 on the two frames either side of the gap and
+  ``flow_tactile[k] = ||c[k] - c[k-2]||^2`` the squared distance the pressure centroid moved
+  over the gap, so a slip while the sensor was not seen raises an event on the first frame
+  after it. The outputs whose eq. 6 reaches over a gap (the first and second frame after it)
+  are marked ``across_gap`` with the gap's length (``gap_frames`` dropped, ``gap_seconds``
+  between the frames either side; summed when two gaps fall in one comparison).
+  *Why no noise is amplified*: eq. 3-6 hold no time step. ``flow`` is a position (the sum of
+  two centroids) and ``flow_tactile`` a squared displacement per frame *step*, not a rate, so
+  nothing is divided by ``dt``: a burst's jittery or tiny ``dt`` cannot blow it up, and the
+  centroid's frame-to-frame noise (variance ``s^2`` per axis) gives the same expected
+  ``4 s^2`` over a gap of any length. Dividing by the true ``dt`` would be the opposite error:
+  a slide over G dropped frames, scaled to a per-frame rate, would shrink by ``(G + 1)^2``
+  (2601 for 50 frames) and be missed. What a gap does add is motion that accumulates while
+  unseen (a slow drift of ``v`` cells per frame gives ``((G + 2) v)^2`` over ``G`` dropped
+  frames instead of ``(2 v)^2``); ``max_gap_seconds`` bounds it: a time step longer than that
+  is a stopped sensor, *stale*: the history restarts there (a first frame, as before) and it
+  is counted in ``stale_resets``. On the real SDH-2 no-slip recording every burst of 1-50
+  frames at every position leaves the largest value at 1.46e-4 (9.83e-5 without drops), 6.9x
+  below the threshold. The run's ``stats`` count
+  ``gaps`` and ``dropped_frames`` (seq steps > 1), ``across_gaps`` (gaps compared across),
+  ``pauses`` (of those, time steps with no dropped frame) and ``stale_resets``. A ``seq``
+  that does not increase (publishers that leave it 0, ROS 2 headers) is counted
+  (``seq_not_increasing``) and the gap is seen in time only. Time going backwards is a
+  SignalError.
 * *Pads of different sizes* (14x6 proximal, 13x6 distal) each use their own ``m``, ``n``,
   ``a`` and ``b``; a pad whose size differs from the layout is a SignalError.
 """
@@ -56,6 +78,7 @@ import numpy as np
 from slipkb.detectors.algorithms.events import (
     STATE_NAMES,
     EventGate,
+    GapMarks,
     events_from_states,
     state_of,
     unsigned_states,
@@ -271,27 +294,81 @@ def slip_tactile(
     return out
 
 
-def segment_resets(
-    t: FloatArray, seq: IntArray, stale_after: float
-) -> tuple[np.ndarray, dict[str, float]]:
-    """Where the flow history restarts, by the dropped-frame and stopped-sensor rules.
+@dataclass(frozen=True)
+class FrameGaps:
+    """What lies between frame ``k - 1`` and frame ``k``, per frame (each ``(n_frames,)``).
 
-    Returns:
-        ``reset`` ``(n,)`` (True at frames after a seq gap or a time gap > stale_after) and
-        ``stats``: ``gaps``, ``dropped_frames``, ``stale_resets``, ``seq_not_increasing``.
+    Attributes:
+        reset: the time step exceeds ``max_gap_seconds``: the sensor stopped, the stream is
+            stale there and the flow history restarts at ``k`` (no comparison).
+        across: a gap compared across: a ``seq`` step > 1 (dropped frames) or a time step >
+            ``stale_after`` (a pause), within ``max_gap_seconds``.
+        frames: frames dropped before ``k`` where ``across`` (``seq`` step - 1), else 0.
+        seconds: the time step ``t[k] - t[k-1]`` where ``across``, else 0.
+        stats: ``gaps`` and ``dropped_frames`` (``seq`` steps > 1, stale or not),
+            ``across_gaps`` (gaps compared across), ``pauses`` (of those, time steps without
+            dropped frames), ``stale_resets`` (steps over ``max_gap_seconds``),
+            ``seq_not_increasing``.
+    """
+
+    reset: np.ndarray
+    across: np.ndarray
+    frames: IntArray
+    seconds: FloatArray
+    stats: dict[str, float]
+
+    def marks(self) -> GapMarks:
+        """Per frame, the gaps its ``flow_tactile`` spans.
+
+        ``flow_tactile[k] = ||c[k] - c[k-2]||^2`` compares frames ``k-2 .. k``, so the gap
+        before ``k`` and the gap before ``k - 1`` are both inside it (a slip in a gap shows at
+        the first and the second frame after it, as a one-frame jump does without a gap). A
+        frame that restarts the history compares nothing and is not marked.
+        """
+        across = self.across.copy()
+        seconds = self.seconds.copy()
+        frames = self.frames.copy()
+        if across.size > 1:
+            across[1:] |= self.across[:-1]
+            seconds[1:] = self.seconds[1:] + self.seconds[:-1]
+            frames[1:] = self.frames[1:] + self.frames[:-1]
+        across &= ~self.reset
+        return GapMarks(across, np.where(across, seconds, 0.0), np.where(across, frames, 0))
+
+
+def _gap_stats() -> dict[str, float]:
+    return {
+        "gaps": 0.0,
+        "dropped_frames": 0.0,
+        "across_gaps": 0.0,
+        "pauses": 0.0,
+        "stale_resets": 0.0,
+        "seq_not_increasing": 0.0,
+    }
+
+
+def segment_gaps(
+    t: FloatArray, seq: IntArray, stale_after: float, max_gap_seconds: float
+) -> FrameGaps:
+    """The gaps of a tactile stream by the rules of "Across gaps" (module docstring).
+
+    Args:
+        t: ``(n_frames,)`` frame times (s), non-decreasing.
+        seq: ``(n_frames,)`` header ``seq`` numbers.
+        stale_after: a time step longer than this is a pause (compared across).
+        max_gap_seconds: a time step longer than this is a stopped sensor (stale, reset).
     """
     t = np.asarray(t, dtype=np.float64)
     seq = np.asarray(seq, dtype=np.int64)
     if t.ndim != 1 or seq.shape != t.shape:
         raise SignalError(f"tactile t {t.shape} and seq {seq.shape}: expected equal (n_frames,)")
-    reset = np.zeros(t.shape, dtype=bool)
-    if t.size < 2:
-        return reset, {
-            "gaps": 0.0,
-            "dropped_frames": 0.0,
-            "stale_resets": 0.0,
-            "seq_not_increasing": 0.0,
-        }
+    n = t.size
+    reset = np.zeros(n, dtype=bool)
+    across = np.zeros(n, dtype=bool)
+    frames = np.zeros(n, dtype=np.int64)
+    seconds = np.zeros(n, dtype=np.float64)
+    if n < 2:
+        return FrameGaps(reset, across, frames, seconds, _gap_stats())
     dt = np.diff(t)
     if not np.all(np.isfinite(t)):
         k = int(np.flatnonzero(~np.isfinite(t))[0])
@@ -304,16 +381,22 @@ def segment_resets(
             "frames must be in time order"
         )
     dseq = np.diff(seq)
-    gap = dseq > 1
-    stale = dt > stale_after
-    reset[1:] = gap | stale
+    dropped = dseq > 1
+    stale = dt > max_gap_seconds
+    gap = (dropped | (dt > stale_after)) & ~stale
+    reset[1:] = stale
+    across[1:] = gap
+    frames[1:] = np.where(gap & dropped, dseq - 1, 0)
+    seconds[1:] = np.where(gap, dt, 0.0)
     stats = {
-        "gaps": float(gap.sum()),
-        "dropped_frames": float((dseq[gap] - 1).sum()),
-        "stale_resets": float((stale & ~gap).sum()),
+        "gaps": float(dropped.sum()),
+        "dropped_frames": float((dseq[dropped] - 1).sum()),
+        "across_gaps": float(gap.sum()),
+        "pauses": float((gap & ~dropped).sum()),
+        "stale_resets": float(stale.sum()),
         "seq_not_increasing": float((dseq < 1).sum()),
     }
-    return reset, stats
+    return FrameGaps(reset, across, frames, seconds, stats)
 
 
 def check_layout(stream: TactileStream, params: TactileParameters) -> None:
@@ -331,10 +414,12 @@ def tactile_trace(stream: TactileStream, params: TactileParameters | None = None
     """The tactile detector over a whole stream: slip_tactile, states, events and stats."""
     params = params or TactileParameters()
     check_layout(stream, params)
-    reset, stats = segment_resets(stream.t, stream.seq, params.stale_after)
-    value = slip_tactile(stream.pads, params.full_scale, reset, params.pads)
+    gaps = segment_gaps(stream.t, stream.seq, params.stale_after, params.max_gap_seconds)
+    value = slip_tactile(stream.pads, params.full_scale, gaps.reset, params.pads)
     t = np.asarray(stream.t, dtype=np.float64)
     states = unsigned_states(value, params.threshold)
+    marks = gaps.marks()
+    stats = dict(gaps.stats)
     stats["frames"] = float(len(t))
     stats["empty_pad_frames"] = float(
         sum(int((~(np.asarray(p) > 0).any(axis=(1, 2))).sum()) for p in stream.pads)
@@ -344,9 +429,10 @@ def tactile_trace(stream: TactileStream, params: TactileParameters | None = None
         t=t,
         value=value,
         states=states,
-        events=events_from_states(t, states, value, params.hold_off),
+        events=events_from_states(t, states, value, params.hold_off, marks),
         available=np.ones(len(t), dtype=bool),
         stats=stats,
+        gaps=marks,
     )
 
 
@@ -393,13 +479,11 @@ class TactileSlipDetector:
         self._last_seq: int | None = None
         self._last_t = -math.inf
         self._frames = 0
-        self.stats: dict[str, float] = {
-            "frames": 0.0,
-            "gaps": 0.0,
-            "dropped_frames": 0.0,
-            "stale_resets": 0.0,
-            "seq_not_increasing": 0.0,
-        }
+        # The newest frame's own gap (before it) and the gaps its comparison spans (see
+        # FrameGaps.marks): None, or (seconds, frames dropped).
+        self._own_gap: tuple[float, int] | None = None
+        self.gap: tuple[float, int] | None = None
+        self.stats: dict[str, float] = {"frames": 0.0, **_gap_stats()}
         self._gate.reset()
 
     def available(self, now: float) -> bool:
@@ -446,18 +530,31 @@ class TactileSlipDetector:
             )
         stats = self.stats
         restart = not self._has_prev
+        own_gap: tuple[float, int] | None = None
         if self._last_seq is not None:
             step = seq - self._last_seq
+            dt = t - self._last_t
             if step > 1:
                 stats["gaps"] += 1
                 stats["dropped_frames"] += step - 1
-                restart = True
             elif step < 1:
                 stats["seq_not_increasing"] += 1
-            if t - self._last_t > self.params.stale_after:
-                if step <= 1:
-                    stats["stale_resets"] += 1
+            if dt > self.params.max_gap_seconds:
+                stats["stale_resets"] += 1
                 restart = True
+            elif step > 1 or dt > self.params.stale_after:
+                stats["across_gaps"] += 1
+                if step <= 1:
+                    stats["pauses"] += 1
+                own_gap = (dt, step - 1 if step > 1 else 0)
+        prev_gap = self._own_gap
+        if restart or (own_gap is None and prev_gap is None):
+            self.gap = None
+        elif own_gap is None or prev_gap is None:
+            self.gap = own_gap or prev_gap
+        else:
+            self.gap = (own_gap[0] + prev_gap[0], own_gap[1] + prev_gap[1])
+        self._own_gap = own_gap
         buf = self._buf
         lowest = float(buf.min())
         if not (math.isfinite(lowest) and math.isfinite(float(buf.sum()))):
@@ -499,5 +596,9 @@ class TactileSlipDetector:
             return None
         value = self.update(sample.t, sample.seq, sample.pads)
         state = state_of(value, self.params.threshold, signed=False)
-        event = self._gate.update(sample.t, state, value)
-        return SlipOutput(sample.t, value, STATE_NAMES[state], event, True)
+        gap = self.gap
+        if gap is None:
+            event = self._gate.update(sample.t, state, value)
+            return SlipOutput(sample.t, value, STATE_NAMES[state], event, True)
+        event = self._gate.update(sample.t, state, value, gap[0], gap[1])
+        return SlipOutput(sample.t, value, STATE_NAMES[state], event, True, True, gap[0], gap[1])
