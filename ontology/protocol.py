@@ -15,7 +15,8 @@ Worker -> service::
     sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6,
               "unhealthy": {"wrench_sensor": "wrench_sensor: every value is 0.0 in 25
                             messages in a row (dead or unplugged?)"} (optional)}
-    slip     {"type": "slip", "detector": "...", "kind": "slip_down", "value": -2.1, "t": 13.0}
+    slip     {"type": "slip", "detector": "...", "kind": "slip_down", "value": -2.1, "t": 13.0,
+              "across_gap": false, "gap_seconds": 0.0, "gap_frames": 0}   (the last three optional)
     action   {"type": "action", "controller": "...", "action": "tighten", "grip": 0.7, "t": 13.0}
     signal   {"type": "signal", "detector": "...", "threshold": 1.5,
               "points": [[12.55, 0.31], [12.6, 0.42], ...], "t": 13.0}
@@ -251,6 +252,11 @@ class SlipMessage(_Message):
     kind: SlipKind
     value: Annotated[float, Field(ge=-MAX_SLIP_VALUE, le=MAX_SLIP_VALUE)]
     t: Time
+    #: Seen by comparing the frames either side of dropped frames or a pause (docs/detectors.md,
+    #: "Across gaps"), with the gap's length: an operator should know the slip was not watched.
+    across_gap: bool = False
+    gap_seconds: Annotated[float, Field(ge=0.0, le=MAX_TIME)] = 0.0
+    gap_frames: Annotated[int, Field(ge=0, le=MAX_SEQ)] = 0
 
 
 class ControllerAction(_Message):

@@ -226,3 +226,21 @@ def _queued(sub: Any) -> list[Any]:
     while not sub.queue.empty():
         out.append(sub.queue.get_nowait())
     return out
+
+
+def test_a_slip_seen_across_a_gap_says_so_on_the_robots_stream(snapshot: Any) -> None:
+    hub = Hub(snapshot)
+    hub.set_task("cob3", "carry")
+    session = hub.attach_worker("cob3", Hello(motion="hold", sensors=SENSORS))
+    robot = hub.subscribe("cob3")
+    message = parse_worker_message(json.dumps({
+        "type": "slip", "detector": "tactile_slip_detector", "kind": "slip", "value": 0.02,
+        "t": 4.2, "across_gap": True, "gap_seconds": 0.466, "gap_frames": 13}))
+    assert isinstance(message, SlipMessage)
+    hub.on_slip(session, message)
+    data = _queued(robot)[-1].data
+    assert (data["across_gap"], data["gap_frames"], data["gap_seconds"]) == (True, 13, 0.466)
+    with pytest.raises(ValidationError, match="gap_frames"):
+        parse_worker_message(json.dumps({
+            "type": "slip", "detector": "tactile_slip_detector", "kind": "slip", "value": 0.02,
+            "t": 4.2, "across_gap": True, "gap_seconds": 0.5, "gap_frames": -1}))

@@ -470,7 +470,9 @@ class Worker:
         if out.event is not None:
             self._log("slip", f"slip {out.event.kind} ({name}, value {out.event.value:.3g})")
             self._send(
-                SlipMessage(detector=name, kind=out.event.kind, value=out.event.value, t=out.t)
+                SlipMessage(detector=name, kind=out.event.kind, value=out.event.value, t=out.t,
+                            across_gap=out.event.across_gap,
+                            gap_seconds=out.event.gap_seconds, gap_frames=out.event.gap_frames)
             )
         if self.controller is not None and out.available:
             # A discrete detector gives its state; a continuous one its value.

@@ -237,7 +237,10 @@ export function mountRobot(root, name, signal) {
         state.last_slip = { detector: data.detector, kind: data.kind, value: data.value, t: data.t, received: data.received, seen: serviceT };
         renderLastSlip();
         timeline.slip(data);
-        addEvent("slip", serviceT, `slip ${data.kind} by ${data.detector} (value ${num(data.value)})`);
+        // Seen across dropped frames or a pause: the slip happened while nobody watched.
+        const gap = data.across_gap
+          ? `, seen across a gap (${data.gap_frames} frames dropped, ${num(data.gap_seconds)} s)` : "";
+        addEvent("slip", serviceT, `slip ${data.kind} by ${data.detector} (value ${num(data.value)})${gap}`);
         break;
       case "action":
         timeline.action(data);
