@@ -17,16 +17,13 @@ and the parameter read back, so a written knowledge base is one that loads.
 from __future__ import annotations
 
 import datetime as dt
-import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
 from rdflib import Literal
 from rdflib.namespace import RDF
+from slipkb.clients.cli.history import copy_kb_to
 from slipkb.ontology.errors import KnowledgeBaseError, SlipkbError
-
-#: What a knowledge-base copy takes (as ``slipkb kb init``).
-_FILES = (("ontology", "*.ttl"), ("rules", "*.lp"), ("rules", "*.toml"))
 
 
 def write_calibrated_kb(
@@ -52,21 +49,10 @@ def write_calibrated_kb(
     from slipkb.service.kb.changes import SetParameter, apply_changes
     from slipkb.service.kb.extract import extract
     from slipkb.service.kb.loader import load_graph, local_name
-    from slipkb.service.kb.paths import kb_paths
     from slipkb.service.kb.shacl import validate_shapes
     from slipkb.service.kb.vocab import SLIP
 
-    if target.exists() and (not target.is_dir() or any(target.iterdir())):
-        raise SlipkbError(
-            f"{target} is not an empty folder: --write-kb makes a new knowledge base and never "
-            "writes into an existing one; give a new or empty folder"
-        )
-    shipped = kb_paths(source)
-    folders = {"ontology": shipped.ontology_dir, "rules": shipped.rules_dir}
-    for folder, pattern in _FILES:
-        (target / folder).mkdir(parents=True, exist_ok=True)
-        for path in sorted(folders[folder].glob(pattern)):
-            shutil.copyfile(path, target / folder / path.name)
+    copy_kb_to(target, source, "--write-kb")
     changes = [
         SetParameter(op="set_parameter", component=detector, name=name, value=value)
         for name, value in values.items()

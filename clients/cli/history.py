@@ -163,24 +163,35 @@ def _print(lines: list[str]) -> None:
 # --- init ----------------------------------------------------------------------------------
 
 
-def _init(args: argparse.Namespace) -> int:
+def copy_kb_to(target: Path, source: Path | None, what: str) -> int:
+    """Copy the knowledge base ``source`` (None: the packaged one) into ``target``, which must
+    be new or empty (``what`` names the command in the refusal); returns the files copied.
+
+    Raises:
+        SlipkbError: ``target`` exists and is not an empty folder (nothing is written).
+    """
     from slipkb.ontology.errors import SlipkbError
     from slipkb.service.kb.paths import kb_paths
 
-    target: Path = args.dir
     if target.exists() and (not target.is_dir() or any(target.iterdir())):
         raise SlipkbError(
-            f"{target} is not an empty folder: `slipkb kb init` makes a new knowledge base and "
+            f"{target} is not an empty folder: {what} makes a new knowledge base and "
             "never writes into an existing one; give a new or empty folder"
         )
-    shipped = kb_paths(None)
+    shipped = kb_paths(source)
     folders = {"ontology": shipped.ontology_dir, "rules": shipped.rules_dir}
     copied = 0
     for folder, pattern in _INIT_FILES:
         (target / folder).mkdir(parents=True, exist_ok=True)
-        for source in sorted(folders[folder].glob(pattern)):
-            shutil.copyfile(source, target / folder / source.name)
+        for path in sorted(folders[folder].glob(pattern)):
+            shutil.copyfile(path, target / folder / path.name)
             copied += 1
+    return copied
+
+
+def _init(args: argparse.Namespace) -> int:
+    target: Path = args.dir
+    copied = copy_kb_to(target, None, "`slipkb kb init`")
     print(
         f"{target}: the packaged knowledge base, {copied} files; serve it with "
         f"`slipkb serve --kb {target}` (that makes it revision 1 of its history), then edit it "
