@@ -70,6 +70,9 @@ class Component:
     kind: ComponentKind
     ports: tuple[Port, ...]
     label: str = ""
+    #: The registered algorithm a processing component runs (``slip:algorithm``); empty for
+    #: sensors.
+    algorithm: str = ""
 
     def port(self, name: str) -> Port | None:
         return next((p for p in self.ports if p.name == name), None)
@@ -167,6 +170,8 @@ class Controller:
     input_type: str
     parameters: Mapping[str, ParameterValue] = field(default_factory=frozen_mapping)
     label: str = ""
+    #: The registered controller algorithm it runs (``slip:algorithm``).
+    algorithm: str = ""
 
 
 @dataclass(frozen=True)
@@ -258,6 +263,9 @@ class KnowledgeBase:
 
     def controller(self, name: str) -> Controller:
         return _by_name(self.controllers, name, "controller")
+
+    def component(self, name: str) -> Component:
+        return _by_name(self.components, name, "component")
 
     def sensor(self, name: str) -> Sensor:
         return _by_name(self.sensors, name, "sensor")

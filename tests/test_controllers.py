@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import pytest
 from slipkb.detectors.algorithms.controllers import (
-    CONTROLLERS,
     ControllerError,
     GripCommand,
     make_controller,
 )
+from slipkb.ontology.algorithms import load_catalog
 from slipkb.ontology.errors import UnknownNameError
+
+#: The registered controller algorithms.
+ALGORITHMS = sorted(load_catalog().controllers)
+#: The paper's controllers (ontology/care_o_bot3.ttl).
+KB_CONTROLLERS = [
+    "force_minimising_controller",
+    "hand_over_controller",
+    "place_controller",
+    "tighten_on_slip_controller",
+]
 
 ACTIONS = {"keep", "tighten", "relax", "release"}
 THRESHOLD = 1.5  # the force detector's, in N
@@ -28,11 +38,12 @@ def run(ctl, values, dt=0.02, t0=0.0):
 # --- contract: every registered controller ------------------------------------------------------
 
 
-def test_every_kb_controller_has_an_implementation(kb):
-    assert {c.name for c in kb.controllers} == set(CONTROLLERS)
+def test_every_kb_controller_names_a_registered_algorithm(kb):
+    assert sorted(c.name for c in kb.controllers) == KB_CONTROLLERS
+    assert {c.algorithm for c in kb.controllers} == set(ALGORITHMS)
 
 
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", KB_CONTROLLERS)
 def test_contract(name, kb):
     ctl = make_controller(kb.controller(name), threshold=THRESHOLD)
     assert ctl.name == name
@@ -48,7 +59,7 @@ def test_contract(name, kb):
     assert ctl.step(0.0, None).grip == pytest.approx(0.55)  # first step: no time has passed
 
 
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", ALGORITHMS)
 def test_grip_stays_within_limits(name):
     ctl = make_controller(name, parameters={"min_grip": 0.3, "max_grip": 0.7}, threshold=1.0)
     ctl.reset()
@@ -60,7 +71,7 @@ def test_grip_stays_within_limits(name):
 def test_unknown_controller_lists_the_registered_ones():
     with pytest.raises(UnknownNameError) as err:
         make_controller("squeeze_controller")
-    for name in CONTROLLERS:
+    for name in ALGORITHMS:
         assert name in str(err.value)
 
 
@@ -70,7 +81,7 @@ def test_unknown_controller_lists_the_registered_ones():
 )
 def test_bad_parameters_are_refused(params):
     with pytest.raises(ControllerError):
-        make_controller("tighten_on_slip_controller", parameters=params)
+        make_controller("tighten_on_slip", parameters=params)
 
 
 # --- tighten on slip ----------------------------------------------------------------------------
@@ -80,7 +91,7 @@ def test_tighten_raises_grip_in_proportion_to_the_slip_signal():
     rises = []
     for value in (1.5, 3.0):  # 1x and 2x the threshold
         ctl = make_controller(
-            "tighten_on_slip_controller", parameters={"gain": 0.5, "min_grip": 0.3},
+            "tighten_on_slip", parameters={"gain": 0.5, "min_grip": 0.3},
             threshold=THRESHOLD,
         )
         ctl.reset()
@@ -93,7 +104,7 @@ def test_tighten_raises_grip_in_proportion_to_the_slip_signal():
 
 def test_tighten_ignores_noise_below_threshold_and_relaxes_slowly_to_the_floor():
     ctl = make_controller(
-        "tighten_on_slip_controller",
+        "tighten_on_slip",
         parameters={"min_grip": 0.3, "relax_rate": 0.05},
         threshold=THRESHOLD,
     )
@@ -107,8 +118,8 @@ def test_tighten_ignores_noise_below_threshold_and_relaxes_slowly_to_the_floor()
 
 
 def test_tighten_uses_the_magnitude_of_a_signed_signal():
-    up = make_controller("tighten_on_slip_controller", threshold=THRESHOLD)
-    down = make_controller("tighten_on_slip_controller", threshold=THRESHOLD)
+    up = make_controller("tighten_on_slip", threshold=THRESHOLD)
+    down = make_controller("tighten_on_slip", threshold=THRESHOLD)
     assert run(up, [3.0] * 5)[-1].grip == pytest.approx(run(down, [-3.0] * 5)[-1].grip)
 
 
@@ -118,7 +129,7 @@ def test_tighten_uses_the_magnitude_of_a_signed_signal():
 @pytest.mark.parametrize("slip_up", [2.0, "slip_up"])
 def test_hand_over_releases_on_slip_up_and_stays_open(slip_up):
     ctl = make_controller(
-        "hand_over_controller", parameters={"release_grip": 0.0}, threshold=THRESHOLD
+        "release_on_slip_up", parameters={"release_grip": 0.0}, threshold=THRESHOLD
     )
     ctl.reset(grip=0.6)
     cmds = run(ctl, [None, 0.4, slip_up, None, "slip_down", -5.0])
@@ -129,7 +140,7 @@ def test_hand_over_releases_on_slip_up_and_stays_open(slip_up):
 
 @pytest.mark.parametrize("slip_down", [-2.0, "slip_down"])
 def test_hand_over_tightens_on_slip_down(slip_down):
-    ctl = make_controller("hand_over_controller", threshold=THRESHOLD)
+    ctl = make_controller("release_on_slip_up", threshold=THRESHOLD)
     ctl.reset(grip=0.5)
     cmds = run(ctl, [slip_down] * 10)
     assert cmds[-1].action == "tighten"
@@ -137,7 +148,7 @@ def test_hand_over_tightens_on_slip_down(slip_down):
 
 
 def test_hand_over_keeps_the_grip_on_a_slip_without_direction():
-    ctl = make_controller("hand_over_controller", threshold=THRESHOLD)
+    ctl = make_controller("release_on_slip_up", threshold=THRESHOLD)
     ctl.reset(grip=0.5)
     assert {c for c in run(ctl, ["slip"] * 10)} == {GripCommand(0.5, "keep")}
 
@@ -147,7 +158,7 @@ def test_hand_over_keeps_the_grip_on_a_slip_without_direction():
 
 def test_place_holds_while_lowering_and_releases_when_the_support_pushes_up():
     ctl = make_controller(
-        "place_controller", parameters={"release_grip": 0.05}, threshold=THRESHOLD
+        "release_on_slip_up", parameters={"release_grip": 0.05}, threshold=THRESHOLD
     )
     ctl.reset(grip=0.5)
     lowering = run(ctl, [None, 0.3, -0.4] * 20)
@@ -161,7 +172,7 @@ def test_place_holds_while_lowering_and_releases_when_the_support_pushes_up():
 
 def test_force_minimising_lowers_the_grip_until_slip_then_raises_it_with_a_margin():
     ctl = make_controller(
-        "force_minimising_controller",
+        "force_minimising",
         parameters={"min_grip": 0.1, "relax_rate": 0.1, "gain": 0.5, "margin": 0.05},
         threshold=THRESHOLD,
     )

@@ -41,7 +41,7 @@ def test_defaults_are_the_paper_values() -> None:
 
 
 def test_the_shipped_knowledge_base_feeds_every_detector(kb: KnowledgeBase) -> None:
-    force = ForceParameters.from_detector(kb.detector("force_slip_detector"))
+    force = ForceParameters.from_detector(kb.detector("force_slip_detector"), kb)
     assert force.threshold == 1.5 and force.direction == (1.0, 0.0, 0.0)
     assert force.tare_samples == kb.detector("force_slip_detector").parameters["tare_samples"]
     tactile = TactileParameters.from_detector(kb.detector("tactile_slip_detector"), kb)
@@ -68,7 +68,7 @@ def test_optional_stale_after_and_hold_off_are_read(kb: KnowledgeBase) -> None:
     extended = dataclasses.replace(
         detector, parameters={**detector.parameters, "stale_after": 0.5, "hold_off": 1.0}
     )
-    params = ForceParameters.from_detector(extended)
+    params = ForceParameters.from_detector(extended, kb)
     assert (params.stale_after, params.hold_off) == (0.5, 1.0)
 
 

@@ -131,7 +131,7 @@ def test_a_missing_stream_and_a_mismatched_detector(kb: KnowledgeBase) -> None:
         run_detector("combined", no_wrench)
     with pytest.raises(ParameterError, match="force_slip_detector given to the tactile"):
         build_detector("tactile", kb.detector("force_slip_detector"), kb)
-    with pytest.raises(ParameterError, match="pad layout needs the knowledge base"):
+    with pytest.raises(ParameterError, match="parameters need the knowledge base"):
         build_detector("tactile", kb.detector("tactile_slip_detector"))
 
 

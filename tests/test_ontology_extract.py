@@ -68,7 +68,7 @@ def test_detector_parameters_come_from_the_ontology(kb: KnowledgeBase) -> None:
     assert force["grasp_rotation"] == ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     assert isinstance(force["tare_samples"], int)
     tactile = kb.detector("tactile_slip_detector").parameters
-    assert tactile["paper_threshold"] == 0.005
+    assert "paper_threshold" not in tactile  # no algorithm reads it: a comment now
     assert tactile["full_scale"] == 4095.0
     assert tactile["max_gap_seconds"] == 2.0
     assert isinstance(tactile["threshold"], float) and tactile["threshold"] > 0

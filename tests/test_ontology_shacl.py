@@ -8,6 +8,7 @@ from kb_fixtures import copy_kb, edit
 from slipkb.ontology.errors import Problem
 from slipkb.service.kb.loader import load_graph
 from slipkb.service.kb.paths import kb_paths
+from slipkb.service.engine.validate import check_kb
 from slipkb.service.kb.shacl import validate_shapes
 
 COB = "https://slipkb.org/cob3#"
@@ -149,20 +150,22 @@ def test_no_shapes_means_no_shacl_problems(tmp_path: Path) -> None:
 
 
 def test_a_threshold_that_is_not_a_positive_number_is_reported(tmp_path: Path) -> None:
-    # Regression: validate passed a threshold "abc" that every worker then refused.
+    # Regression: validate passed a threshold "abc" that every worker then refused. The check
+    # is the algorithm's schema now (slipkb validate's link stage), at the parameter's line.
     for bad in ('"abc"', "-1.0", "0"):
-        ontology, problems = _violations(
-            tmp_path / bad.strip('"-.'),
-            (
-                "care_o_bot3.ttl",
-                'slip:parameterName "threshold" ; slip:value 0.001 ]',
-                f'slip:parameterName "threshold" ; slip:value {bad} ]',
-            ),
+        root = copy_kb(tmp_path / bad.strip('"-.'))
+        cob = root / "ontology" / "care_o_bot3.ttl"
+        edit(
+            cob,
+            'slip:parameterName "threshold" ; slip:value 0.001 ]',
+            f'slip:parameterName "threshold" ; slip:value {bad} ]',
         )
-        cob = ontology / "care_o_bot3.ttl"
+        problems = [p for p in check_kb(root).problems if p.check != "owl"]
         assert len(problems) == 1, (bad, problems)
-        assert "must be a positive number" in problems[0].message
+        assert problems[0].check == "parameters"
+        assert "parameter 'threshold' must be" in problems[0].message
         assert (problems[0].file, problems[0].line) == (
             str(cob),
-            _line_of(cob, "cob:tactile_slip_detector a"),
+            _line_of(cob, f'slip:parameterName "threshold" ; slip:value {bad} ]'),
         )
+

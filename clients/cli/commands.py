@@ -36,6 +36,11 @@ COMMANDS: tuple[Command, ...] = (
     Command("table", "kb", "the whole decision table of a strategy"),
     Command("strategies", "kb", "list the selection strategies"),
     Command(
+        "algorithms",
+        "algorithms",
+        "the installed algorithms and controllers a knowledge base can name, with parameters",
+    ),
+    Command(
         "kb",
         "history",
         "a served knowledge base's history and edits: init, log, show, diff, set-rank, ...",

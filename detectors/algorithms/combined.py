@@ -31,9 +31,6 @@ activation), so a wrench gap only makes it unavailable while the newest sample i
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
-
 import numpy as np
 from slipkb.detectors.algorithms.events import (
     NONE,
@@ -45,13 +42,7 @@ from slipkb.detectors.algorithms.events import (
     events_from_states,
 )
 from slipkb.detectors.algorithms.force import ForceSlipDetector, check_force, tared_force_signal
-from slipkb.detectors.algorithms.frames import (
-    Sample,
-    SlipOutput,
-    SlipTrace,
-    TactileFrame,
-    WrenchSample,
-)
+from slipkb.detectors.algorithms.frames import Sample, SlipDetector, SlipOutput, SlipTrace
 from slipkb.detectors.algorithms.params import CombinedParameters
 from slipkb.detectors.algorithms.streams import FloatArray, TactileStream, WrenchStream
 from slipkb.detectors.algorithms.tactile import TactileSlipDetector, tactile_trace
@@ -162,18 +153,33 @@ def combined_trace(
     )
 
 
-class CombinedSlipDetector:
-    """Streaming §2.1 with sample-and-hold of the wrench; equals :func:`combined_trace`."""
+class SlipFusion:
+    """Streaming §2.1 over any two nodes: a signed signal (held) and an unsigned one (clocks).
+
+    ``force`` and ``tactile`` are the upstream nodes of the graph (in the paper's combined
+    detector a :class:`ForceSlipDetector` and a :class:`TactileSlipDetector`); each is fed every
+    sample and answers the samples of the streams it reads. Only their values, availability and
+    gap marks are read, never their own states: the thresholds are the fusion's.
+    """
 
     name = NAME
     output_type = "directional_slip_event"
-    inputs = frozenset({"wrench", "pressure_matrix"})
 
-    def __init__(self, params: CombinedParameters | None = None) -> None:
-        self.params = params or CombinedParameters()
-        self.force = ForceSlipDetector(self.params.force)
-        self.tactile = TactileSlipDetector(self.params.tactile)
-        self._gate = EventGate(self.params.hold_off)
+    def __init__(
+        self,
+        force: SlipDetector,
+        tactile: SlipDetector,
+        *,
+        force_threshold: float,
+        tactile_threshold: float,
+        hold_off: float,
+    ) -> None:
+        self.force = force
+        self.tactile = tactile
+        self.inputs = frozenset(force.inputs | tactile.inputs)
+        self.force_threshold = force_threshold
+        self.tactile_threshold = tactile_threshold
+        self._gate = EventGate(hold_off)
         self.reset()
 
     def reset(self) -> None:
@@ -181,8 +187,6 @@ class CombinedSlipDetector:
         self.tactile.reset()
         self._gate.reset()
         self._force_value = 0.0
-        self._force_t = -math.inf
-        self._force_ready = False
         # The first tared slip_force of largest magnitude since the previous tactile frame, and
         # between the two before: together, that of the span (t[k-2], t[k]] of a frame compared
         # across a gap. Two numbers, however long the tactile stream is silent.
@@ -192,49 +196,58 @@ class CombinedSlipDetector:
     def available(self, now: float) -> bool:
         return self.force.available(now) and self.tactile.available(now)
 
-    def update_wrench(self, t: float, force: Sequence[float] | FloatArray) -> float:
-        """Hold this wrench sample's slip_force for the following tactile frames."""
-        value = self.force.update(t, force)
+    def _hold(self, out: SlipOutput) -> None:
+        """Hold this signed sample's value for the following frames of the unsigned signal."""
+        value = out.value
         self._force_value = value
-        self._force_t = t
-        self._force_ready = self.force.ready
-        if self._force_ready and (self._since is None or abs(value) > abs(self._since)):
+        if out.available and (self._since is None or abs(value) > abs(self._since)):
             self._since = value
-        return value
 
-    def update_tactile(
-        self, t: float, seq: int, pads: Sequence[FloatArray]
-    ) -> tuple[int, float, float, bool]:
-        """One tactile frame -> (state code, slip_tactile, held slip_force, force available)."""
-        tac = self.tactile.update(t, seq, pads)
-        ok = self._force_ready and t - self._force_t <= self.params.force.stale_after
+    def feed(self, sample: Sample) -> SlipOutput | None:
+        """Signed samples are held (None); each unsigned one gives a SlipOutput."""
+        held = self.force.feed(sample)
+        if held is not None:
+            self._hold(held)
+        tac = self.tactile.feed(sample)
+        if tac is None:
+            return None
+        t = sample.t
+        ok = self.force.available(t)
         force = self._force_value if ok else 0.0
         before, since = self._since_before, self._since
         self._since_before, self._since = since, None
         span = [x for x in (before, since) if x is not None]
-        if self.tactile.gap is not None and span:
+        if tac.across_gap and span:
             # the earlier of equal magnitudes, as np.argmax over the span in batch
             force = span[-1] if abs(span[-1]) > abs(span[0]) else span[0]
             ok = True
         state = NONE
-        if ok and tac >= self.params.tactile.threshold:
-            if force >= self.params.force.threshold:
+        if ok and tac.value >= self.tactile_threshold:
+            if force >= self.force_threshold:
                 state = SLIP_UP
-            elif force <= -self.params.force.threshold:
+            elif force <= -self.force_threshold:
                 state = SLIP_DOWN
-        return state, tac, force, ok
+        if not tac.across_gap:
+            event = self._gate.update(t, state, tac.value)
+            return SlipOutput(t, tac.value, STATE_NAMES[state], event, ok)
+        event = self._gate.update(t, state, tac.value, tac.gap_seconds, tac.gap_frames)
+        return SlipOutput(
+            t, tac.value, STATE_NAMES[state], event, ok, True, tac.gap_seconds, tac.gap_frames
+        )
 
-    def feed(self, sample: Sample) -> SlipOutput | None:
-        """Wrench samples are held (None); each tactile frame gives a SlipOutput."""
-        if isinstance(sample, WrenchSample):
-            self.update_wrench(sample.t, sample.force)
-            return None
-        if not isinstance(sample, TactileFrame):
-            return None
-        state, tac, _force, ok = self.update_tactile(sample.t, sample.seq, sample.pads)
-        gap = self.tactile.gap
-        if gap is None:
-            event = self._gate.update(sample.t, state, tac)
-            return SlipOutput(sample.t, tac, STATE_NAMES[state], event, ok)
-        event = self._gate.update(sample.t, state, tac, gap[0], gap[1])
-        return SlipOutput(sample.t, tac, STATE_NAMES[state], event, ok, True, gap[0], gap[1])
+
+class CombinedSlipDetector(SlipFusion):
+    """The paper's combined detector called directly: the fusion of a force and a tactile
+    detector built from :class:`CombinedParameters`; equals :func:`combined_trace`."""
+
+    inputs = frozenset({"wrench", "pressure_matrix"})
+
+    def __init__(self, params: CombinedParameters | None = None) -> None:
+        self.params = params or CombinedParameters()
+        super().__init__(
+            ForceSlipDetector(self.params.force),
+            TactileSlipDetector(self.params.tactile),
+            force_threshold=self.params.force.threshold,
+            tactile_threshold=self.params.tactile.threshold,
+            hold_off=self.params.hold_off,
+        )

@@ -1,10 +1,12 @@
 """Grasp controllers (§3.4 and §4.1 of the paper): a slip signal in, a grip command out.
 
-Every controller is built from the knowledge base's :class:`~slipkb.ontology.model.Controller`
-(its ``parameters``) and the threshold of the detector that feeds it, and exposes the same two
-calls: ``reset(grip=None)`` and ``step(t, slip) -> GripCommand``. The registry
-:data:`CONTROLLERS` maps the ontology individual's name to the class; callers pass a name
-(:func:`make_controller`) and an unknown one raises an error that lists the registered names.
+A knowledge base's grasp controller names the registered controller algorithm it runs
+(``slip:algorithm``); the algorithms, their input types and typed parameters are declared in
+:mod:`.catalog` (the one place their defaults are written) and registered through the
+``slipkb.controllers`` entry points like any plugin's. :func:`make_controller` builds the
+controller a knowledge base names from its resolved parameters and the threshold of the
+detector that feeds it. Every controller exposes ``reset(grip=None)`` and
+``step(t, slip) -> GripCommand``.
 
 Grip is a normalised command, 0 (open) to 1 (the hand's full grip force); the gripper (real or
 :mod:`.world`) turns it into a force. The input ``slip`` of one step is what the active detector
@@ -12,19 +14,9 @@ produced for that frame:
 
 * a float: a continuous slip signal (signed for the force detector, >= 0 for the tactile one);
   its magnitude is read relative to the detector's ``threshold``: ``s = |value| / threshold``,
-  and ``s >= 1`` is a slip;
+  and ``s >= 1`` is a slip (a detector with an event output has no threshold and sends none);
 * a str: a discrete event, ``"slip_up"``, ``"slip_down"`` or ``"slip"`` (direction unknown);
 * ``None``: no slip (the combined detector's "n/a", or no detector output this frame).
-
-Parameters (ontology ``slip:value`` literals; defaults in brackets):
-
-* ``gain`` [0.5]: grip raised per second per unit of normalised slip ``s``;
-* ``min_grip`` [0.2]: the floor the grip relaxes to; ``max_grip`` [1.0]: the ceiling;
-* ``release_grip`` [0.0]: the grip a release commands;
-* ``relax_rate`` [0.02 per s, 0.1 for force-minimising]: how fast the grip falls while there
-  is no slip;
-* ``max_ratio`` [4.0]: ``s`` is capped here, so one huge reading (a knock on the sensor) does
-  not slam the hand shut.
 """
 
 from __future__ import annotations
@@ -33,7 +25,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
-from slipkb.ontology.errors import ControllerError, UnknownNameError
+from slipkb.detectors.algorithms.catalog import (
+    FORCE_MINIMISING,
+    RELEASE_ON_SLIP_UP,
+    TIGHTEN_ON_SLIP,
+)
+from slipkb.ontology.algorithms import Catalog, ControllerAlgorithm, load_catalog, resolve
+from slipkb.ontology.errors import ControllerError, ParameterError, UnknownNameError
 from slipkb.ontology.model import Controller, ParameterValue
 
 Action = Literal["keep", "tighten", "relax", "release"]
@@ -66,35 +64,39 @@ class GraspController(Protocol):
 
 
 
-def _number(params: Mapping[str, ParameterValue], key: str, default: float) -> float:
-    value = params.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ControllerError(f"controller parameter {key!r} must be a number, got {value!r}")
-    return float(value)
-
-
 class _Base:
     """Shared state: parameters, the current grip and the time of the last step."""
 
     name = ""
-    default_relax_rate = 0.02
+    #: The catalog declaration it implements (its parameters).
+    algorithm: ControllerAlgorithm
 
     def __init__(
-        self, parameters: Mapping[str, ParameterValue] | None = None, *, threshold: float = 1.0
+        self,
+        parameters: Mapping[str, ParameterValue] | None = None,
+        *,
+        threshold: float | None = 1.0,
     ) -> None:
-        params = dict(parameters or {})
-        self.gain = _number(params, "gain", 0.5)
-        self.min_grip = _number(params, "min_grip", 0.2)
-        self.max_grip = _number(params, "max_grip", 1.0)
-        self.release_grip = _number(params, "release_grip", 0.0)
-        self.relax_rate = _number(params, "relax_rate", self.default_relax_rate)
-        self.max_ratio = _number(params, "max_ratio", 4.0)
+        self.name = self.algorithm.name
+        specs = {spec.name: spec for spec in self.algorithm.parameters}
+        try:
+            values = resolve(specs, dict(parameters or {}), f"controller {self.name}")
+        except ParameterError as exc:
+            raise ControllerError(str(exc)) from None
+        self.parameters = values
+        self.gain = _value(values, "gain")
+        self.min_grip = _value(values, "min_grip")
+        self.max_grip = _value(values, "max_grip")
+        self.max_ratio = _value(values, "max_ratio")
+        # Only a releasing controller has a release grip, only a relaxing one a relax rate.
+        self.release_grip = _value(values, "release_grip") if "release_grip" in specs else 0.0
+        self.relax_rate = _value(values, "relax_rate") if "relax_rate" in specs else 0.0
         if not 0.0 <= self.release_grip <= self.min_grip <= self.max_grip <= 1.0:
             raise ControllerError(
                 f"{self.name}: need 0 <= release_grip <= min_grip <= max_grip <= 1, got "
                 f"{self.release_grip}, {self.min_grip}, {self.max_grip}"
             )
-        if threshold <= 0.0:
+        if threshold is not None and not threshold > 0.0:
             raise ControllerError(f"{self.name}: detector threshold must be > 0, got {threshold}")
         self.threshold = threshold
         self.grip = self.min_grip
@@ -117,7 +119,7 @@ class _Base:
             return 0.0
         if isinstance(slip, str):
             return 1.0 if slip in EVENTS else 0.0
-        return abs(float(slip)) / self.threshold
+        return abs(float(slip)) / self._scale()
 
     def _direction(self, slip: SlipInput) -> str | None:
         """``slip_up``/``slip_down``/None; a signed signal is thresholded (§2.1's rule)."""
@@ -125,11 +127,19 @@ class _Base:
             return None
         if isinstance(slip, str):
             return slip if slip in ("slip_up", "slip_down") else None
-        if slip >= self.threshold:
+        if slip >= self._scale():
             return "slip_up"
-        if slip <= -self.threshold:
+        if slip <= -self._scale():
             return "slip_down"
         return None
+
+    def _scale(self) -> float:
+        if self.threshold is None:
+            raise ControllerError(
+                f"{self.name}: got a continuous slip signal but no threshold to read it by; "
+                "its detector's output is an event"
+            )
+        return self.threshold
 
     def _tighten(self, s: float, dt: float) -> GripCommand:
         before = self.grip
@@ -156,7 +166,7 @@ class TightenOnSlipController(_Base):
     is kept for a while but not for ever. Signed signals are used by magnitude.
     """
 
-    name = "tighten_on_slip_controller"
+    algorithm = TIGHTEN_ON_SLIP
 
     def step(self, t: float, slip: SlipInput) -> GripCommand:
         dt = self._dt(t)
@@ -164,15 +174,18 @@ class TightenOnSlipController(_Base):
         return self._tighten(s, dt) if s >= 1.0 else self._relax(dt)
 
 
-class HandOverController(_Base):
-    """Hand-over: release on ``slip_up`` (a person pulls the object), tighten on ``slip_down``.
+class ReleaseOnSlipUpController(_Base):
+    """Hand-over and place: release on ``slip_up``, tighten on ``slip_down``.
 
+    In a hand-over the upward slip is a person pulling the object; in a place (§4.1) it is the
+    support pushing the object into the hand as the arm lowers it. Until then the grip is held
+    where it is (no relaxing); a downward slip tightens the grip (the object is sliding out).
     Needs the direction: a discrete event, or a signed signal thresholded with the detector's
     threshold. An unsigned slip (no direction) keeps the grip: releasing on it could drop the
     object. Once released the hand stays open until :meth:`reset`.
     """
 
-    name = "hand_over_controller"
+    algorithm = RELEASE_ON_SLIP_UP
 
     def step(self, t: float, slip: SlipInput) -> GripCommand:
         dt = self._dt(t)
@@ -186,18 +199,6 @@ class HandOverController(_Base):
         return GripCommand(self.grip, "keep")
 
 
-class PlaceController(HandOverController):
-    """Place: release when the object slips up against the support surface (§4.1).
-
-    The same reaction as the hand-over, for another cause: here the upward slip is the support
-    pushing the object into the hand as the arm lowers it. Until then the grip is held where it
-    is (no relaxing while the arm lowers the object); a downward slip tightens the grip (the
-    object is sliding out before it touches down).
-    """
-
-    name = "place_controller"
-
-
 class ForceMinimisingController(_Base):
     """§3.4: the least grip that holds: it lowers the grip while nothing slips, raises it on slip.
 
@@ -206,14 +207,16 @@ class ForceMinimisingController(_Base):
     step (default 0.05) so that it settles just above the slipping point instead of on it.
     """
 
-    name = "force_minimising_controller"
-    default_relax_rate = 0.1
+    algorithm = FORCE_MINIMISING
 
     def __init__(
-        self, parameters: Mapping[str, ParameterValue] | None = None, *, threshold: float = 1.0
+        self,
+        parameters: Mapping[str, ParameterValue] | None = None,
+        *,
+        threshold: float | None = 1.0,
     ) -> None:
         super().__init__(parameters, threshold=threshold)
-        self.margin = _number(dict(parameters or {}), "margin", 0.05)
+        self.margin = _value(self.parameters, "margin")
         self._slipping = False
 
     def reset(self, grip: float | None = None) -> None:
@@ -236,17 +239,14 @@ class ForceMinimisingController(_Base):
 
 ControllerClass = (
     type[TightenOnSlipController]
-    | type[HandOverController]
-    | type[PlaceController]
+    | type[ReleaseOnSlipUpController]
     | type[ForceMinimisingController]
 )
 
-#: Registry: ontology individual name -> controller class.
-CONTROLLERS: dict[str, ControllerClass] = {
-    "tighten_on_slip_controller": TightenOnSlipController,
-    "hand_over_controller": HandOverController,
-    "place_controller": PlaceController,
-    "force_minimising_controller": ForceMinimisingController,
+#: slipkb's own controller algorithms by name (the catalog's builds point at these classes).
+BUILTIN: dict[str, ControllerClass] = {
+    cls.algorithm.name: cls
+    for cls in (TightenOnSlipController, ReleaseOnSlipUpController, ForceMinimisingController)
 }
 
 
@@ -254,23 +254,38 @@ def make_controller(
     controller: Controller | str,
     *,
     parameters: Mapping[str, ParameterValue] | None = None,
-    threshold: float = 1.0,
+    threshold: float | None = 1.0,
+    catalog: Catalog | None = None,
 ) -> GraspController:
     """Build the controller a knowledge base names.
 
     Args:
-        controller: the KB's controller (its ``parameters`` are used) or a registry name.
-        parameters: overrides the KB's parameters (e.g. those pushed in a decision).
-        threshold: the threshold of the detector feeding it (its ``threshold``, or the
-            ``force_threshold`` of the combined detector), to read a continuous signal.
+        controller: the KB's controller (its algorithm and ``parameters``), or the name of a
+            registered controller algorithm (with its defaults).
+        parameters: instead of the KB's parameters (e.g. those pushed in a decision).
+        threshold: the threshold of the detector feeding it, to read a continuous signal
+            (None when the detector's output is an event).
+        catalog: the installed algorithms (default: the entry points).
 
     Raises:
-        UnknownNameError: the name is not in :data:`CONTROLLERS` (the error lists them).
-        ControllerError: a parameter is not a number or the grip limits are out of order.
+        UnknownNameError: no such controller algorithm is installed (the error lists them).
+        ControllerError: a parameter is unknown, of the wrong type, out of bounds, or the grip
+            limits are out of order.
     """
-    name = controller if isinstance(controller, str) else controller.name
-    if name not in CONTROLLERS:
-        raise UnknownNameError("controller", name, CONTROLLERS)
+    catalog = catalog or load_catalog()
+    algorithm_name = controller if isinstance(controller, str) else controller.algorithm
+    algorithm = catalog.controller(algorithm_name)
+    if algorithm is None:
+        raise UnknownNameError("controller algorithm", algorithm_name, catalog.controllers)
     if parameters is None and not isinstance(controller, str):
         parameters = controller.parameters
-    return CONTROLLERS[name](parameters, threshold=threshold)
+    built: GraspController = algorithm.load()(parameters, threshold=threshold)
+    if not isinstance(controller, str):
+        built.name = controller.name
+    return built
+
+
+def _value(values: Mapping[str, ParameterValue], key: str) -> float:
+    value = values[key]
+    assert isinstance(value, int | float)  # resolved against the schema: a number
+    return float(value)

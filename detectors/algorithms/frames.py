@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from slipkb.detectors.algorithms.events import GapMarks, SlipEvent, StateArray
@@ -103,3 +104,25 @@ class SlipTrace:
     signals: dict[str, FloatArray] = field(default_factory=dict)
     stats: dict[str, float] = field(default_factory=dict)
     gaps: GapMarks | None = None
+
+
+@runtime_checkable
+class SlipDetector(Protocol):
+    """What every streaming slip detector, and every node of a composed one, offers.
+
+    A node is fed every sample in time order and answers the samples of the streams it reads;
+    a node that consumes other nodes (the slip fusion) feeds them in turn.
+    """
+
+    name: str
+    output_type: str  # the ontology data type of its output port
+    inputs: frozenset[str]  # data types of the sensor streams it reads
+
+    def reset(self) -> None:
+        """Activation: forget history (flow, tare, events)."""
+
+    def feed(self, sample: Sample) -> SlipOutput | None:
+        """One sample in time order; None when the sample produces no output."""
+
+    def available(self, now: float) -> bool:
+        """False when a stream it needs is missing or older than its ``stale_after``."""

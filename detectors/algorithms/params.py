@@ -1,22 +1,13 @@
-"""Detector and motion-monitor parameters: the one small interface the ontology feeds.
+"""Detector and motion-monitor parameters as the frozen values the numpy code reads.
 
-The knowledge base states parameters as ``Detector.parameters`` (``slip:value`` literals) and
-the pad layout on the tactile sensor; this module turns them into frozen, validated values
-the numpy code reads. Nothing here knows about Turtle: ``from_detector`` takes the
-:class:`~slipkb.ontology.model.Detector` snapshot, ``defaults()`` gives the paper's values when
-no knowledge base is at hand.
-
-Parameter keys (see the brief and the ontology):
-
-* force: ``threshold`` (N, paper 1.5), ``direction`` (3-vector, paper (1, 0, 0)),
-  ``grasp_rotation`` (3x3 row-major, sensor -> grasp frame), ``tare_samples`` (int);
-* tactile: ``threshold`` (calibrated on the SDH-2), ``full_scale`` (4095.0);
-* combined: ``force_threshold``, ``tactile_threshold``, ``direction``, ``grasp_rotation``,
-  ``tare_samples``, ``full_scale``;
-* optional on every detector: ``stale_after`` (s, a stream older than this is unavailable)
-  and ``hold_off`` (s, the refractory time between two slip events);
-* optional on tactile and combined: ``max_gap_seconds`` (s, a tactile stream that stops for
-  longer is stale and its flow history restarts; shorter gaps are compared across).
+Which parameters each algorithm takes, with their types, units, bounds and defaults, is
+declared once, in :mod:`.catalog` (checked against the knowledge base by ``slipkb validate``,
+resolved by :func:`slipkb.ontology.algorithms.detector_parameters`). This module turns resolved
+values into :class:`ForceParameters`, :class:`TactileParameters` and
+:class:`CombinedParameters`, which check what a single value's schema cannot (a rotation, a
+non-zero axis, positive sizes) and precompute what the equations use. ``from_values`` takes the
+resolved values of one graph node; ``from_detector`` resolves a paper detector's and reads them.
+With no knowledge base the defaults are the paper's values.
 
 Every check raises :class:`ParameterError` naming the detector and the parameter.
 """
@@ -29,36 +20,46 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 import numpy as np
+from slipkb.detectors.algorithms.catalog import (
+    DIRECTION,
+    FULL_SCALE,
+    GRASP_ROTATION,
+    HOLD_OFF,
+    MAX_GAP_SECONDS,
+    STALE_AFTER,
+    TARE_SAMPLES,
+)
 from slipkb.detectors.algorithms.streams import FloatArray
+from slipkb.ontology.algorithms import ParameterSpec, detector_parameters
 from slipkb.ontology.errors import ParameterError
 from slipkb.ontology.model import ConceptualSpace, Detector, KnowledgeBase, ParameterValue
 
-#: The default tactile threshold on ``slip_tactile`` of readings normalised by ``full_scale``.
-#: Calibrated on the real SDH-2 no-slip recording: its largest value there is 9.83e-5 (frame
-#: 285 of ``no_slippage.bag``); 1e-3 leaves a margin of 10.2x (see docs/recordings.md).
+_P = TypeVar("_P")
+
+
+def _default(spec: ParameterSpec) -> float:
+    assert isinstance(spec.default, int | float)  # the catalog declares numbers here
+    return float(spec.default)
+
+
+#: The default tactile threshold on ``slip_tactile`` of readings normalised by ``full_scale``,
+#: for runs without a knowledge base (the knowledge base states its own: a threshold has no
+#: schema default). Calibrated on the real SDH-2 no-slip recording: its largest value there is
+#: 9.83e-5 (frame 285 of ``no_slippage.bag``); 1e-3 leaves a margin of 10.2x
+#: (docs/recordings.md).
 DEFAULT_TACTILE_THRESHOLD = 1.0e-3
 #: The paper's tactile threshold (§2.2). Its scale (how the readings were normalised) is not
 #: given, so it is kept for reference only.
 PAPER_TACTILE_THRESHOLD = 5.0e-3
+#: The paper's force threshold (§2.2), for runs without a knowledge base.
 DEFAULT_FORCE_THRESHOLD = 1.5
-DEFAULT_FULL_SCALE = 4095.0
-#: 25 wrench samples = 0.5 s at 50 Hz (the ontology's value): averages the LWR4 estimate's noise.
-DEFAULT_TARE_SAMPLES = 25
-#: A stream whose newest sample is older than this is treated as stopped (about 7 tactile
-#: frames at 30 Hz, 12 wrench samples at 50 Hz).
-DEFAULT_STALE_AFTER = 0.25
-#: A stream that stops for longer than this is stale: the tactile flow history restarts
-#: instead of comparing the frames either side. 2 s covers the SDH-2's dropout bursts (tens of
-#: frames; 50 frames at 30 Hz are 1.7 s) and is far shorter than a grasp changes in.
-DEFAULT_MAX_GAP_SECONDS = 2.0
-#: One slip is one event: a new event needs this long since the last one.
-DEFAULT_HOLD_OFF = 0.25
+DEFAULT_FULL_SCALE = _default(FULL_SCALE)
+DEFAULT_TARE_SAMPLES = int(_default(TARE_SAMPLES))
+DEFAULT_STALE_AFTER = _default(STALE_AFTER)
+DEFAULT_MAX_GAP_SECONDS = _default(MAX_GAP_SECONDS)
+DEFAULT_HOLD_OFF = _default(HOLD_OFF)
 
-IDENTITY: tuple[tuple[float, float, float], ...] = (
-    (1.0, 0.0, 0.0),
-    (0.0, 1.0, 0.0),
-    (0.0, 0.0, 1.0),
-)
+IDENTITY: tuple[tuple[float, float, float], ...] = GRASP_ROTATION.default  # type: ignore[assignment]
 
 #: The SDH-2 of the paper: rows x cols per pad, in the order of the real bag.
 SDH2_PADS: tuple[tuple[str, int, int], ...] = (
@@ -69,10 +70,6 @@ SDH2_PADS: tuple[tuple[str, int, int], ...] = (
     ("finger2_proximal", 14, 6),
     ("finger2_distal", 13, 6),
 )
-
-
-_T = TypeVar("_T")
-
 
 
 @dataclass(frozen=True)
@@ -104,7 +101,7 @@ class ForceParameters:
     """
 
     threshold: float = DEFAULT_FORCE_THRESHOLD
-    direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    direction: tuple[float, float, float] = DIRECTION.default  # type: ignore[assignment]
     grasp_rotation: tuple[tuple[float, float, float], ...] = IDENTITY
     tare_samples: int = DEFAULT_TARE_SAMPLES
     stale_after: float = DEFAULT_STALE_AFTER
@@ -133,20 +130,27 @@ class ForceParameters:
         return np.asarray(rot.T @ np.asarray(self.direction, dtype=np.float64))
 
     @classmethod
-    def from_detector(cls, detector: Detector, kb: KnowledgeBase | None = None) -> ForceParameters:
-        """Read ``threshold``, ``direction``, ``grasp_rotation``, ``tare_samples`` (required)."""
-        p = detector.parameters
-        where = f"detector {detector.name}"
-        return _build(
+    def from_values(
+        cls, values: Mapping[str, ParameterValue], *, threshold: str = "threshold", where: str = ""
+    ) -> ForceParameters:
+        """A force projection node's resolved values (``threshold`` names its threshold)."""
+        return _named(
             where,
             lambda: cls(
-                threshold=_number(where, p, "threshold"),
-                direction=_vector3(where, p, "direction"),
-                grasp_rotation=_matrix3(where, p, "grasp_rotation"),
-                tare_samples=_integer(where, p, "tare_samples"),
-                stale_after=_number(where, p, "stale_after", DEFAULT_STALE_AFTER),
-                hold_off=_number(where, p, "hold_off", DEFAULT_HOLD_OFF),
+                threshold=_get(values, threshold, DEFAULT_FORCE_THRESHOLD),
+                direction=values["direction"],  # type: ignore[arg-type]
+                grasp_rotation=values["grasp_rotation"],  # type: ignore[arg-type]
+                tare_samples=values["tare_samples"],  # type: ignore[arg-type]
+                stale_after=_get(values, "stale_after", DEFAULT_STALE_AFTER),
+                hold_off=_get(values, "hold_off", DEFAULT_HOLD_OFF),
             ),
+        )
+
+    @classmethod
+    def from_detector(cls, detector: Detector, kb: KnowledgeBase) -> ForceParameters:
+        """The force detector's values, resolved against the catalog."""
+        return cls.from_values(
+            detector_parameters(detector, kb), where=f"detector {detector.name}"
         )
 
 
@@ -194,28 +198,33 @@ class TactileParameters:
         return tuple(p.name for p in self.pads)
 
     @classmethod
-    def from_detector(
-        cls, detector: Detector, kb: KnowledgeBase, *, prefix: str = ""
+    def from_values(
+        cls,
+        values: Mapping[str, ParameterValue],
+        pads: tuple[PadLayout, ...],
+        *,
+        threshold: str = "threshold",
+        where: str = "",
     ) -> TactileParameters:
-        """Read ``threshold`` and ``full_scale``; the pads come from the tactile sensor.
-
-        Args:
-            detector: a detector whose sensors include one of data type ``pressure_matrix``.
-            kb: the knowledge base holding that sensor and its pads.
-            prefix: ``"tactile_"`` when reading a combined detector's ``tactile_threshold``.
-        """
-        p = detector.parameters
-        where = f"detector {detector.name}"
-        return _build(
+        """A tactile flow node's resolved values and its sensor's pads."""
+        return _named(
             where,
             lambda: cls(
-                threshold=_number(where, p, f"{prefix}threshold"),
-                full_scale=_number(where, p, "full_scale"),
-                pads=pads_of(detector, kb),
-                stale_after=_number(where, p, "stale_after", DEFAULT_STALE_AFTER),
-                hold_off=_number(where, p, "hold_off", DEFAULT_HOLD_OFF),
-                max_gap_seconds=_number(where, p, "max_gap_seconds", DEFAULT_MAX_GAP_SECONDS),
+                threshold=_get(values, threshold, DEFAULT_TACTILE_THRESHOLD),
+                full_scale=_get(values, "full_scale", DEFAULT_FULL_SCALE),
+                pads=pads,
+                stale_after=_get(values, "stale_after", DEFAULT_STALE_AFTER),
+                hold_off=_get(values, "hold_off", DEFAULT_HOLD_OFF),
+                max_gap_seconds=_get(values, "max_gap_seconds", DEFAULT_MAX_GAP_SECONDS),
             ),
+        )
+
+    @classmethod
+    def from_detector(cls, detector: Detector, kb: KnowledgeBase) -> TactileParameters:
+        """The tactile detector's values, resolved; the pads come from its tactile sensor."""
+        return cls.from_values(
+            detector_parameters(detector, kb), pads_of(detector, kb),
+            where=f"detector {detector.name}",
         )
 
 
@@ -232,23 +241,14 @@ class CombinedParameters:
 
     @classmethod
     def from_detector(cls, detector: Detector, kb: KnowledgeBase) -> CombinedParameters:
-        """Read ``force_threshold``, ``tactile_threshold``, ``direction``, ``grasp_rotation``,
-        ``tare_samples`` and ``full_scale``."""
-        p = detector.parameters
+        """The combined detector's values: the fusion's two thresholds, the rest shared."""
+        values = detector_parameters(detector, kb)
         where = f"detector {detector.name}"
-        force = _build(
-            where,
-            lambda: ForceParameters(
-                threshold=_number(where, p, "force_threshold"),
-                direction=_vector3(where, p, "direction"),
-                grasp_rotation=_matrix3(where, p, "grasp_rotation"),
-                tare_samples=_integer(where, p, "tare_samples"),
-                stale_after=_number(where, p, "stale_after", DEFAULT_STALE_AFTER),
-                hold_off=_number(where, p, "hold_off", DEFAULT_HOLD_OFF),
-            ),
-        )
         return cls(
-            force=force, tactile=TactileParameters.from_detector(detector, kb, prefix="tactile_")
+            force=ForceParameters.from_values(values, threshold="force_threshold", where=where),
+            tactile=TactileParameters.from_values(
+                values, pads_of(detector, kb), threshold="tactile_threshold", where=where
+            ),
         )
 
 
@@ -352,84 +352,25 @@ def motion_space(space: ConceptualSpace) -> MotionSpace:
 # --- validation helpers -------------------------------------------------------------------------
 
 
-def _build(where: str, make: Callable[[], _T]) -> _T:
+def _named(where: str, make: Callable[[], _P]) -> _P:
     """Run ``make`` and name the detector (not the generic parameter set) in any error."""
     try:
         return make()
     except ParameterError as exc:
+        if not where:
+            raise
         message = str(exc)
         for generic in ("force parameters", "tactile parameters"):
             message = message.replace(generic, where)
         raise ParameterError(message) from None
 
 
-def _missing(where: str, key: str, params: Mapping[str, ParameterValue]) -> ParameterError:
-    return ParameterError(
-        f"{where}: parameter {key!r} is missing; present: {sorted(params) or '(none)'}"
-    )
-
-
-def _number(
-    where: str, params: Mapping[str, ParameterValue], key: str, default: float | None = None
-) -> float:
-    if key not in params:
-        if default is None:
-            raise _missing(where, key, params)
-        return default
-    value = params[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{where}: parameter {key!r} must be a number, got {value!r}")
+def _get(values: Mapping[str, ParameterValue], key: str, default: float) -> float:
+    """A resolved number; ``default`` only for a value the node's graph position never reads
+    (a threshold or hold-off of a node inside a fusion)."""
+    value = values.get(key, default)
+    assert isinstance(value, int | float)  # resolved against the schema
     return float(value)
-
-
-def _integer(where: str, params: Mapping[str, ParameterValue], key: str) -> int:
-    if key not in params:
-        raise _missing(where, key, params)
-    value = params[key]
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ParameterError(f"{where}: parameter {key!r} must be an integer, got {value!r}")
-    return value
-
-
-def _vector3(
-    where: str, params: Mapping[str, ParameterValue], key: str
-) -> tuple[float, float, float]:
-    if key not in params:
-        raise _missing(where, key, params)
-    value = params[key]
-    if not isinstance(value, tuple) or len(value) != 3:
-        raise ParameterError(f"{where}: parameter {key!r} must be 3 numbers, got {value!r}")
-    numbers = [v for v in value if isinstance(v, int | float) and not isinstance(v, bool)]
-    if len(numbers) != 3:
-        raise ParameterError(f"{where}: parameter {key!r} must be 3 numbers, got {value!r}")
-    x, y, z = (float(v) for v in numbers)
-    return (x, y, z)
-
-
-def _matrix3(
-    where: str, params: Mapping[str, ParameterValue], key: str
-) -> tuple[tuple[float, float, float], ...]:
-    if key not in params:
-        raise _missing(where, key, params)
-    value = params[key]
-    rows_in = value if isinstance(value, tuple) else ()
-    matrix = [row for row in rows_in if isinstance(row, tuple) and len(row) == 3]
-    if len(rows_in) != 3 or len(matrix) != 3:
-        raise ParameterError(
-            f"{where}: parameter {key!r} must be a 3x3 row-major matrix (3 tuples of 3), "
-            f"got {value!r}"
-        )
-    rows = []
-    for row in matrix:
-        vals = []
-        for x in row:
-            if isinstance(x, bool) or not isinstance(x, int | float):
-                raise ParameterError(f"{where}: parameter {key!r} has a non-number {x!r}")
-            vals.append(float(x))
-        rows.append((vals[0], vals[1], vals[2]))
-    return tuple(rows)
 
 
 def _positive(where: str, key: str, value: float) -> None:

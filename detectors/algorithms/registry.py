@@ -1,15 +1,17 @@
-"""The slip detectors by name: one explicit registry, one protocol.
+"""The paper's three detectors called directly: batch traces and defaults by name.
 
-The registry key is the ontology individual's local name (``force_slip_detector``, ...); the
-CLI's short names ``force``, ``tactile``, ``combined`` resolve to them. A caller builds a
-streaming detector from a knowledge-base :class:`~slipkb.ontology.model.Detector` (or the
-paper's defaults) and feeds it samples in time order::
+A knowledge base's detector runs as whatever graph of registered algorithms it describes
+(:func:`slipkb.detectors.algorithms.graph.compose`, what a worker does); this module is the
+other way in, for the paper's detectors by their names (``force_slip_detector``, ...; the CLI's
+short names ``force``, ``tactile``, ``combined``): their vectorised batch traces over a whole
+recording (``slipkb detect``, ``calibrate``, the evaluation) and their paper defaults when no
+knowledge base is at hand::
 
     det = build_detector("combined", kb.detector("combined_slip_detector"), kb)
     out = det.feed(WrenchSample(t, seq, force))    # None: held for the next tactile frame
     out = det.feed(TactileFrame(t, seq, pads))     # SlipOutput(value, state, event, ...)
 
-or runs it over a whole recording with :func:`run_detector` (same numbers, batch).
+A streaming detector built here equals the composed one of the same graph (tested).
 """
 
 from __future__ import annotations
@@ -17,11 +19,11 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 from slipkb.detectors.algorithms.combined import CombinedSlipDetector, combined_trace
 from slipkb.detectors.algorithms.force import ForceSlipDetector, force_trace
-from slipkb.detectors.algorithms.frames import Sample, SlipOutput, SlipTrace
+from slipkb.detectors.algorithms.frames import SlipDetector, SlipTrace
 from slipkb.detectors.algorithms.params import (
     CombinedParameters,
     ForceParameters,
@@ -35,24 +37,6 @@ from slipkb.ontology.model import Detector, KnowledgeBase
 Parameters = ForceParameters | TactileParameters | CombinedParameters
 
 
-@runtime_checkable
-class SlipDetector(Protocol):
-    """What every streaming slip detector offers a worker."""
-
-    name: str
-    output_type: str  # the ontology data type of its output port
-    inputs: frozenset[str]  # data types of the streams it reads
-
-    def reset(self) -> None:
-        """Activation: forget history (flow, tare, events)."""
-
-    def feed(self, sample: Sample) -> SlipOutput | None:
-        """One sample in time order; None when the sample produces no output."""
-
-    def available(self, now: float) -> bool:
-        """False when a stream it needs is missing or older than its ``stale_after``."""
-
-
 @dataclass(frozen=True)
 class DetectorSpec:
     """One registered detector: how to read its parameters, build it, run it in batch."""
@@ -60,7 +44,7 @@ class DetectorSpec:
     name: str
     output_type: str
     inputs: frozenset[str]
-    read_parameters: Callable[[Detector, KnowledgeBase | None], Parameters]
+    read_parameters: Callable[[Detector, KnowledgeBase], Parameters]
     default_parameters: Callable[[], Parameters]
     build: Callable[[Any], SlipDetector]
     trace: Callable[[Recording, Any], SlipTrace]
@@ -71,23 +55,15 @@ class DetectorSpec:
         """Parameters from the knowledge base, or the paper's defaults without a detector."""
         if detector is None:
             return self.default_parameters()
+        if kb is None:
+            raise ParameterError(
+                f"detector {detector.name}: its parameters need the knowledge base"
+            )
         if detector.name != self.name:
             raise ParameterError(
                 f"detector {detector.name} given to the {self.name} implementation"
             )
         return self.read_parameters(detector, kb)
-
-
-def _tactile_params(detector: Detector, kb: KnowledgeBase | None) -> TactileParameters:
-    if kb is None:
-        raise ParameterError(f"detector {detector.name}: the pad layout needs the knowledge base")
-    return TactileParameters.from_detector(detector, kb)
-
-
-def _combined_params(detector: Detector, kb: KnowledgeBase | None) -> CombinedParameters:
-    if kb is None:
-        raise ParameterError(f"detector {detector.name}: the pad layout needs the knowledge base")
-    return CombinedParameters.from_detector(detector, kb)
 
 
 def _need(recording: Recording, stream: str, detector: str) -> Any:
@@ -128,7 +104,7 @@ DETECTORS: dict[str, DetectorSpec] = {
         name="tactile_slip_detector",
         output_type=TactileSlipDetector.output_type,
         inputs=TactileSlipDetector.inputs,
-        read_parameters=_tactile_params,
+        read_parameters=TactileParameters.from_detector,
         default_parameters=TactileParameters,
         build=TactileSlipDetector,
         trace=_tactile_trace,
@@ -137,7 +113,7 @@ DETECTORS: dict[str, DetectorSpec] = {
         name="combined_slip_detector",
         output_type=CombinedSlipDetector.output_type,
         inputs=CombinedSlipDetector.inputs,
-        read_parameters=_combined_params,
+        read_parameters=CombinedParameters.from_detector,
         default_parameters=CombinedParameters,
         build=CombinedSlipDetector,
         trace=_combined_trace,
@@ -204,7 +180,7 @@ def with_thresholds(
 def build_detector(
     name: str, detector: Detector | None = None, kb: KnowledgeBase | None = None
 ) -> SlipDetector:
-    """A streaming detector by name (or alias) from the knowledge base, or with defaults."""
+    """A paper detector by name (or alias) from the knowledge base, or with defaults."""
     spec = detector_spec(name)
     return spec.build(spec.parameters(detector, kb))
 

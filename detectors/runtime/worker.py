@@ -36,7 +36,6 @@ If the service is away nothing changes here: the last decision stays in force.
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -47,14 +46,15 @@ from slipkb.detectors.algorithms.controllers import GraspController, GripCommand
 from slipkb.detectors.algorithms.frames import (
     Frame,
     JointFrame,
+    SlipDetector,
     SlipOutput,
     TactileFrame,
     WrenchSample,
 )
+from slipkb.detectors.algorithms.graph import compose
 from slipkb.detectors.algorithms.health import SensorHealth, limits_for
 from slipkb.detectors.algorithms.motion import MotionMonitor
 from slipkb.detectors.algorithms.params import motion_space
-from slipkb.detectors.algorithms.registry import DETECTORS, SlipDetector
 from slipkb.detectors.runtime.signal import SignalSampler
 from slipkb.ontology.errors import SignalError, SlipkbError, WorkerError
 from slipkb.ontology.model import KnowledgeBase, ParameterValue
@@ -208,7 +208,7 @@ class Worker:
         self._last_action = "keep"
         self._pending_action: str | None = None
         self._pending_since = 0.0
-        self._threshold = 1.0
+        self._threshold: float | None = None
         self._signal_threshold = 1.0
         self._signal = SignalSampler()
         self._discrete = False
@@ -253,30 +253,29 @@ class Worker:
         )
 
     def activate(self, name: str, parameters: dict[str, ParameterValue] | None = None) -> None:
-        """Run detector ``name`` from now on (fresh history: flow, tare, events)."""
-        if name not in DETECTORS:
+        """Run detector ``name`` from now on (fresh history: flow, tare, events).
+
+        The detector is composed from the knowledge base's perception graph with ``parameters``
+        (a pushed decision's, checked against the graph's schema) or the knowledge base's.
+        """
+        known = {d.name for d in self.kb.detectors}
+        if name not in known:
             raise WorkerError(
-                f"decision names detector {name!r}, which this worker cannot run; "
-                f"known: {', '.join(sorted(DETECTORS))}"
+                f"decision names detector {name!r}, which is not in this worker's knowledge "
+                f"base; known: {', '.join(sorted(known))}"
             )
-        kb_detector = self.kb.detector(name)
-        if parameters is not None:
-            kb_detector = dataclasses.replace(kb_detector, parameters=_freeze(parameters))
-        spec = DETECTORS[name]
-        built = spec.build(spec.parameters(kb_detector, self.kb))  # may raise: nothing changed
+        values = _freeze(parameters) if parameters is not None else None
+        built = compose(self.kb.detector(name), self.kb, values)  # may raise: nothing changed
         built.reset()
         self.detector = built
         self.detector_name = name
         self.detector_parameters = dict(parameters) if parameters is not None else None
         self.activations[name] = self.activations.get(name, 0) + 1
-        self._discrete = spec.output_type == "directional_slip_event"
-        params = kb_detector.parameters
-        # The controller reads a continuous signal on its detector's threshold; the plots
-        # show the combined detector's tactile signal on the tactile threshold.
-        threshold = params.get("threshold", params.get("force_threshold", 1.0))
-        self._threshold = float(threshold) if isinstance(threshold, int | float) else 1.0
-        shown = params.get("tactile_threshold", threshold) if self._discrete else threshold
-        self._signal_threshold = float(shown) if isinstance(shown, int | float) else 1.0
+        self._discrete = built.discrete
+        # The controller reads a continuous signal on its detector's threshold (an event
+        # output has none); the plots show the value on the threshold it is compared with.
+        self._threshold = built.threshold
+        self._signal_threshold = built.value_threshold
         if self.controller is not None and self.controller_name is not None:
             # The controller reads the new detector's signal on the new detector's scale.
             self._make_controller(self.controller_name, self.controller_parameters)
@@ -421,10 +420,14 @@ class Worker:
 
     def _make_controller(self, name: str, parameters: dict[str, Any] | None) -> None:
         kb_ctl = next((c for c in self.kb.controllers if c.name == name), None)
-        params = (
-            _freeze(parameters) if parameters is not None else (kb_ctl.parameters if kb_ctl else {})
-        )
-        self.controller = make_controller(name, parameters=params, threshold=self._threshold)
+        if kb_ctl is None:
+            known = ", ".join(sorted(c.name for c in self.kb.controllers))
+            raise WorkerError(
+                f"decision names controller {name!r}, which is not in this worker's knowledge "
+                f"base; known: {known}"
+            )
+        params = _freeze(parameters) if parameters is not None else None
+        self.controller = make_controller(kb_ctl, parameters=params, threshold=self._threshold)
         self.controller.reset(self.grip)
         self.controller_name = name
         self.controller_parameters = parameters

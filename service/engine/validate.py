@@ -6,6 +6,9 @@ others still run, so one ``slipkb validate`` shows every mistake it can):
 1. Turtle: every ``ontology/*.ttl`` parses (``loader``);
 2. SHACL shapes (``shacl``);
 3. extraction into a :class:`KnowledgeBase` (``extract``) and its names as ASP constants;
+   then its link to run time (``link``): every processing component and grasp controller names
+   an installed algorithm with matching port types, every parameter fits its schema
+   (:mod:`slipkb.service.engine.link`);
 4. rules: ``#script``/``#include`` screening, then syntax and safety of every rules file;
 5. the structure, once (``consistency.lp``: port types, graph shape, rankings), and what each
    strategy asked for promises (``coverage.lp``: one selection per scenario, coverage), over
@@ -37,6 +40,7 @@ from slipkb.service.engine.compile import (
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
+from slipkb.service.engine.link import link_problems, parameter_line_in
 from slipkb.service.engine.sandbox import stage
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.files import FileLimits
@@ -113,6 +117,11 @@ def check_kb(
         problems.extend(_locate(p, loaded) for p in name_problems)
         if name_problems:
             facts = None
+
+    if kb is not None and loaded is not None:
+        problems.extend(
+            _stage(timings, "link", problems, _link, kb, loaded, paths.ontology_dir) or ()
+        )
 
     rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir, limits.files)
     rules_ok = False
@@ -209,6 +218,7 @@ _STAGES = {
     "shacl": "checking the SHACL shapes",
     "extract": "reading the knowledge base from its graph",
     "rules": "reading the rules files",
+    "link": "checking the algorithms and parameters against the installed ones",
     "structure": "checking the structure (consistency.lp)",
     "reasoner": "HermiT's OWL check",
 }
@@ -250,6 +260,17 @@ def _extract(loaded: Any) -> KnowledgeBase:
     from slipkb.service.kb.extract import extract
 
     return extract(loaded)
+
+
+def _link(kb: KnowledgeBase, loaded: Any, ontology_dir: Path) -> list[Problem]:
+    def read(file: str) -> str:
+        path = Path(file)
+        for candidate in (path, ontology_dir / path.name):
+            if candidate.is_file():
+                return candidate.read_text(encoding="utf-8")
+        raise OSError(file)
+
+    return link_problems(kb, _locator(loaded), parameter_line=parameter_line_in(read))
 
 
 def _classify(loaded: Any) -> Any:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from slipkb.ontology.algorithms import controller_parameters, detector_parameters
 from slipkb.ontology.model import Decision, KnowledgeBase
 from slipkb.ontology.protocol import ActiveState, DecisionMessage, Selected
 from slipkb.service.fleet.fanout import WorkerSession
@@ -85,5 +86,10 @@ def expected_active(session: WorkerSession | None, acked: ActiveState | None) ->
 
 
 def _selected(kb: KnowledgeBase, kind: str, name: str) -> Selected:
-    item = kb.detector(name) if kind == "detector" else kb.controller(name)
-    return Selected(name=name, parameters=dict(item.parameters))
+    """The detector or controller with the typed values it runs with, defaults filled in
+    (checked when the knowledge base loaded): the worker uses exactly what it is sent."""
+    if kind == "detector":
+        values = detector_parameters(kb.detector(name), kb)
+    else:
+        values = controller_parameters(kb.controller(name))
+    return Selected(name=name, parameters=values)

@@ -64,6 +64,7 @@ class SLIP(DefinedNamespace):
     WrenchBasedDetector: URIRef
 
     # properties
+    algorithm: URIRef
     cols: URIRef
     consumesType: URIRef
     coordinate: URIRef

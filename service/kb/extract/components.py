@@ -106,7 +106,13 @@ def components(reader: Reader, known_types: set[str]) -> tuple[Component, ...]:
                 "of perception graphs and only have out ports",
             )
         result.append(
-            Component(name=local_name(node), kind=kind, ports=found, label=reader.label(node))
+            Component(
+                name=local_name(node),
+                kind=kind,
+                ports=found,
+                label=reader.label(node),
+                algorithm=reader.text(node, SLIP.algorithm) if kind == "processing" else "",
+            )
         )
     for node in reader.instances(SLIP.Component):
         if (

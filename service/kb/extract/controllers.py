@@ -47,6 +47,7 @@ def controllers(reader: Reader, known_types: set[str]) -> tuple[Controller, ...]
                 input_type=found[0].data_type,
                 parameters=frozen_mapping(parameters(reader, node)),
                 label=reader.label(node),
+                algorithm=reader.text(node, SLIP.algorithm),
             )
         )
     return tuple(result)
