@@ -46,9 +46,12 @@ class NoSampler:
 
 
 def decision(snapshot: Any, seq: int, motion: str, task: str,
-             sensors: list[str] | None) -> DecisionMessage:
+             sensors: list[str] | None, running: tuple[str | None, ...]) -> DecisionMessage:
+    """What the service would push; it activates what differs from ``running`` (one knowledge
+    base here, so names suffice)."""
     kb = snapshot.kb
     d = snapshot.decide(motion, task, sensors)
+    wanted = [n for n in (d.detector, d.controller) if n]
     return DecisionMessage(
         decision_seq=seq, motion=motion, task=task, sensors=sorted(d.sensors),
         detector=Selected(name=d.detector, parameters=dict(kb.detector(d.detector).parameters))
@@ -56,7 +59,9 @@ def decision(snapshot: Any, seq: int, motion: str, task: str,
         controller=Selected(name=d.controller,
                             parameters=dict(kb.controller(d.controller).parameters))
         if d.controller else None,
-        activate=[], deactivate=[], strategy=d.strategy, kb_hash=d.kb_hash,
+        activate=[n for n in wanted if n not in running],
+        deactivate=[n for n in running if n and n not in wanted],
+        strategy=d.strategy, kb_hash=d.kb_hash,
         reason=d.explanation.summary,
     )
 
@@ -82,7 +87,8 @@ def run(snapshot: Any, sampler: bool) -> tuple[float, list[SignalMessage], float
                     sensors = message.sensors
                 if motion is not None:
                     seq += 1
-                    worker.push(decision(snapshot, seq, motion, "carry", sensors))
+                    running = (worker.detector_name, worker.controller_name)
+                    worker.push(decision(snapshot, seq, motion, "carry", sensors, running))
     return time.perf_counter() - began, signals, worker.t
 
 

@@ -10,7 +10,8 @@ Worker -> service::
     hello    {"type": "hello", "motion": "hold", "confidence": 0.9,
               "sensors": ["wrench_sensor", "tactile_sensor"],
               "unhealthy": {"wrench_sensor": "..."} (optional),
-              "active": {"decision_seq": 3, "detector": "...", "controller": "..."} | null}
+              "active": {"decision_seq": 3, "detector": "...", "controller": "...",
+                         "detector_parameters": {...}, "controller_parameters": {...}} | null}
     motion   {"type": "motion", "motion": "move_base", "confidence": 0.7, "t": 12.5}
     sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6,
               "unhealthy": {"wrench_sensor": "wrench_sensor: every value is 0.0 in 25
@@ -20,7 +21,8 @@ Worker -> service::
     action   {"type": "action", "controller": "...", "action": "tighten", "grip": 0.7, "t": 13.0}
     signal   {"type": "signal", "detector": "...", "threshold": 1.5,
               "points": [[12.55, 0.31], [12.6, 0.42], ...], "t": 13.0}
-    ack      {"type": "ack", "decision_seq": 4, "detector": "...", "controller": "..."}
+    ack      {"type": "ack", "decision_seq": 4, "detector": "...", "controller": "...",
+              "detector_parameters": {...}, "controller_parameters": {...}}
 
 Service -> worker::
 
@@ -33,11 +35,28 @@ Service -> worker::
 
 ``decision_seq`` counts this robot's decisions and only ever grows; ``kb_hash`` is the content
 hash of the knowledge base the decision came from and ``kb_revision`` its number in the
-knowledge base's history (null for a knowledge base served without one). ``activate``
-never names what the worker has acknowledged as active (§3.3 of the paper: a detector is
-activated only if it is not already active). A worker that acknowledges a decision the
-service never sent, or sends a message that does not parse, is closed with code 1008 (policy
-violation) and a reason.
+knowledge base's history (null for a knowledge base served without one). A worker that
+acknowledges a decision the service never sent, or sends a message that does not parse, is
+closed with code 1008 (policy violation) and a reason.
+
+Who decides what runs: the service. §3.3 of the paper ("a detector is activated only if it is
+not already active") is decided once, by the service, from what the worker acknowledged; the
+worker obeys ``activate`` and ``deactivate`` and decides nothing by itself:
+
+* ``activate`` names the decision's detector and controller that the worker does not run with
+  exactly the decision's parameters (the name and the parameter values of ``hello.active`` or
+  the last ``ack``); ``deactivate`` names what the worker runs that the decision does not.
+  A decision pushed for another reason (a reconnect's full decision, a knowledge base whose
+  other parts changed) whose detector and controller run already has both lists empty.
+* The worker activates (builds afresh, with a fresh history: tare, flow, events) exactly what
+  ``activate`` names, with the decision's parameters, even if it believes it runs it, and
+  stops what ``deactivate`` names; what neither list names keeps running with its state. If
+  it cannot build what ``activate`` names it keeps what runs, logs why, and acknowledges what
+  really runs.
+* ``hello.active`` and every ``ack`` report what the worker runs after the decision: the
+  names and ``detector_parameters``/``controller_parameters``, the values as the decision
+  carried them. A part whose parameters are not reported (null) counts as not running with
+  the decision's parameters, so the next decision activates it again.
 
 How the service (:mod:`slipkb.service.fleet`) fills this in:
 
@@ -48,9 +67,10 @@ How the service (:mod:`slipkb.service.fleet`) fills this in:
 * A decision is pushed when what the worker acts on changes: motion, task, sensors, detector,
   controller or their parameters. A strategy swap that keeps all of these pushes nothing.
 * ``activate``/``deactivate`` name detectors and controllers, computed against what the worker
-  runs once it applied every decision sent: its acknowledged state while nothing newer is
-  unacknowledged. Unknown names (motion, sensors) close with 1008 and a reason listing the
-  valid ones; so do an ack older than the last acknowledged one, and a second hello.
+  runs once it applied every decision sent: its acknowledged state (names and parameters)
+  while nothing newer is unacknowledged, else the last decision sent. Unknown names
+  (motion, sensors) close with 1008 and a reason listing the valid ones; so do an ack older
+  than the last acknowledged one, and a second hello.
 * ``sensors`` lists the sensors that deliver healthy data now; ``unhealthy`` (optional, also
   in ``hello``) gives the reason for each sensor left out: stopped (no frame for the
   worker's ``stale_after``) or its data not healthy (dead, frozen, NaN, too slow:
@@ -116,6 +136,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    JsonValue,
     StringConstraints,
     TypeAdapter,
     field_validator,
@@ -170,6 +191,8 @@ MAX_TIME = 1e10
 MAX_SLIP_VALUE = 1e9
 #: Points of one ``signal`` message (the worker sends about 10 per 0.5 s).
 MAX_SIGNAL_POINTS = 256
+#: Parameters of one detector or controller in a worker's report.
+MAX_PARAMETERS = 64
 #: The largest text frame a worker may send (a hello with every sensor is well below 8 KiB).
 MAX_MESSAGE_BYTES = 65536
 
@@ -181,6 +204,8 @@ Unhealthy = Annotated[dict[Name, Reason], Field(max_length=MAX_SENSORS)]
 Seq = Annotated[int, Field(ge=0, le=MAX_SEQ)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 Time = Annotated[float, Field(ge=0.0, le=MAX_TIME)]
+#: A detector's or controller's parameters as a worker reports them: JSON values by name.
+Parameters = Annotated[dict[Name, JsonValue], Field(max_length=MAX_PARAMETERS)]
 
 
 class _Message(BaseModel):
@@ -196,9 +221,14 @@ def _unhealthy_not_listed(sensors: list[str], unhealthy: dict[str, str] | None) 
 
 
 class ActiveState(_Message):
+    """What a worker runs (hello's ``active``; an ack says the same of one decision)."""
+
     decision_seq: Seq
     detector: Name | None
     controller: Name | None
+    #: The parameter values it runs them with, as the decision carried them (None: not said).
+    detector_parameters: Parameters | None = None
+    controller_parameters: Parameters | None = None
 
 
 class Hello(_Message):
@@ -290,6 +320,8 @@ class Ack(_Message):
     decision_seq: Seq
     detector: Name | None
     controller: Name | None
+    detector_parameters: Parameters | None = None
+    controller_parameters: Parameters | None = None
 
 
 WorkerMessage = Annotated[

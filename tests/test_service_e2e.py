@@ -60,6 +60,8 @@ def ack(message: dict[str, Any]) -> str:
         decision_seq=message["decision_seq"],
         detector=(message["detector"] or {}).get("name"),
         controller=(message["controller"] or {}).get("name"),
+        detector_parameters=(message["detector"] or {}).get("parameters"),
+        controller_parameters=(message["controller"] or {}).get("parameters"),
     ).model_dump_json()
 
 
@@ -154,6 +156,8 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(
             "decision_seq": last["decision_seq"],
             "detector": last["detector"]["name"],
             "controller": last["controller"]["name"],
+            "detector_parameters": last["detector"]["parameters"],
+            "controller_parameters": last["controller"]["parameters"],
         }
         async with connect(f"{service.ws_url}/v1/robots/cob3/worker") as ws:
             await ws.send(hello("move_base", active=active))

@@ -42,6 +42,10 @@ def ack(message: dict[str, Any]) -> dict[str, Any]:
         decision_seq=message["decision_seq"],
         detector=message["detector"]["name"] if message["detector"] else None,
         controller=message["controller"]["name"] if message["controller"] else None,
+        detector_parameters=message["detector"]["parameters"] if message["detector"] else None,
+        controller_parameters=(
+            message["controller"]["parameters"] if message["controller"] else None
+        ),
     ).model_dump(mode="json")
 
 
@@ -133,7 +137,14 @@ def test_never_activates_what_the_worker_acknowledged_as_active(
 ) -> None:
     expected = snapshot.decide("move_base", "carry", ALL_SENSORS)
     client.put("/v1/robots/cob3/task", json={"task": "carry"})
-    active = {"decision_seq": 41, "detector": expected.detector, "controller": expected.controller}
+    kb = snapshot.kb
+    active = {
+        "decision_seq": 41,
+        "detector": expected.detector,
+        "controller": expected.controller,
+        "detector_parameters": dict(kb.detector(expected.detector).parameters),
+        "controller_parameters": dict(kb.controller(expected.controller).parameters),
+    }
     with client.websocket_connect("/v1/robots/cob3/worker") as ws:
         # A worker that survived a service restart with the right detector already running.
         ws.send_json(hello("move_base", active=active))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 
 import pytest
 from slipkb.detectors.runtime.worker import Worker
@@ -17,10 +18,14 @@ from slipkb.ontology.protocol import (
     SensorsChange,
     SlipMessage,
 )
+from slipkb.service.fleet.fanout import WorkerSession
+from slipkb.service.fleet.messages import DecisionMessages
+from slipkb.service.fleet.robots import RobotRecord
 
 
-def decision(snapshot, seq, motion, task, sensors=None) -> DecisionMessage:
-    """What the service would push for this context (built from the real engine)."""
+def decision(snapshot, seq, motion, task, sensors=None, activate=None) -> DecisionMessage:
+    """A decision for this context (built from the real engine) asking to activate
+    ``activate`` (default: its detector and controller, what a fresh worker needs)."""
     kb = snapshot.kb
     d = snapshot.decide(motion, task, sensors)
     return DecisionMessage(
@@ -36,12 +41,36 @@ def decision(snapshot, seq, motion, task, sensors=None) -> DecisionMessage:
         )
         if d.controller
         else None,
-        activate=[],
+        activate=[n for n in (d.detector, d.controller) if n] if activate is None else activate,
         deactivate=[],
         strategy=d.strategy,
         kb_hash=d.kb_hash,
         reason=d.explanation.summary,
     )
+
+
+class Service:
+    """The service's side without a network: its own decision messages and worker session,
+    so ``activate``/``deactivate`` are the hub's (computed from what was sent and acked)."""
+
+    def __init__(self, snapshot) -> None:
+        self.snapshot = snapshot
+        self.messages = DecisionMessages(snapshot.kb)
+        self.robot = RobotRecord("r1", session=WorkerSession("r1", 1))
+
+    def decision(self, seq, motion, task, sensors=None) -> DecisionMessage:
+        self.robot.decision_seq = seq
+        message = self.messages.message(self.robot, self.snapshot.decide(motion, task, sensors))
+        session = self.robot.session
+        session.send(message, None)
+        while not session.outbox.empty():  # the connection's sender would take it
+            session.outbox.get_nowait()
+        return message
+
+    def receive(self, messages) -> None:
+        for message in messages:
+            if isinstance(message, Ack):
+                self.robot.acked = self.robot.session.acknowledge(message, self.robot.acked)
 
 
 def make(snapshot, spec="sim:carry", **kw) -> Worker:
@@ -52,18 +81,21 @@ def make(snapshot, spec="sim:carry", **kw) -> Worker:
 
 def closed_loop(worker: Worker, snapshot, task: str, steps: int) -> list:
     """Answer every change like the service would (the engine's decision); returns messages."""
+    service = Service(snapshot)
     sent, seq, motion, sensors = [], 0, None, None
     for _ in range(steps):
         if worker.done:
             break
         worker.step()
-        for message in worker.drain():
+        out = worker.drain()
+        service.receive(out)
+        for message in out:
             sent.append(message)
             if isinstance(message, MotionChange | SensorsChange):
                 motion = message.motion if isinstance(message, MotionChange) else motion
                 sensors = message.sensors if isinstance(message, SensorsChange) else sensors
                 seq += 1
-                worker.push(decision(snapshot, seq, motion, task, sensors))
+                worker.push(service.decision(seq, motion, task, sensors))
     return sent
 
 
@@ -136,7 +168,22 @@ def test_decisions_are_applied_between_steps_and_acknowledged(snapshot):
     assert worker.detector_name == expected.detector
     assert worker.controller_name == expected.controller
     acks = [m for m in worker.drain() if isinstance(m, Ack)]
-    assert acks == [Ack(decision_seq=1, detector=expected.detector, controller=expected.controller)]
+    kb = snapshot.kb
+    # What runs, with the parameters as the wire carries them, so the hub's view is exact.
+    assert [a.model_dump(mode="json") for a in acks] == [
+        {
+            "type": "ack",
+            "decision_seq": 1,
+            "detector": expected.detector,
+            "controller": expected.controller,
+            "detector_parameters": json.loads(
+                json.dumps(dict(kb.detector(expected.detector).parameters))
+            ),
+            "controller_parameters": json.loads(
+                json.dumps(dict(kb.controller(expected.controller).parameters))
+            ),
+        }
+    ]
     hello = worker.hello()
     assert hello.active is not None
     assert (hello.active.decision_seq, hello.active.detector) == (1, expected.detector)
@@ -144,6 +191,7 @@ def test_decisions_are_applied_between_steps_and_acknowledged(snapshot):
 
 def test_an_active_detector_is_not_activated_again(snapshot):
     worker = make(snapshot)
+    service = Service(snapshot)
     first = snapshot.decide("hold", "carry").detector
     other = snapshot.decide("move_base", "carry").detector
     assert first != other
@@ -151,8 +199,9 @@ def test_an_active_detector_is_not_activated_again(snapshot):
     same = snapshot.decide("grasp", "carry").detector
     assert same == first
     for seq, motion in enumerate(["hold", "grasp", "move_base", "hold"], start=1):
-        worker.push(decision(snapshot, seq, motion, "carry"))
+        worker.push(service.decision(seq, motion, "carry"))
         worker.step()
+        service.receive(worker.drain())
     assert worker.activations == {first: 2, other: 1}
     assert worker.decision_seq == 4
 
@@ -210,21 +259,24 @@ def test_the_selected_controller_keeps_the_object_that_a_fixed_grip_drops(snapsh
 def test_hand_over_releases_when_the_person_pulls(snapshot):
     worker = make(snapshot, "sim:hand_over")
     world = worker.source.world
+    service = Service(snapshot)
     task = "pick"
     seq, motion = 0, None
     for _ in range(2000):
         if worker.done:
             break
         worker.step()
-        for message in worker.drain():
+        out = worker.drain()
+        service.receive(out)
+        for message in out:
             if isinstance(message, MotionChange):
                 motion = message.motion
                 seq += 1
-                worker.push(decision(snapshot, seq, motion, task))
+                worker.push(service.decision(seq, motion, task))
         if world.waiting_for and motion == "hold":  # a planner: next task when still
             task = world.waiting_for
             seq += 1
-            worker.push(decision(snapshot, seq, motion, task))
+            worker.push(service.decision(seq, motion, task))
     assert world.state.outcome == "handed_over"
     assert worker.controller_name == "hand_over_controller"
     assert any(e.kind == "action" and e.data["action"] == "release" for e in worker.timeline)

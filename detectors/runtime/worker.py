@@ -15,9 +15,11 @@ service). The worker has an explicit lifecycle::
 
 What one :meth:`Worker.step` does, in order:
 
-1. apply the decisions pushed since the last step (a queue): ``activate`` the decided detector
-   only if it is not already active with the same parameters (§3.3 of the paper), swap the
-   controller keeping the current grip, tell the robot its task, acknowledge;
+1. apply the decisions pushed since the last step (a queue), as the service decided them
+   (§3.3 of the paper is the service's to decide, :mod:`slipkb.ontology.protocol`): activate
+   exactly what the decision's ``activate`` names (a controller keeps the current grip), stop
+   what its ``deactivate`` names, keep the rest running with its state, tell the robot its
+   task, acknowledge what runs now (names and parameters);
 2. advance the source by ``step_dt`` seconds of its time and take its frames in time order:
    every joint-state sample goes to the motion monitor and only a *change* of the reported
    context is sent; wrench and tactile frames go to the active detector, whose output feeds
@@ -239,11 +241,7 @@ class Worker:
         """The full state, for every (re)connect (the channel is level-triggered)."""
         active = None
         if self.decision_seq > 0:
-            active = ActiveState(
-                decision_seq=self.decision_seq,
-                detector=self.detector_name,
-                controller=self.controller_name,
-            )
+            active = ActiveState(**self._ack(self.decision_seq).model_dump(exclude={"type"}))
         return Hello(
             motion=self.motion,
             confidence=self.confidence,
@@ -355,24 +353,14 @@ class Worker:
             return  # an old decision overtaken by a newer one: nothing to do, nothing to ack
         self.awaiting_decision = False
         target = msg.detector.name if msg.detector else None
-        params = dict(msg.detector.parameters) if msg.detector else None
-        activated = False
+        ctl = msg.controller.name if msg.controller else None
+        # The service decided what to (de)activate (§3.3): obey the lists, decide nothing here.
+        activated = msg.detector is not None and target in msg.activate
         try:
-            if target is None:
-                if self.detector_name is not None:
-                    self.deactivate()
-            elif target != self.detector_name or params != self.detector_parameters:
-                # §3.3: only a detector that is not already active is activated.
-                self.activate(target, params)
-                activated = True
-            ctl = msg.controller.name if msg.controller else None
-            ctl_params = dict(msg.controller.parameters) if msg.controller else None
-            if ctl is None:
-                self.controller = None
-                self.controller_name = None
-                self.controller_parameters = None
-            elif ctl != self.controller_name or ctl_params != self.controller_parameters:
-                self._make_controller(ctl, ctl_params)
+            if msg.detector is not None and activated:
+                self.activate(msg.detector.name, dict(msg.detector.parameters))
+            if msg.controller is not None and ctl in msg.activate:
+                self._make_controller(msg.controller.name, dict(msg.controller.parameters))
         except SlipkbError as exc:
             # A decision this worker cannot run (another knowledge base, bad parameters): keep
             # what runs, say why, and acknowledge what really is active.
@@ -383,14 +371,25 @@ class Worker:
                 f"{self.detector_name or 'no detector'} -> "
                 f"{self.controller_name or 'no controller'}",
             )
-            self._send(
-                Ack(
-                    decision_seq=msg.decision_seq,
-                    detector=self.detector_name,
-                    controller=self.controller_name,
-                )
-            )
+            self._send(self._ack(msg.decision_seq))
             return
+        # What was just activated under a name that deactivate also lists stays.
+        running = (self.detector_name or "", self.controller_name or "")
+        if running[0] in msg.deactivate and not activated:
+            self.deactivate()
+        if running[1] in msg.deactivate and ctl not in msg.activate:
+            self.controller = None
+            self.controller_name = None
+            self.controller_parameters = None
+        if (target, ctl) != (self.detector_name, self.controller_name):
+            # The service believes the worker runs what it does not: the ack tells it.
+            self._log(
+                "info",
+                f"decision #{msg.decision_seq} names {target or 'no detector'} -> "
+                f"{ctl or 'no controller'} without asking to activate what differs; running "
+                f"{self.detector_name or 'no detector'} -> "
+                f"{self.controller_name or 'no controller'} (the ack says so)",
+            )
         self.decision_seq = msg.decision_seq
         self.task = msg.task
         self.last_reason = msg.reason
@@ -411,12 +410,18 @@ class Worker:
                 "motion": msg.motion,
             },
         )
-        self._send(
-            Ack(
-                decision_seq=msg.decision_seq,
-                detector=self.detector_name,
-                controller=self.controller_name,
-            )
+        self._send(self._ack(msg.decision_seq))
+
+    def _ack(self, decision_seq: int) -> Ack:
+        """What runs now, names and parameters, so the service's view of it is exact."""
+        return Ack(
+            decision_seq=decision_seq,
+            detector=self.detector_name,
+            controller=self.controller_name,
+            detector_parameters=_thaw(self.detector_parameters) if self.detector_name else None,
+            controller_parameters=(
+                _thaw(self.controller_parameters) if self.controller_name else None
+            ),
         )
 
     def _make_controller(self, name: str, parameters: dict[str, Any] | None) -> None:
@@ -587,6 +592,19 @@ def _freeze(parameters: dict[str, Any]) -> dict[str, ParameterValue]:
     def conv(value: Any) -> Any:
         if isinstance(value, list):
             return tuple(conv(v) for v in value)
+        return value
+
+    return {key: conv(value) for key, value in parameters.items()}
+
+
+def _thaw(parameters: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The parameters as JSON values (tuples as lists), the form the wire carries them in."""
+    if parameters is None:
+        return None
+
+    def conv(value: Any) -> Any:
+        if isinstance(value, tuple | list):
+            return [conv(v) for v in value]
         return value
 
     return {key: conv(value) for key, value in parameters.items()}

@@ -26,6 +26,7 @@ from slipkb.ontology.protocol import (
     Ack,
     ActiveState,
     DecisionMessage,
+    Selected,
 )
 
 #: How many sent-but-unacknowledged decisions a session remembers (older acks are refused).
@@ -90,8 +91,9 @@ class WorkerSession:
         self.holder = holder
         self.outbox: asyncio.Queue[Outgoing] = asyncio.Queue(OUTBOX_SIZE + 1)
         self.closed = False
-        #: decision_seq -> (detector, controller) of every decision sent and not acknowledged yet.
-        self.pending: dict[int, tuple[str | None, str | None]] = {}
+        #: decision_seq -> (detector, controller), each with its parameters, of every decision
+        #: sent and not acknowledged yet.
+        self.pending: dict[int, tuple[Selected | None, Selected | None]] = {}
 
     def put(self, item: Outgoing) -> None:
         if self.closed:
@@ -112,9 +114,7 @@ class WorkerSession:
         """Queue a decision and remember it until acknowledged; False when the session closed."""
         if self.closed:
             return False
-        detector = message.detector.name if message.detector is not None else None
-        controller = message.controller.name if message.controller is not None else None
-        self.pending[message.decision_seq] = (detector, controller)
+        self.pending[message.decision_seq] = (message.detector, message.controller)
         if len(self.pending) > MAX_PENDING:
             del self.pending[min(self.pending)]
         self.put(Outgoing("decision", message, message.model_dump_json(), origin))
@@ -129,7 +129,11 @@ class WorkerSession:
         """
         last = acked.decision_seq if acked is not None else None
         active = ActiveState(
-            decision_seq=ack.decision_seq, detector=ack.detector, controller=ack.controller
+            decision_seq=ack.decision_seq,
+            detector=ack.detector,
+            controller=ack.controller,
+            detector_parameters=ack.detector_parameters,
+            controller_parameters=ack.controller_parameters,
         )
         if ack.decision_seq not in self.pending:
             if last is not None and ack.decision_seq == last:

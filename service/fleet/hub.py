@@ -428,10 +428,12 @@ class Hub:
         )
 
     def on_ack(self, session: WorkerSession, ack: Ack) -> None:
-        """The worker applied a decision. Raises :class:`ProtocolViolation` for a bad number,
+        """The worker applied a decision: what it reports running (names and parameters)
+        becomes the robot's acknowledged state, the next decision's activate list is
+        computed against it (:mod:`.messages`). Raises :class:`ProtocolViolation` for a bad number,
         :class:`UnknownNameError` for a detector or controller the knowledge base lacks."""
         # A decision sent before a knowledge-base swap may name what the new one lacks.
-        sent = {name for pair in session.pending.values() for name in pair if name}
+        sent = {part.name for pair in session.pending.values() for part in pair if part}
         self._check_parts(ack.detector, ack.controller, known=sent)
         state = self._robots.of_session(session)
         state.acked = session.acknowledge(ack, state.acked)

@@ -4,11 +4,16 @@ A decision is pushed when what the worker acts on changes (:meth:`DecisionMessag
 motion, task, sensors, detector, controller or their parameters; a strategy swap or a new
 explanation that keeps all of these pushes nothing. ``activate``/``deactivate`` follow §3.3 of
 the paper: a detector is activated only if it is not already active, judged against what the
-worker runs once it applied every decision sent (:func:`expected_active`).
+worker runs once it applied every decision sent (:func:`expected_active`). This is the one
+place that rule is decided: the worker obeys the lists (:mod:`slipkb.ontology.protocol`).
+A part "is active" when the worker runs it under that name *and* with the decision's
+parameter values, so a knowledge base that changes a threshold re-activates the detector.
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
 from typing import Any
 
 from slipkb.ontology.model import Decision, KnowledgeBase
@@ -50,17 +55,19 @@ class DecisionMessages:
 
     def message(self, robot: RobotRecord, decision: Decision) -> DecisionMessage:
         """The message that brings ``robot``'s worker to ``decision``, as its ``decision_seq``."""
-        wanted = [n for n in (decision.detector, decision.controller) if n]
+        detector = self._selected.get(("detector", decision.detector or ""))
+        controller = self._selected.get(("controller", decision.controller or ""))
+        wanted = [(s.name, parameters_key(s.parameters)) for s in (detector, controller) if s]
         active = expected_active(robot.session, robot.acked)
         return DecisionMessage(
             decision_seq=robot.decision_seq,
             motion=decision.motion,
             task=decision.task,
             sensors=sorted(decision.sensors),
-            detector=self._selected.get(("detector", decision.detector or "")),
-            controller=self._selected.get(("controller", decision.controller or "")),
-            activate=[n for n in wanted if n not in active],
-            deactivate=sorted(active - set(wanted)),
+            detector=detector,
+            controller=controller,
+            activate=[name for name, key in wanted if active.get(name) != key],
+            deactivate=sorted(set(active) - {name for name, _ in wanted}),
             strategy=decision.strategy,
             kb_hash=decision.kb_hash,
             kb_revision=self._kb_revision,
@@ -68,20 +75,45 @@ class DecisionMessages:
         )
 
 
-def expected_active(session: WorkerSession | None, acked: ActiveState | None) -> set[str]:
-    """What the worker runs once it applied everything sent to it (§3.3 of the paper).
+def expected_active(
+    session: WorkerSession | None, acked: ActiveState | None
+) -> dict[str, str | None]:
+    """What the worker runs once it applied everything sent to it (§3.3 of the paper): each
+    part's name -> its :func:`parameters_key` (None: the worker did not say its parameters).
 
     With nothing unacknowledged that is exactly what it acknowledged, so the service never
-    activates what the worker acknowledged as active.
+    activates what the worker acknowledged as running with the decision's parameters.
     """
     acked_seq = acked.decision_seq if acked is not None else -1
     if session is not None and session.pending:
         last = max(session.pending)
         if last > acked_seq:
-            return {n for n in session.pending[last] if n}
+            return {s.name: parameters_key(s.parameters) for s in session.pending[last] if s}
     if acked is None:
-        return set()
-    return {n for n in (acked.detector, acked.controller) if n}
+        return {}
+    parts = (
+        (acked.detector, acked.detector_parameters),
+        (acked.controller, acked.controller_parameters),
+    )
+    return {
+        name: None if parameters is None else parameters_key(parameters)
+        for name, parameters in parts
+        if name
+    }
+
+
+def parameters_key(parameters: Mapping[str, Any]) -> str:
+    """A comparable form of parameter values, equal for the knowledge base's values and the
+    same values back from a worker's JSON (tuples come back as lists, 2.0 may come back as 2)."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, list | tuple):
+            return [plain(v) for v in value]
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        return value
+
+    return json.dumps({k: plain(v) for k, v in parameters.items()}, sort_keys=True)
 
 
 def _selected(kb: KnowledgeBase, kind: str, name: str) -> Selected:
