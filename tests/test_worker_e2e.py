@@ -196,6 +196,10 @@ def test_worker_converges_across_a_cut_connection_and_a_service_restart(
     log = worker.output()
     assert log.count("link: connected") >= 3
     assert "reconnecting" in log
+    # The worker's hello told the restarted service what runs (names and parameters), so the
+    # decision after the restart activated nothing: the hub decides, the worker obeyed.
+    decisions = [line for line in log.splitlines() if "decision #" in line]
+    assert decisions and "(kept active)" in decisions[-1], log
 
 
 def test_a_stopped_sensor_stream_gets_a_decision_that_does_not_need_it(
