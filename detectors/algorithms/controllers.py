@@ -55,6 +55,8 @@ class GraspController(Protocol):
     """The interface every grasp controller implements."""
 
     name: str
+    #: The typed values it runs with (its algorithm's defaults filled in).
+    parameters: Mapping[str, ParameterValue]
 
     def reset(self, grip: float | None = None) -> None:
         """Start over, from ``grip`` (the hand's current command) or from ``min_grip``."""
