@@ -17,6 +17,7 @@ import pytest
 from kb_fixtures import copy_kb
 from slipkb.detectors.runtime.worker import Worker
 from slipkb.detectors.sources import open_source
+from slipkb.ontology.algorithms import controller_parameters, detector_parameters
 from slipkb.ontology.protocol import (
     Ack,
     ActiveState,
@@ -58,10 +59,10 @@ def push(
         sensors=SENSORS,
         detector=None
         if detector is None
-        else Selected(name=detector, parameters=dict(kb.detector(detector).parameters)),
+        else Selected(name=detector, parameters=detector_parameters(kb.detector(detector), kb)),
         controller=None
         if controller is None
-        else Selected(name=controller, parameters=dict(kb.controller(controller).parameters)),
+        else Selected(name=controller, parameters=controller_parameters(kb.controller(controller))),
         activate=list(activate),
         deactivate=list(deactivate),
         strategy="ranked",
@@ -174,7 +175,7 @@ def test_a_detector_it_cannot_build_keeps_what_runs_and_the_ack_says_so(snapshot
     worker.push(broken)
     acks = [m for m in run(worker, 0.1) if isinstance(m, Ack)]
     assert worker.detector is running  # not stopped although deactivate named it
-    force = as_json(snapshot.kb.detector("force_slip_detector").parameters)
+    force = as_json(detector_parameters(snapshot.kb.detector("force_slip_detector"), snapshot.kb))
     assert [(a.decision_seq, a.detector, a.detector_parameters) for a in acks] == [
         (2, "force_slip_detector", force)
     ]
@@ -248,7 +249,8 @@ def test_a_reconnect_activates_nothing_the_worker_acknowledged_running(snapshot:
     kb = snapshot.kb
     # The hub keeps what the worker said it runs, names and parameters.
     assert (acked.detector, acked.detector_parameters) == (
-        state.decision.detector, as_json(kb.detector(state.decision.detector).parameters)
+        state.decision.detector,
+        as_json(detector_parameters(kb.detector(state.decision.detector), kb)),
     )
     running, activations = worker.detector, dict(worker.activations)
 

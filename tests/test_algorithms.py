@@ -220,7 +220,7 @@ def test_a_misspelt_algorithm_and_parameter_of_a_composed_detector_are_located(
 ) -> None:
     root = with_fine_detector(tmp_path)
     cob = root / "ontology" / "care_o_bot3.ttl"
-    edit(cob, 'slip:parameterName "hold_off" ; slip:value 0.5', 'slip:parameterName "hold_of" ; slip:value 0.5')
+    edit(cob, '"hold_off" ; slip:value 0.5', '"hold_of" ; slip:value 0.5')
     report = check_kb(root)
     lines = cob.read_text(encoding="utf-8").splitlines()
     [problem] = [p for p in report.problems if p.check == "parameters"]

@@ -6,9 +6,9 @@ from pathlib import Path
 
 from kb_fixtures import copy_kb, edit
 from slipkb.ontology.errors import Problem
+from slipkb.service.engine.validate import check_kb
 from slipkb.service.kb.loader import load_graph
 from slipkb.service.kb.paths import kb_paths
-from slipkb.service.engine.validate import check_kb
 from slipkb.service.kb.shacl import validate_shapes
 
 COB = "https://slipkb.org/cob3#"

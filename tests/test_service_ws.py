@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from slipkb.ontology.algorithms import controller_parameters, detector_parameters
 from slipkb.ontology.protocol import Ack, ActiveState, Hello, MotionChange, SensorsChange
 from slipkb.service.http.app import create_app
 from slipkb.service.http.settings import Settings
@@ -81,7 +82,9 @@ def test_hello_gets_the_full_current_decision(client: TestClient, snapshot: Any)
     assert message["detector"]["name"] == expected.detector
     assert message["controller"]["name"] == expected.controller
     detector = snapshot.kb.detector(expected.detector)
-    assert message["detector"]["parameters"].keys() == dict(detector.parameters).keys()
+    # the typed values the worker runs with, defaults filled in
+    resolved = detector_parameters(detector, snapshot.kb)
+    assert message["detector"]["parameters"].keys() == resolved.keys()
     assert message["activate"] == [expected.detector, expected.controller]  # nothing active yet
     assert message["deactivate"] == []
     assert message["strategy"] == "ranked"
@@ -142,8 +145,8 @@ def test_never_activates_what_the_worker_acknowledged_as_active(
         "decision_seq": 41,
         "detector": expected.detector,
         "controller": expected.controller,
-        "detector_parameters": dict(kb.detector(expected.detector).parameters),
-        "controller_parameters": dict(kb.controller(expected.controller).parameters),
+        "detector_parameters": detector_parameters(kb.detector(expected.detector), kb),
+        "controller_parameters": controller_parameters(kb.controller(expected.controller)),
     }
     with client.websocket_connect("/v1/robots/cob3/worker") as ws:
         # A worker that survived a service restart with the right detector already running.

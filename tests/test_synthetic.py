@@ -144,7 +144,13 @@ def test_generate_gives_the_robot_n_detector_sensors() -> None:
     ]
     used = [d.sensors for d in kb.detectors]
     assert all(1 <= len(s) <= MAX_DETECTOR_SENSORS and s <= set(names) for s in used)
-    assert {len(s) for s in used} == {1, 2, 3}
+    assert {len(s) for s in used} == {1, 2}
+    # every detector is a graph the registered algorithms run: one of each raw type at most
+    assert all(
+        sorted(kb.sensor(n).data_type for n in s) in (["wrench"], ["pressure_matrix"],
+                                                    ["pressure_matrix", "wrench"])
+        for s in used
+    )
     assert set().union(*used) == set(names)
     assert generate(detectors=60, motions=2, tasks=2, optional_sensors=5, seed=11) == kb
     assert generate(detectors=60, motions=2, tasks=2, optional_sensors=5, seed=12) != kb

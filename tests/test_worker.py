@@ -8,6 +8,7 @@ import json
 import pytest
 from slipkb.detectors.runtime.worker import Worker
 from slipkb.detectors.sources import RecordingSource, open_source
+from slipkb.ontology.algorithms import controller_parameters, detector_parameters
 from slipkb.ontology.errors import WorkerError
 from slipkb.ontology.protocol import (
     Ack,
@@ -177,10 +178,10 @@ def test_decisions_are_applied_between_steps_and_acknowledged(snapshot):
             "detector": expected.detector,
             "controller": expected.controller,
             "detector_parameters": json.loads(
-                json.dumps(dict(kb.detector(expected.detector).parameters))
+                json.dumps(detector_parameters(kb.detector(expected.detector), kb))
             ),
             "controller_parameters": json.loads(
-                json.dumps(dict(kb.controller(expected.controller).parameters))
+                json.dumps(controller_parameters(kb.controller(expected.controller)))
             ),
         }
     ]

@@ -5,9 +5,11 @@
   files (and a test checks that both say the same);
 * :func:`generate` builds a knowledge base of any size for benchmarks and property tests.
   The robot has N detector sensors (by default the paper's two, wrench and tactile; more are
-  further wrench and tactile sensors, :func:`generated_sensors`); each detector uses a random
-  non-empty subset of at most :data:`MAX_DETECTOR_SENSORS` of them, one processing component,
-  and outputs one of the paper's slip signal types; every detector is ranked in every motion
+  further wrench and tactile sensors, :func:`generated_sensors`); each detector is a graph the
+  registered algorithms run, on a random choice of one wrench sensor (force projection: a
+  signed signal), one tactile sensor (tactile flow: unsigned) or one of each (both, fused: a
+  directional event), so a generated knowledge base validates like a hand-written one and its
+  detectors could run; every detector is ranked in every motion
   context (a random permutation with random FP/TP counts); controllers consume continuous or
   directional signals and each task ranks three of them. Seeded, so the same arguments build
   the same knowledge base; its decision table has motions x tasks x 2^N scenarios.
@@ -34,6 +36,7 @@ from slipkb.ontology.model import (
     Robot,
     Sensor,
     TaskContext,
+    frozen_mapping,
 )
 
 #: The port data types of the vocabulary (``ontology/slipkb.ttl``), with their super types.
@@ -58,9 +61,8 @@ SENSOR_PORTS = {
     "tactile_sensor": ("pressure_out", "pressure_matrix"),
 }
 #: The most detector sensors one generated detector uses (the paper's combined detector: 2).
-MAX_DETECTOR_SENSORS = 3
-#: What a detector may output and what a controller may consume.
-DETECTOR_OUTPUTS = ("signed_slip_signal", "unsigned_slip_signal", "directional_slip_event")
+MAX_DETECTOR_SENSORS = 2
+#: What a generated controller may consume.
 CONTROLLER_INPUTS = ("continuous_slip_signal", "directional_slip_signal")
 
 #: Table 1 of the paper: false positives out of 60 non-slip trials, per action.
@@ -121,6 +123,7 @@ def paper_kb() -> KnowledgeBase:
             "force_slip",
             "processing",
             (Port("wrench_in", "in", "wrench"), Port("slip_out", "out", "signed_slip_signal")),
+            algorithm="force_projection",
         ),
         Component(
             "tactile_slip",
@@ -129,6 +132,7 @@ def paper_kb() -> KnowledgeBase:
                 Port("pressure_in", "in", "pressure_matrix"),
                 Port("slip_out", "out", "unsigned_slip_signal"),
             ),
+            algorithm="tactile_flow",
         ),
         Component(
             "combined_slip",
@@ -138,6 +142,7 @@ def paper_kb() -> KnowledgeBase:
                 Port("tactile_in", "in", "unsigned_slip_signal"),
                 Port("event_out", "out", "directional_slip_event"),
             ),
+            algorithm="slip_fusion",
         ),
     )
     sensors = (
@@ -156,6 +161,7 @@ def paper_kb() -> KnowledgeBase:
             "slip_out",
             "signed_slip_signal",
             frozenset({"wrench_sensor"}),
+            frozen_mapping({"threshold": 1.5}),
         ),
         Detector(
             "tactile_slip_detector",
@@ -165,6 +171,7 @@ def paper_kb() -> KnowledgeBase:
             "slip_out",
             "unsigned_slip_signal",
             frozenset({"tactile_sensor"}),
+            frozen_mapping({"threshold": 0.001}),
         ),
         Detector(
             "combined_slip_detector",
@@ -179,13 +186,17 @@ def paper_kb() -> KnowledgeBase:
             "event_out",
             "directional_slip_event",
             frozenset({"wrench_sensor", "tactile_sensor"}),
+            frozen_mapping({"force_threshold": 1.5, "tactile_threshold": 0.001}),
         ),
     )
     controllers = (
-        Controller("tighten_on_slip_controller", "slip_in", "continuous_slip_signal"),
-        Controller("hand_over_controller", "slip_in", "directional_slip_signal"),
-        Controller("place_controller", "slip_in", "directional_slip_signal"),
-        Controller("force_minimising_controller", "slip_in", "continuous_slip_signal"),
+        _controller("tighten_on_slip_controller", "continuous_slip_signal"),
+        _controller("hand_over_controller", "directional_slip_signal"),
+        _controller("place_controller", "directional_slip_signal"),
+        Controller(
+            "force_minimising_controller", "slip_in", "continuous_slip_signal",
+            algorithm="force_minimising",
+        ),
     )
     rankings: list[Ranking] = []
     for motion, order in PAPER_RANKS.items():
@@ -242,9 +253,8 @@ def generate(
 ) -> KnowledgeBase:
     """A knowledge base with the given numbers of detectors, contexts, controllers and sensors.
 
-    The defaults build the same knowledge base as before ``optional_sensors`` existed (the
-    benchmarks' figures stay comparable): with two sensors the subsets to choose from are the
-    paper's three, in the same order, so the random draws are the same.
+    With two sensors the subsets to choose from are the paper's three, (wrench,), (tactile,),
+    (wrench, tactile), in that order.
 
     Args:
         detectors: detectors, each ranked in every motion context.
@@ -264,28 +274,23 @@ def generate(
     sensor_ports = generated_sensors(optional_sensors)
     # Smallest first, in sensor order: for the paper's two sensors, the order of the choice
     # this replaced, (wrench,), (tactile,), (wrench, tactile).
+    # Only the graphs the registered algorithms can run: one wrench sensor (force projection),
+    # one tactile sensor (tactile flow) or one of each (both, fused).
     subsets = [
         used
         for size in range(1, min(MAX_DETECTOR_SENSORS, len(sensor_ports)) + 1)
         for used in combinations(sensor_ports, size)
+        if _runnable([sensor_ports[s][1] for s in used])
     ]
     rng = random.Random(seed)
     components = _sensor_components(sensor_ports)
     dets = []
     for i in range(detectors):
         used = rng.choice(subsets)
-        proc = f"proc_{i}"
-        out_type = rng.choice(DETECTOR_OUTPUTS)
-        ports = [Port(f"in_{s}", "in", sensor_ports[s][1]) for s in used]
-        components.append(Component(proc, "processing", (*ports, Port("out", "out", out_type))))
-        edges = tuple(Connection(s, sensor_ports[s][0], proc, f"in_{s}") for s in used)
-        dets.append(
-            Detector(f"detector_{i}", (*used, proc), edges, proc, "out", out_type, frozenset(used))
-        )
-    ctls = [
-        Controller(f"controller_{i}", "slip_in", CONTROLLER_INPUTS[i % 2])
-        for i in range(controllers)
-    ]
+        parts, detector = _generated_detector(i, used, sensor_ports)
+        components.extend(parts)
+        dets.append(detector)
+    ctls = [_controller(f"controller_{i}", CONTROLLER_INPUTS[i % 2]) for i in range(controllers)]
     motion_names = [f"motion_{i}" for i in range(motions)]
     task_names = [f"task_{i}" for i in range(tasks)]
     rankings: list[Ranking] = []
@@ -325,3 +330,66 @@ def generate(
         conceptual_space=None,
         robots=(Robot("generated_robot", tuple(sensor_ports)),),
     )
+
+
+#: The registered controller algorithm that consumes each generated controller's input type.
+_CONTROLLER_ALGORITHMS = {
+    "continuous_slip_signal": "tighten_on_slip",
+    "directional_slip_signal": "release_on_slip_up",
+}
+#: The registered algorithm that reads each raw type, its output and its threshold.
+_READERS = {
+    "wrench": ("force_projection", "signed_slip_signal", "force_threshold", 1.5),
+    "pressure_matrix": ("tactile_flow", "unsigned_slip_signal", "tactile_threshold", 0.001),
+}
+
+
+def _controller(name: str, input_type: str) -> Controller:
+    return Controller(name, "slip_in", input_type, algorithm=_CONTROLLER_ALGORITHMS[input_type])
+
+
+def _runnable(types: list[str]) -> bool:
+    """One sensor of a raw type, or one wrench and one tactile sensor (fused)."""
+    return sorted(types) in (["wrench"], ["pressure_matrix"], ["pressure_matrix", "wrench"])
+
+
+def _generated_detector(
+    i: int, used: tuple[str, ...], sensor_ports: dict[str, tuple[str, str]]
+) -> tuple[list[Component], Detector]:
+    """Detector ``i`` on ``used``: a reader per sensor and, for two, their fusion."""
+    components: list[Component] = []
+    edges: list[Connection] = []
+    parameters: dict[str, float] = {}
+    readers = []
+    for sensor in used:
+        port, raw = sensor_ports[sensor]
+        algorithm, out_type, fused_name, threshold = _READERS[raw]
+        name = f"{algorithm}_{i}_{sensor}"
+        components.append(
+            Component(
+                name, "processing",
+                (Port(f"{name}_in", "in", raw), Port(f"{name}_out", "out", out_type)),
+                algorithm=algorithm,
+            )
+        )
+        edges.append(Connection(sensor, port, name, f"{name}_in"))
+        readers.append((name, out_type))
+        parameters[fused_name if len(used) > 1 else "threshold"] = threshold
+    if len(readers) == 1:
+        output, out_type = readers[0]
+    else:
+        output, out_type = f"slip_fusion_{i}", "directional_slip_event"
+        ins = [Port(f"{output}_{t}", "in", t) for _, t in readers]
+        components.append(
+            Component(
+                output, "processing", (*ins, Port(f"{output}_out", "out", out_type)),
+                algorithm="slip_fusion",
+            )
+        )
+        edges += [Connection(r, f"{r}_out", output, f"{output}_{t}") for r, t in readers]
+    members = (*used, *(c.name for c in components))
+    detector = Detector(
+        f"detector_{i}", members, tuple(edges), output, f"{output}_out", out_type,
+        frozenset(used), frozen_mapping(parameters),
+    )
+    return components, detector

@@ -363,6 +363,7 @@ def _component(component: Component, names: _Names) -> str:
         [
             ("a", kind),
             ("rdfs:label", _label(component.label)),
+            ("slip:algorithm", [_string(component.algorithm)] if component.algorithm else []),
             ("slip:hasPort", [names.port(component.name, p.name) for p in component.ports]),
         ],
     ) + _ports(component.name, component.ports, names)
@@ -408,6 +409,7 @@ def _controller(controller: Controller, names: _Names) -> str:
         [
             ("a", "slip:GraspController"),
             ("rdfs:label", _label(controller.label)),
+            ("slip:algorithm", [_string(controller.algorithm)] if controller.algorithm else []),
             ("slip:inputPort", names.port(controller.name, port.name)),
             ("slip:hasParameter", _parameters(controller.parameters)),
         ],
