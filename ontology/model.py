@@ -171,8 +171,16 @@ class Controller:
 
 @dataclass(frozen=True)
 class MotionContext:
+    """What the robot's body is doing.
+
+    The motion monitor reports it when it has a prototype in the conceptual space;
+    ``commanded`` marks one given from outside instead (the planner, or a command), which
+    needs no prototype.
+    """
+
     name: str
     label: str = ""
+    commanded: bool = False
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """consistency.lp and coverage.lp: each check finds its problem in a hand-built knowledge base.
 
-Structure once (:func:`structure_problems`), a strategy's promises with its whole table, and
-every coverage hole at its root cause (:func:`root_causes`), as ``slipkb validate`` runs them.
+Structure once (:func:`structure_problems`, and the contexts' link to run time,
+:func:`link_problems`), a strategy's promises with its whole table, and every coverage hole at
+its root cause (:func:`root_causes`), as ``slipkb validate`` runs them.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from slipkb.service.engine.asp import RuleSet, read_rules
 from slipkb.service.engine.checks import root_causes, structure_problems
 from slipkb.service.engine.compile import compile_table
 from slipkb.service.engine.facts import kb_fact_parts
+from slipkb.service.engine.links import link_problems
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.paths import kb_paths
 
@@ -29,8 +31,12 @@ def problems(kb: KnowledgeBase, rules: RuleSet, strategy: str = "ranked") -> lis
     spec = StrategySpec(STRATEGIES[strategy])
     parts, _ = kb_fact_parts(kb)
     result = compile_table(kb, rules, spec, kb_hash="test")
+    # paper_kb has no conceptual space: its motions are not the question here
+    kb = replace(kb, motion_contexts=tuple(
+        replace(m, commanded=True) for m in kb.motion_contexts))
     return [
         *structure_problems(kb, rules, parts),
+        *link_problems(kb),
         *root_causes(kb, strategy, result.uncovered),
         *result.problems,
     ]
@@ -125,14 +131,14 @@ def test_a_motion_without_ranked_detectors_is_one_root_cause(rules: RuleSet) -> 
     kb = paper_kb()
     kb = replace(kb, detector_rankings=tuple(r for r in kb.detector_rankings
                                              if r.context != "move_arm"))
-    for strategy in ("ranked", "expected_cost"):
+    # the same one message whatever the strategy (every strategy reads the rankings)
+    for strategy in STRATEGIES:
         found = [p for p in problems(kb, rules, strategy) if p.check == "coverage"]
         assert [p.message for p in found] == [
-            f"no detector is ranked for motion context move_arm, so strategy {strategy} has no "
-            "detector for it in any task context"
+            "no detector is ranked for motion context move_arm, so no strategy can select a "
+            "detector for it in any task context; rank a detector for it (a "
+            "slip:ContextRanking with slip:forContext move_arm)"
         ]
-    # fixed is a baseline that promises no coverage
-    assert "coverage" not in checks(problems(kb, rules, "fixed"))
 
 
 def test_a_task_without_ranked_controllers_is_one_root_cause(rules: RuleSet) -> None:
@@ -141,8 +147,9 @@ def test_a_task_without_ranked_controllers_is_one_root_cause(rules: RuleSet) -> 
     kb = replace(kb, task_contexts=(*kb.task_contexts, TaskContext("wipe", 5, 5)))
     found = [p for p in problems(kb, rules) if p.check == "coverage"]
     assert [p.message for p in found] == [
-        "no controller is ranked for task wipe, so strategy ranked has no detector and "
-        "controller for it in any motion context"
+        "no controller is ranked for task wipe, so no strategy can select a detector and "
+        "controller for it in any motion context; rank a controller for it (a "
+        "slip:ContextRanking with slip:forContext wipe)"
     ]
     assert found[0].subject == "wipe"
 
@@ -168,6 +175,7 @@ def test_controller_nothing_can_feed(rules: RuleSet) -> None:
     controllers = tuple(replace(c, input_type="pressure_matrix")
                         if c.name == "place_controller" else c for c in kb.controllers)
     found = problems(replace(kb, controllers=controllers), rules)
-    assert any(p.check == "unfed" and p.subject == "place_controller" for p in found)
-    # and place loses its only controller: every place pair is uncovered
-    assert any(p.check == "coverage" and "task place" in p.message for p in found)
+    assert [p.subject for p in found if p.check == "unfed"] == ["place_controller"]
+    # place loses its only controller, so every place pair is uncovered: that is this one
+    # cause, not a coverage message more (nor one per pair)
+    assert "coverage" not in checks(found)

@@ -74,20 +74,20 @@ def test_ranking_for_unknown_context(kb: Path) -> None:
 
 
 def test_a_motion_nothing_is_ranked_for_is_one_located_root_cause(kb: Path) -> None:
-    """Every move_arm ranking removed: one message per complete strategy, at move_arm's line,
-    not one per (move_arm, task) pair."""
+    """Every move_arm ranking removed: one message at move_arm's line, not one per strategy
+    and (move_arm, task) pair."""
     abox = kb / "ontology" / ABOX
     text = abox.read_text(encoding="utf-8")
     start = text.index("cob:ranking_combined_slip_detector_move_arm a")
     end = text.index("# --- controller rankings")
     abox.write_text(text[:start] + text[end:], encoding="utf-8")
     found = problems_of(kb, "coverage")
-    assert sorted(p.message for p in found) == [
-        f"no detector is ranked for motion context move_arm, so strategy {s} has no detector "
-        "for it in any task context"
-        for s in ("expected_cost", "ranked")
+    assert [p.message for p in found] == [
+        "no detector is ranked for motion context move_arm, so no strategy can select a "
+        "detector for it in any task context; rank a detector for it (a slip:ContextRanking "
+        "with slip:forContext move_arm)"
     ]
-    assert all(p.line == line_of(abox, "cob:move_arm a slip:MotionContext") for p in found)
+    assert found[0].line == line_of(abox, "cob:move_arm a slip:MotionContext")
 
 
 def test_duplicate_ranks(kb: Path) -> None:

@@ -9,10 +9,14 @@
   motion context (:class:`~slipkb.service.engine.query.ScenarioSolver`); the other sensor
   subsets of a large knowledge base are checked when a query asks for them, and a query whose
   answer has two selections is refused then.
-* **Root causes.** A hole in the coverage usually has one cause shared by many pairs: a task
-  with no ranked controller, a motion with no ranked detector, a task whose controllers consume
-  what no ranked detector produces. :func:`root_causes` reports each such cause once, at the
-  context's own line, and only the remaining pairs one by one.
+* **Root causes.** A hole in the coverage usually has one cause shared by many pairs and by
+  every strategy: a task with no ranked controller, a motion with no ranked detector, detectors
+  the robot's sensors cannot run (:mod:`slipkb.service.engine.links`, reported once by
+  ``slipkb validate``), or a ranked name that is unknown, ``unfed`` or ``unconsumable``
+  (``consistency.lp``). :func:`root_causes` leaves the holes these explain out, reports a cause
+  left for one strategy (a task whose controllers consume what no detector ranked for any
+  motion produces, a motion whose detectors feed no task) once at the context's line, and only
+  the remaining pairs one by one.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from slipkb.service.engine.compile import (
 from slipkb.service.engine.explain import parse_term
 from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors
 from slipkb.service.engine.limits import EngineLimits, table_scenarios
+from slipkb.service.engine.links import explained
 from slipkb.service.engine.query import ScenarioSolver
 from slipkb.service.engine.strategies import StrategySpec
 
@@ -146,6 +151,9 @@ def root_causes(
 ) -> list[Problem]:
     """Coverage holes as problems: each shared cause once, the remaining pairs one by one.
 
+    Holes in a context :func:`~slipkb.service.engine.links.explained` accounts for are left
+    out: their cause is reported once, whatever the strategy, by the links and structure checks.
+
     Args:
         kb: The knowledge base.
         strategy: The strategy that left the holes (named in the messages).
@@ -155,10 +163,10 @@ def root_causes(
     holes = sorted(set(uncovered))
     if not holes:
         return []
-    motions = [m.name for m in kb.motion_contexts]
-    tasks = [t.name for t in kb.task_contexts]
-    ranked_tasks = {r.context for r in kb.controller_rankings}
-    ranked_motions = {r.context for r in kb.detector_rankings}
+    known = explained(kb)
+    holes = [h for h in holes if h[0] not in known.motions and h[1] not in known.tasks]
+    motions = [m.name for m in kb.motion_contexts if m.name not in known.motions]
+    tasks = [t.name for t in kb.task_contexts if t.name not in known.tasks]
     by_task: dict[str, set[str]] = defaultdict(set)
     by_motion: dict[str, set[str]] = defaultdict(set)
     for motion, task, _what in holes:
@@ -170,15 +178,7 @@ def root_causes(
     for task in tasks:
         if task not in by_task:
             continue
-        if task not in ranked_tasks:
-            problems.append(_at_subject(Problem(
-                "coverage",
-                f"no controller is ranked for task {task}, so strategy {strategy} has no "
-                f"detector and controller for it in any motion context",
-                subject=task,
-            ), locate))
-            explained_tasks.add(task)
-        elif by_task[task] == set(motions) and len(motions) > 1:
+        if by_task[task] == set(motions) and len(motions) > 1:
             consumes = sorted(
                 {c.input_type for c in kb.controllers
                  for r in kb.controller_rankings if r.subject == c.name and r.context == task}
@@ -195,15 +195,7 @@ def root_causes(
         left = by_motion.get(motion, set()) - explained_tasks
         if not left:
             continue
-        if motion not in ranked_motions:
-            problems.append(_at_subject(Problem(
-                "coverage",
-                f"no detector is ranked for motion context {motion}, so strategy {strategy} has "
-                f"no detector for it in any task context",
-                subject=motion,
-            ), locate))
-            explained_motions.add(motion)
-        elif left == set(tasks) - explained_tasks and len(tasks) > 1:
+        if left == set(tasks) - explained_tasks and len(tasks) > 1:
             problems.append(_at_subject(Problem(
                 "coverage",
                 f"strategy {strategy} has no admissible detector for motion {motion} in any task "

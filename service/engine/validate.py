@@ -6,6 +6,9 @@ others still run, so one ``slipkb validate`` shows every mistake it can):
 1. Turtle: every ``ontology/*.ttl`` parses (``loader``);
 2. SHACL shapes (``shacl``);
 3. extraction into a :class:`KnowledgeBase` (``extract``) and its names as ASP constants;
+   then the contexts' link to run time (:mod:`slipkb.service.engine.links`): a ranked motion
+   context the motion monitor cannot report, a context nothing is ranked for, detectors the
+   robot's sensors cannot run, each once at its own line;
 4. rules: ``#script``/``#include`` screening, then syntax and safety of every rules file;
 5. the structure, once (``consistency.lp``: port types, graph shape, rankings), and what each
    strategy asked for promises (``coverage.lp``: one selection per scenario, coverage), over
@@ -37,6 +40,7 @@ from slipkb.service.engine.compile import (
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
+from slipkb.service.engine.links import link_problems
 from slipkb.service.engine.sandbox import stage
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
 from slipkb.service.kb.files import FileLimits
@@ -113,6 +117,8 @@ def check_kb(
         problems.extend(_locate(p, loaded) for p in name_problems)
         if name_problems:
             facts = None
+        links = _stage(timings, "links", problems, link_problems, kb, _locator(loaded))
+        problems.extend(links or ())
 
     rules = _stage(timings, "rules", problems, read_rules, paths.rules_dir, limits.files)
     rules_ok = False
@@ -210,6 +216,7 @@ _STAGES = {
     "extract": "reading the knowledge base from its graph",
     "rules": "reading the rules files",
     "structure": "checking the structure (consistency.lp)",
+    "links": "checking the contexts' link to run time",
     "reasoner": "HermiT's OWL check",
 }
 

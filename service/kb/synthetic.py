@@ -316,7 +316,8 @@ def generate(
         sensors=tuple(Sensor(name, dtype, 50.0) for name, (_port, dtype) in sensor_ports.items()),
         detectors=tuple(dets),
         controllers=tuple(ctls),
-        motion_contexts=tuple(MotionContext(m) for m in motion_names),
+        # no conceptual space is generated: the motions are given from outside (commanded)
+        motion_contexts=tuple(MotionContext(m, commanded=True) for m in motion_names),
         task_contexts=tuple(
             TaskContext(t, rng.randint(1, 10), rng.randint(1, 10)) for t in task_names
         ),

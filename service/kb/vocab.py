@@ -65,6 +65,7 @@ class SLIP(DefinedNamespace):
 
     # properties
     cols: URIRef
+    commanded: URIRef
     consumesType: URIRef
     coordinate: URIRef
     dataType: URIRef

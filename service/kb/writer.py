@@ -425,7 +425,12 @@ def _contexts_turtle(kb: KnowledgeBase, names: _Names, default_source: str) -> s
     ]
     out.extend(
         _statement(
-            names.thing(m.name), [("a", "slip:MotionContext"), ("rdfs:label", _label(m.label))]
+            names.thing(m.name),
+            [
+                ("a", "slip:MotionContext"),
+                ("rdfs:label", _label(m.label)),
+                *([("slip:commanded", "true")] if m.commanded else []),
+            ],
         )
         for m in kb.motion_contexts
     )

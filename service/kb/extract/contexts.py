@@ -9,7 +9,7 @@ for an unknown context is passed through here, by name.
 from __future__ import annotations
 
 from rdflib.namespace import DCTERMS
-from rdflib.term import Node
+from rdflib.term import Literal, Node
 from slipkb.ontology.model import MotionContext, Ranking, TaskContext
 from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
@@ -17,9 +17,20 @@ from slipkb.service.kb.vocab import SLIP
 
 
 def motion_contexts(reader: Reader) -> tuple[MotionContext, ...]:
-    """Every ``slip:MotionContext``, sorted by name."""
+    """Every ``slip:MotionContext``, sorted by name.
+
+    ``slip:commanded`` counts only as the boolean true; any other value is the SHACL shape's
+    to report (MotionContextShape), so it is not reported twice.
+    """
     return tuple(
-        MotionContext(name=local_name(m), label=reader.label(m))
+        MotionContext(
+            name=local_name(m),
+            label=reader.label(m),
+            commanded=any(
+                isinstance(v, Literal) and v.toPython() is True
+                for v in reader.graph.objects(m, SLIP.commanded)
+            ),
+        )
         for m in reader.instances(SLIP.MotionContext)
     )
 
