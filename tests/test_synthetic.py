@@ -117,9 +117,11 @@ def _assert_types_read_back(kb: KnowledgeBase, back: KnowledgeBase) -> None:
 
 def test_generate_with_default_arguments_is_unchanged() -> None:
     """The fingerprints were taken before ``optional_sensors`` existed: bench_kb's figures and
-    the tests that use ``generate`` stay comparable."""
+    the tests that use ``generate`` stay comparable. Taken again when the motion contexts
+    became ``commanded`` (issue 9: a generated knowledge base has no conceptual space); without
+    that field the knowledge base is the one of the old fingerprint, b74abc20ea80..."""
     kb = generate()
-    assert _fingerprint(kb) == "b74abc20ea80e29d3913f03a325491654661c20d6d8aba30307f0ca46fead8c2"
+    assert _fingerprint(kb) == "f77143bdc07efa4e05c03504d1dc7e08a0e5c4850c56a961e92dfcaf9bc37cc3"
     assert (len(kb.components), len(kb.detectors), len(kb.detector_rankings)) == (202, 200, 8000)
     assert kb.robots[0].sensors == ("wrench_sensor", "tactile_sensor")
     assert kb.detectors[0].sensors == frozenset({"tactile_sensor"})
