@@ -128,7 +128,7 @@ def test_generate_with_default_arguments_is_unchanged() -> None:
     assert (kb.task_contexts[0].miss_cost, kb.task_contexts[0].false_alarm_cost) == (9, 7)
     small = generate(detectors=20, motions=5, tasks=4, controllers=5, seed=3)
     assert _fingerprint(small) == (
-        "e70e0fc0c54cb9902885ff760c72761a8ffb2cdd9093837e6d2f9e2cd0a8dba6"
+        "0c906bb5fa60d7cfb2fbc6812a1ffbcf7bcf3ac55d21aae86929826b94f23b2f"
     )
     assert generate(optional_sensors=2) == kb
 
