@@ -117,16 +117,18 @@ def _assert_types_read_back(kb: KnowledgeBase, back: KnowledgeBase) -> None:
 
 def test_generate_with_default_arguments_is_unchanged() -> None:
     """The fingerprints were taken before ``optional_sensors`` existed: bench_kb's figures and
-    the tests that use ``generate`` stay comparable."""
+    the tests that use ``generate`` stay comparable. Taken again when the motion contexts
+    became ``commanded`` (issue 9: a generated knowledge base has no conceptual space); without
+    that field the knowledge base is the one of the old fingerprint, b74abc20ea80..."""
     kb = generate()
-    assert _fingerprint(kb) == "b74abc20ea80e29d3913f03a325491654661c20d6d8aba30307f0ca46fead8c2"
+    assert _fingerprint(kb) == "f77143bdc07efa4e05c03504d1dc7e08a0e5c4850c56a961e92dfcaf9bc37cc3"
     assert (len(kb.components), len(kb.detectors), len(kb.detector_rankings)) == (202, 200, 8000)
     assert kb.robots[0].sensors == ("wrench_sensor", "tactile_sensor")
     assert kb.detectors[0].sensors == frozenset({"tactile_sensor"})
     assert (kb.task_contexts[0].miss_cost, kb.task_contexts[0].false_alarm_cost) == (9, 7)
     small = generate(detectors=20, motions=5, tasks=4, controllers=5, seed=3)
     assert _fingerprint(small) == (
-        "e70e0fc0c54cb9902885ff760c72761a8ffb2cdd9093837e6d2f9e2cd0a8dba6"
+        "0c906bb5fa60d7cfb2fbc6812a1ffbcf7bcf3ac55d21aae86929826b94f23b2f"
     )
     assert generate(optional_sensors=2) == kb
 

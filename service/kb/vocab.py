@@ -66,6 +66,7 @@ class SLIP(DefinedNamespace):
     # properties
     algorithm: URIRef
     cols: URIRef
+    commanded: URIRef
     consumesType: URIRef
     coordinate: URIRef
     dataType: URIRef

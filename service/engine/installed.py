@@ -1,4 +1,4 @@
-"""The knowledge base's link to run time: what it says runs is installed and can run.
+"""The knowledge base against the installed algorithms: what it says runs is there and fits.
 
 Checked when a knowledge base loads (``slipkb validate``, every reload and live edit), against
 the installed algorithms (:mod:`slipkb.ontology.algorithms`, the ``slipkb.algorithms`` and
@@ -40,7 +40,7 @@ Locate = Callable[[str], "tuple[str, int] | None"]
 ParameterLine = Callable[[str, int, str], int]
 
 
-def link_problems(
+def installed_problems(
     kb: KnowledgeBase,
     locate: Locate | None = None,
     catalog: Catalog | None = None,
