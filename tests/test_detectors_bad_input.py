@@ -24,6 +24,7 @@ from slipkb.detectors.algorithms.tactile import TactileSlipDetector, slip_tactil
 from slipkb.detectors.io.recordings import TACTILE_TOPIC, read_recording, write_bag
 from slipkb.ontology.errors import RecordingError, SignalError, SlipkbError
 from slipkb.ontology.model import ConceptualSpace, Detector, Domain, Prototype
+from slipkb.service.engine.snapshot import Snapshot
 
 SHAPES = [(14, 6), (13, 6), (14, 6), (13, 6), (14, 6), (13, 6)]
 
@@ -131,12 +132,13 @@ def test_non_finite_joint_velocities_are_named() -> None:
 
 
 def detector(name: str, **params: object) -> Detector:
+    """The shipped force detector's graph with ``params``."""
     return Detector(
         name=name,
-        components=(),
+        components=("wrench_sensor", "force_projection"),
         connections=(),
-        output_component="x",
-        output_port="out",
+        output_component="force_projection",
+        output_port="force_projection_out",
         output_type="signed_slip_signal",
         sensors=frozenset({"wrench_sensor"}),
         parameters=MappingProxyType(params),
@@ -155,26 +157,26 @@ GOOD = {
     ("change", "message"),
     [
         ({"threshold": None}, "parameter 'threshold' is missing"),
-        ({"threshold": -1.0}, "threshold must be a finite number > 0"),
+        ({"threshold": -1.0}, "parameter 'threshold' must be finite and > 0 N"),
         ({"threshold": "high"}, "parameter 'threshold' must be a number"),
-        ({"direction": (0.0, 0.0, 0.0)}, "direction must not be the zero vector"),
-        ({"direction": (1.0, 0.0)}, "parameter 'direction' must be 3 numbers"),
+        ({"direction": (0.0, 0.0, 0.0)}, "'direction' must be a list of 3 numbers, not all 0"),
+        ({"direction": (1.0, 0.0)}, "parameter 'direction' must be a list of 3 numbers"),
         (
             {"grasp_rotation": ((2.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))},
-            r"grasp_rotation must be a rotation \(orthonormal, det \+1\)",
+            r"'grasp_rotation' must be a 3x3 row-major rotation matrix \(orthonormal, determinant",
         ),
-        ({"grasp_rotation": (1.0, 0.0, 0.0)}, "must be a 3x3 row-major matrix"),
-        ({"tare_samples": -3}, "tare_samples must be >= 0"),
+        ({"grasp_rotation": (1.0, 0.0, 0.0)}, "must be a 3x3 row-major rotation matrix"),
+        ({"tare_samples": -3}, "parameter 'tare_samples' must be finite and >= 0"),
         ({"tare_samples": 2.5}, "parameter 'tare_samples' must be an integer"),
     ],
 )
 def test_bad_parameters_name_the_detector_and_the_parameter(
-    change: dict[str, object], message: str
+    change: dict[str, object], message: str, snapshot: Snapshot
 ) -> None:
     params = {**GOOD, **change}
     params = {k: v for k, v in params.items() if v is not None}
     with pytest.raises(ParameterError, match=message) as info:
-        ForceParameters.from_detector(detector("force_slip_detector", **params))
+        ForceParameters.from_detector(detector("force_slip_detector", **params), snapshot.kb)
     assert str(info.value).startswith("detector force_slip_detector: ")
     assert isinstance(info.value, SlipkbError)
 

@@ -179,6 +179,8 @@ cob:ranking_vibration_wipe_table a slip:ContextRanking ;
         expect_line_marker="cob:place_controller a slip:GraspController",
         expect_fragment="no detector produces pressure_matrix",
         category="unfed",
+        # a second fact of the same edit: its algorithm (release_on_slip_up) cannot take it
+        also=("algorithm",),
     ),
     Mistake(
         id="duplicate_rank",

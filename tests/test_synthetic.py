@@ -116,19 +116,20 @@ def _assert_types_read_back(kb: KnowledgeBase, back: KnowledgeBase) -> None:
 
 
 def test_generate_with_default_arguments_is_unchanged() -> None:
-    """The fingerprints were taken before ``optional_sensors`` existed: bench_kb's figures and
-    the tests that use ``generate`` stay comparable. Taken again when the motion contexts
-    became ``commanded`` (issue 9: a generated knowledge base has no conceptual space); without
-    that field the knowledge base is the one of the old fingerprint, b74abc20ea80..."""
+    """The fingerprints of the benchmarks' knowledge base (bench_kb's figures and the tests that
+    use ``generate`` stay comparable). Taken again in issue 9: the motion contexts became
+    ``commanded`` (a generated knowledge base has no conceptual space) and every detector a
+    graph of registered algorithms (a wrench reader, a tactile reader, or both fused), which
+    changed the random draws."""
     kb = generate()
-    assert _fingerprint(kb) == "f77143bdc07efa4e05c03504d1dc7e08a0e5c4850c56a961e92dfcaf9bc37cc3"
-    assert (len(kb.components), len(kb.detectors), len(kb.detector_rankings)) == (202, 200, 8000)
+    assert _fingerprint(kb) == "ecf2a5487f8f3844ba11f13e122804d6247875623a88468ff945058e62f3e460"
+    assert (len(kb.components), len(kb.detectors), len(kb.detector_rankings)) == (336, 200, 8000)
     assert kb.robots[0].sensors == ("wrench_sensor", "tactile_sensor")
     assert kb.detectors[0].sensors == frozenset({"tactile_sensor"})
-    assert (kb.task_contexts[0].miss_cost, kb.task_contexts[0].false_alarm_cost) == (9, 7)
+    assert (kb.task_contexts[0].miss_cost, kb.task_contexts[0].false_alarm_cost) == (8, 8)
     small = generate(detectors=20, motions=5, tasks=4, controllers=5, seed=3)
     assert _fingerprint(small) == (
-        "0c906bb5fa60d7cfb2fbc6812a1ffbcf7bcf3ac55d21aae86929826b94f23b2f"
+        "5f686c69bad619e58a0e1f3ba7004c7c106d599128b73db46077a9adca51d678"
     )
     assert generate(optional_sensors=2) == kb
 

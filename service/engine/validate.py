@@ -8,8 +8,9 @@ others still run, so one ``slipkb validate`` shows every mistake it can):
 3. extraction into a :class:`KnowledgeBase` (``extract``) and its names as ASP constants;
    then its link to run time: every processing component and grasp controller names an
    installed algorithm with matching port types and every parameter fits its schema
-   (``algorithms``, :mod:`slipkb.service.engine.installed`), and the contexts' link to run time (:mod:`slipkb.service.engine.links`): a ranked motion
-   context the motion monitor cannot report, a context nothing is ranked for, detectors the
+   (``algorithms``, :mod:`slipkb.service.engine.installed`), and the contexts' link to run
+   time (:mod:`slipkb.service.engine.links`): a ranked motion context the motion monitor
+   cannot report, a context nothing is ranked for, detectors the
    robot's sensors cannot run, each once at its own line;
 4. rules: ``#script``/``#include`` screening, then syntax and safety of every rules file;
 5. the structure, once (``consistency.lp``: port types, graph shape, rankings), and what each
@@ -41,8 +42,8 @@ from slipkb.service.engine.compile import (
     CompileResult,
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
-from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.installed import installed_problems, parameter_line_in
+from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.links import link_problems
 from slipkb.service.engine.sandbox import stage
 from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
