@@ -224,7 +224,9 @@ def _offline(args: argparse.Namespace) -> Path | None:
 def _client(args: argparse.Namespace) -> Any:
     from slipkb.clients.planner import PlannerClient
 
-    return PlannerClient(args.url or default_url(), token=args.token)
+    # An edit answers once the gate has checked it: the sandbox's 30 s budget for the checks
+    # (HermiT's among them), on a busy machine; the planner client's 5 s is for decisions.
+    return PlannerClient(args.url or default_url(), token=args.token, timeout=60.0)
 
 
 def _strategy(args: argparse.Namespace) -> str:

@@ -332,6 +332,10 @@ def _child_main(conn: Connection, limits: SandboxLimits, warm: tuple[str, ...]) 
             # would wait for grounding threads.
             os._exit(OUT_OF_MEMORY)
         except Exception as exc:  # handed to the parent, raised there
+            if isinstance(exc, SystemError | RuntimeError) and _nearly_full(limits):
+                # With the address space full, an allocation outside Python's own (a thread's
+                # local storage, a C extension's buffer) fails as one of these instead.
+                os._exit(OUT_OF_MEMORY)
             answer = ("error", exc)
         finally:
             _REPORT = None
@@ -345,6 +349,16 @@ def _child_main(conn: Connection, limits: SandboxLimits, warm: tuple[str, ...]) 
             conn.send(answer)
         except Exception as exc:  # an answer or error that does not pickle
             conn.send(("error", KnowledgeBaseError([Problem("sandbox", f"{exc}")])))
+
+
+def _nearly_full(limits: SandboxLimits) -> bool:
+    """Whether this process's address space is within 10 % of its limit (Linux's statm)."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as statm:
+            pages = int(statm.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return False
+    return pages * resource.getpagesize() > 0.9 * limits.memory_bytes
 
 
 def _cpu_budget(seconds: float) -> None:
