@@ -108,6 +108,9 @@ class ActiveState:
     decision_seq: int
     detector: str | None
     controller: str | None
+    #: The values it runs them with (None: the worker did not say).
+    detector_parameters: Mapping[str, Any] | None = None
+    controller_parameters: Mapping[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,11 @@ class RobotState:
                 if data.get("decision")
                 else None,
                 acknowledged=ActiveState(
-                    ack["decision_seq"], ack.get("detector"), ack.get("controller")
+                    ack["decision_seq"],
+                    ack.get("detector"),
+                    ack.get("controller"),
+                    ack.get("detector_parameters"),
+                    ack.get("controller_parameters"),
                 )
                 if ack
                 else None,
