@@ -206,6 +206,101 @@ cob:ranking_vibration_wipe_table a slip:ContextRanking ;
         expect_fragment="slip:commanded is at most one boolean",
         category="shacl",
     ),
+    # --- the algorithms and their parameters (service/engine/installed.py) ---------------------
+    Mistake(
+        id="misspelt_detector_parameter",
+        file=ABOX, old='slip:parameterName "tare_samples" ; slip:value 25 ] .\n\ncob:tactile',
+        new='slip:parameterName "tare_sample" ; slip:value 25 ] .\n\ncob:tactile',
+        expect_line_marker='"tare_sample" ;',
+        expect_fragment="unknown parameter 'tare_sample'; did you mean 'tare_samples'?",
+        category="parameters",
+    ),
+    Mistake(
+        id="parameter_of_the_wrong_type",
+        file=ABOX, old='slip:parameterName "full_scale" ; slip:value 4095.0 ] ,',
+        new='slip:parameterName "full_scale" ; slip:value "12 bit" ] ,',
+        expect_line_marker='"full_scale" ; slip:value "12 bit"',
+        expect_fragment="parameter 'full_scale' must be a number, got '12 bit'",
+        category="parameters",
+    ),
+    Mistake(
+        id="a_vector_where_a_number_goes",
+        file=ABOX, old='slip:parameterName "threshold" ; slip:value 1.5 ]',
+        new='slip:parameterName "threshold" ; slip:value ( 1.5 0.0 0.0 ) ]',
+        expect_line_marker='"threshold" ; slip:value ( 1.5',
+        expect_fragment="parameter 'threshold' must be a number, got (1.5 0 0)",
+        category="parameters",
+    ),
+    Mistake(
+        id="parameter_out_of_bounds",
+        file=ABOX, old='slip:parameterName "max_grip" ; slip:value 0.8 ]',
+        new='slip:parameterName "max_grip" ; slip:value 1.8 ]',
+        expect_line_marker='"max_grip" ; slip:value 1.8',
+        expect_fragment="parameter 'max_grip' must be finite and 0 .. 1, got 1.8",
+        category="parameters",
+    ),
+    Mistake(
+        id="a_rotation_that_is_not_one",
+        file=ABOX,
+        old='slip:value ( ( 1.0 0.0 0.0 ) ( 0.0 1.0 0.0 ) ( 0.0 0.0 1.0 ) ) ] ,\n'
+        '        [ a slip:Parameter ; slip:parameterName "tare_samples" ; slip:value 25 ] .\n\n'
+        'cob:tactile',
+        new='slip:value ( ( 1.0 0.0 0.0 ) ( 0.0 1.0 0.0 ) ( 0.0 0.0 -1.0 ) ) ] ,\n'
+        '        [ a slip:Parameter ; slip:parameterName "tare_samples" ; slip:value 25 ] .\n\n'
+        'cob:tactile',
+        expect_line_marker='slip:parameterName "grasp_rotation" ;',  # the force detector's
+        expect_fragment="'grasp_rotation' must be a 3x3 row-major rotation matrix",
+        category="parameters",
+    ),
+    Mistake(
+        id="a_required_parameter_missing",
+        file=ABOX,
+        old='        [ a slip:Parameter ; slip:parameterName "force_threshold" ; '
+        'slip:value 1.5 ] ,\n',
+        new="",
+        expect_line_marker="cob:combined_slip_detector a slip:SlipDetector",
+        expect_fragment="parameter 'force_threshold' is missing",
+        category="parameters",
+    ),
+    Mistake(
+        id="misspelt_algorithm",
+        file=ABOX, old='slip:algorithm "tactile_flow" ;', new='slip:algorithm "tactile_flo" ;',
+        expect_line_marker="cob:tactile_flow a slip:ProcessingComponent",
+        expect_fragment="no algorithm 'tactile_flo' is installed; did you mean 'tactile_flow'?",
+        category="algorithm",
+    ),
+    Mistake(
+        id="ports_that_are_not_the_algorithms",
+        file=ABOX,
+        old='cob:force_projection_out a slip:OutPort ; slip:dataType slip:signed_slip_signal .',
+        new='cob:force_projection_out a slip:OutPort ; slip:dataType slip:unsigned_slip_signal .',
+        expect_line_marker="cob:force_projection a slip:ProcessingComponent",
+        expect_fragment="runs force_projection, whose ports are in (wrench), out "
+        "(signed_slip_signal); force_projection's are in (wrench), out (unsigned_slip_signal)",
+        category="algorithm",
+        # the same edit makes the fusion's signed in port fed by an unsigned signal
+        also=("port_type",),
+    ),
+    Mistake(
+        id="controller_algorithm_for_another_input",
+        file=ABOX,
+        old='slip:algorithm "release_on_slip_up" ;\n    slip:inputPort cob:place_controller_in',
+        new='slip:algorithm "tighten_on_slip" ;\n    slip:inputPort cob:place_controller_in',
+        expect_line_marker="cob:place_controller a slip:GraspController",
+        expect_fragment="runs tighten_on_slip, which takes continuous_slip_signal; its input "
+        "port place_controller_in says directional_slip_signal",
+        category="algorithm",
+        # tighten_on_slip has no release_grip: the controller's own parameter is unknown too
+        also=("parameters",),
+    ),
+    Mistake(
+        id="unknown_controller_parameter",
+        file=ABOX, old='slip:parameterName "relax_rate" ; slip:value 0.05 ]',
+        new='slip:parameterName "relax" ; slip:value 0.05 ]',
+        expect_line_marker='"relax" ; slip:value 0.05',
+        expect_fragment="unknown parameter 'relax'; did you mean 'relax_rate'?",
+        category="parameters",
+    ),
 )
 
 
