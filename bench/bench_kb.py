@@ -24,10 +24,12 @@ from slipkb.service.engine.asp import read_rules, solve
 from slipkb.service.engine.compile import compile_table
 from slipkb.service.engine.facts import Scenario, kb_facts, scenario_facts
 from slipkb.service.engine.snapshot import load_snapshot
-from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.engine.strategies import StrategySpec, packaged_strategies
 from slipkb.service.engine.validate import check_kb
 from slipkb.service.kb.paths import kb_paths
 from slipkb.service.kb.synthetic import generate
+
+STRATEGIES = packaged_strategies().strategies
 
 RESULTS = Path(__file__).resolve().parent / "results" / "bench_kb.json"
 

@@ -2,8 +2,10 @@
 The input and output of every slipkb strategy.
 
 Facts are exported from the ontology by slipkb.service.facts (one fact per line, every name
-is the IRI local name of the individual). Strategies (ranked.lp, expected_cost.lp, fixed.lp)
-read only these predicates and yield only the output predicates declared at the end.
+is the IRI local name of the individual). Strategies (the files rules/strategies.toml declares)
+read only these predicates and yield only the output predicates declared at the end
+(interface_output/2, with the reasons of rejected/3 as interface_reason/2); rules/strategies.toml
+names every strategy.
 ASP has no reals: rates are integers per mille.
 *%
 
@@ -144,10 +146,30 @@ The strategy's figure for candidate Name (a detector or controller) in scenario 
 for ranked, an expected cost for expected_cost.
 *%
 %*! rejected(Id,Name,Reason) (output)
-Why candidate Name lost in scenario Id. Reason is one of missing_sensor(S), not_ranked(Ctx),
-not_consumable(Type), worse(Winner,WinnerScore), cannot_consume(Detector,Type),
-no_detector_for(Type), unmeasured(M), not_configured(D).
+Why candidate Name lost in scenario Id. Reason is one of the interface_reason/2 terms below:
+missing_sensor(S), not_ranked(Ctx), not_consumable(Type), worse(Winner,WinnerScore),
+cannot_consume(Detector,Type), no_detector_for(Type), unmeasured(M), not_configured(D),
+not_fed(Type), not_consumed_by(Controller,Type).
 *%
+
+% The same, checkable: slipkb validate (slipkb.service.engine.interface) refuses a strategy
+% that yields an output predicate in another shape or a rejected/3 reason not listed here, and
+% wants the wording of every reason it yields in strategies.toml.
+interface_output(select_detector,2).
+interface_output(select_controller,2).
+interface_output(score,3).
+interface_output(rejected,3).
+interface_reason(missing_sensor,1).
+interface_reason(not_ranked,1).
+interface_reason(not_consumable,1).
+interface_reason(worse,2).
+interface_reason(cannot_consume,2).
+interface_reason(no_detector_for,1).
+interface_reason(unmeasured,1).
+interface_reason(not_configured,1).
+interface_reason(not_fed,1).
+interface_reason(not_consumed_by,2).
+
 #show select_detector/2.
 #show select_controller/2.
 #show score/3.

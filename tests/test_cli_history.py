@@ -91,7 +91,7 @@ def test_set_rank_dry_run_prints_the_impact_and_changes_nothing(
     assert "decisions:  2 change; 80 compared (whole table), strategy ranked" in run.stdout
     assert re.search(r"move_arm\s+hand_over\s+tactile_sensor,wrench_sensor\s+"
                      r"combined_slip_detector \+ hand_over_controller -> ", run.stdout)
-    assert "cases:      17 passed, 0 failed" in run.stdout
+    assert "cases:      22 passed, 0 failed" in run.stdout
     assert f'ETag:       "kb-{head}-' in run.stdout
     assert _head(service.url) == head and (kb / COB3).read_bytes() == before
 

@@ -44,7 +44,8 @@ def test_unknown_strategy_lists_the_valid_ones(capsys: pytest.CaptureFixture[str
     for verb in (["decide", "--motion", "hold", "--task", "pick"], ["table"]):
         run = slipkb(capsys, *verb, "--strategy", "cheapest")
         assert run.returncode == 2
-        assert "unknown strategy 'cheapest'; valid: expected_cost, fixed, ranked" in run.stderr
+        assert ("unknown strategy 'cheapest'; valid: controller_first, expected_cost, fixed, "
+                "ranked") in run.stderr
 
 
 def test_table_strategies_test_and_validate(capsys: pytest.CaptureFixture[str]) -> None:
@@ -54,7 +55,7 @@ def test_table_strategies_test_and_validate(capsys: pytest.CaptureFixture[str]) 
     assert len(table.stdout.splitlines()) == 82
     strategies = slipkb(capsys, "strategies")
     assert [line.split(" ")[0].rstrip(":") for line in strategies.stdout.splitlines()] == [
-        "ranked", "expected_cost", "fixed"]
+        "ranked", "expected_cost", "fixed", "controller_first"]
     tests = slipkb(capsys, "test")
     assert tests.returncode == 0, tests.stdout
     assert " 0 failed" in tests.stdout

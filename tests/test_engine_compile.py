@@ -13,8 +13,10 @@ from slipkb.ontology.model import KnowledgeBase
 from slipkb.service.engine.asp import read_rules
 from slipkb.service.engine.compile import compile_table, scenarios
 from slipkb.service.engine.snapshot import Snapshot, load_snapshot
-from slipkb.service.engine.strategies import STRATEGIES, StrategySpec, parse_spec
+from slipkb.service.engine.strategies import StrategySpec, packaged_strategies
 from slipkb.service.kb.paths import kb_paths
+
+STRATEGIES = packaged_strategies().strategies
 
 FULL = frozenset({"wrench_sensor", "tactile_sensor"})
 
@@ -110,12 +112,14 @@ def test_unknown_names_list_the_valid_ones(snapshot: Snapshot) -> None:
         snapshot.decide("hold", "handover")
     with pytest.raises(UnknownNameError, match="unknown sensor 'camera'"):
         snapshot.decide("hold", "pick", ["camera"])
-    with pytest.raises(UnknownNameError, match="valid: expected_cost, fixed, ranked"):
+    with pytest.raises(
+        UnknownNameError, match="valid: controller_first, expected_cost, fixed, ranked"
+    ):
         snapshot.decide("hold", "pick", strategy="best")
     with pytest.raises(UnknownNameError, match="valid: combined_slip_detector"):
         snapshot.decide("hold", "pick", strategy="fixed:camera_detector")
     with pytest.raises(UnknownNameError):
-        parse_spec("ranked:force_slip_detector")
+        packaged_strategies().parse_spec("ranked:force_slip_detector")
 
 
 def test_sensors_none_means_all_and_non_detector_sensors_are_ignored(snapshot: Snapshot) -> None:

@@ -18,9 +18,11 @@ from slipkb.service.engine.compile import compile_table, scenarios
 from slipkb.service.engine.facts import kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.query import DecisionCache, ScenarioSolver
-from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.engine.strategies import StrategySpec, packaged_strategies
 from slipkb.service.kb.paths import kb_paths
 from slipkb.service.kb.synthetic import generate, paper_kb
+
+STRATEGIES = packaged_strategies().strategies
 
 
 @pytest.fixture(scope="module")

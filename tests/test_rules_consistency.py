@@ -16,8 +16,10 @@ from slipkb.service.engine.asp import RuleSet, read_rules
 from slipkb.service.engine.checks import root_causes, structure_problems
 from slipkb.service.engine.compile import compile_table
 from slipkb.service.engine.facts import kb_fact_parts
-from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.engine.strategies import StrategySpec, packaged_strategies
 from slipkb.service.kb.paths import kb_paths
+
+STRATEGIES = packaged_strategies().strategies
 
 
 @pytest.fixture(scope="module")

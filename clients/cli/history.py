@@ -228,9 +228,17 @@ def _client(args: argparse.Namespace) -> Any:
 
 
 def _strategy(args: argparse.Namespace) -> str:
-    from slipkb.service.engine.strategies import DEFAULT_STRATEGY
+    """The strategy asked for, else the default that the knowledge base declares."""
+    if args.strategy:
+        return str(args.strategy)
+    from slipkb.ontology.errors import KnowledgeBaseError
+    from slipkb.service.engine.strategies import read_strategies
+    from slipkb.service.kb.paths import kb_paths
 
-    return str(args.strategy or DEFAULT_STRATEGY)
+    try:
+        return read_strategies(kb_paths(getattr(args, "kb", None)).rules_dir).default
+    except KnowledgeBaseError:
+        return "ranked"  # the comparison then names what is wrong with the files
 
 
 def _log(args: argparse.Namespace) -> int:

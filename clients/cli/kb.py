@@ -10,12 +10,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.options import add_token, parse_sensors, positive_seconds
 from slipkb.clients.cli.render import decision_table, render_decision
+
+if TYPE_CHECKING:
+    from slipkb.ontology.errors import Problem
 
 
 def register(sub: Any) -> None:
@@ -73,6 +77,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     for problem in report.problems:
         print(problem)
     if report.problems:
+        _warnings(report.warnings)
         print(f"{len(report.problems)} problem(s) found", file=sys.stderr)
         return 1
     kb = report.kb
@@ -99,7 +104,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
               f"{len(inferred)} inferred class memberships)")
     else:
         print("OWL: not checked (--no-reasoner)")
+    _warnings(report.warnings)
     return 0
+
+
+def _warnings(warnings: Iterable[Problem]) -> None:
+    """What is said but does not stop the knowledge base (a ranking without the counts a
+    strategy needs: it is charged the worst case)."""
+    for warning in warnings:
+        print(f"warning: {warning}")
 
 
 # --- test ----------------------------------------------------------------------------------------
@@ -133,7 +146,7 @@ def cmd_decide(args: argparse.Namespace) -> int:
         return service.remote_decide(args)
     from slipkb.service.engine.snapshot import load_snapshot
 
-    _check_strategy_name(args.strategy)
+    _check_strategy_name(args.strategy, args.kb)
     snapshot = load_snapshot(args.kb)
     decision = snapshot.decide(args.motion, args.task, parse_sensors(args.sensors), args.strategy)
     if args.json:
@@ -155,16 +168,18 @@ def cmd_decide(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_strategy_name(spec: str | None) -> None:
+def _check_strategy_name(spec: str | None, kb: str | None = None) -> None:
     """Fail on an unknown strategy name before the (slow) knowledge-base load.
 
-    Only the name: a ``fixed:DETECTOR`` argument is checked against the loaded knowledge
-    base's detectors, so the message can list them.
+    Only the name, against the strategies the knowledge base declares: a ``fixed:DETECTOR``
+    argument is checked against the loaded knowledge base's detectors, so the message can
+    list them.
     """
-    from slipkb.service.engine.strategies import get_strategy
+    from slipkb.service.engine.strategies import read_strategies
+    from slipkb.service.kb.paths import kb_paths
 
     if spec:
-        get_strategy(spec.strip().partition(":")[0])
+        read_strategies(kb_paths(kb).rules_dir).get(spec.strip().partition(":")[0])
 
 
 # --- table, strategies ---------------------------------------------------------------------------
@@ -173,7 +188,7 @@ def _check_strategy_name(spec: str | None) -> None:
 def cmd_table(args: argparse.Namespace) -> int:
     from slipkb.service.engine.snapshot import load_snapshot
 
-    _check_strategy_name(args.strategy)
+    _check_strategy_name(args.strategy, args.kb)
     snapshot = load_snapshot(args.kb)
     table = snapshot.table(args.strategy)
     for line in decision_table(table.strategy, table.kb_hash, list(table)):
@@ -182,14 +197,17 @@ def cmd_table(args: argparse.Namespace) -> int:
 
 
 def cmd_strategies(args: argparse.Namespace) -> int:
-    from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES
+    from slipkb.service.engine.strategies import read_strategies
     from slipkb.service.kb.paths import kb_paths
 
     rules_dir = kb_paths(args.kb).rules_dir
-    for name, strategy in STRATEGIES.items():
+    catalog = read_strategies(rules_dir)  # the knowledge base's own (rules/strategies.toml)
+    for name, strategy in catalog.strategies.items():
         marks = []
-        if name == DEFAULT_STRATEGY:
+        if name == catalog.default:
             marks.append("default")
+        if strategy.parameter is not None:
+            marks.append(f"{name}:{strategy.parameter.kind.upper()}")
         if not (rules_dir / strategy.file).is_file():
             marks.append(f"missing {strategy.file}")
         suffix = f" [{', '.join(marks)}]" if marks else ""

@@ -4,7 +4,7 @@ Each ``[[case]]`` table names its outcome and states a context and the expected 
 
     [[case]]
     name = "move_base_hand_over_picks_combined"
-    strategy = "ranked"              # optional, default "ranked"; "fixed:NAME" allowed
+    strategy = "ranked"              # optional, default: strategies.toml's; "fixed:NAME" allowed
     motion = "move_base"
     task = "hand_over"
     sensors = ["wrench_sensor"]      # optional, default: all of the robot's detector sensors
@@ -23,7 +23,7 @@ from pathlib import Path
 from slipkb.ontology.errors import KnowledgeBaseError, Problem, SlipkbError
 from slipkb.ontology.model import Decision
 from slipkb.service.engine.snapshot import Snapshot
-from slipkb.service.engine.strategies import DEFAULT_STRATEGY
+from slipkb.service.engine.strategies import STRATEGIES_FILE, read_strategies
 from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, read_kb_text
 
 CASES_FILE = "cases.toml"
@@ -55,9 +55,14 @@ class CaseResult:
     decision: Decision | None = None
 
 
-def load_cases(path: Path, limits: FileLimits = DEFAULT_LIMITS) -> list[DecisionCase]:
+def load_cases(
+    path: Path, limits: FileLimits = DEFAULT_LIMITS, default_strategy: str | None = None
+) -> list[DecisionCase]:
     """Read and check a cases file (a regular file of the rules folder, at most
     ``limits.max_file_bytes``: :mod:`slipkb.service.kb.files`).
+
+    A case that names no strategy is for ``default_strategy``; None: the default that
+    ``strategies.toml`` beside the file declares.
 
     Raises:
         KnowledgeBaseError: the file is not TOML, or a case lacks a key, has an unknown key or
@@ -71,6 +76,8 @@ def load_cases(path: Path, limits: FileLimits = DEFAULT_LIMITS) -> list[Decision
         raise KnowledgeBaseError(
             [Problem("cases", f"not valid TOML: {exc}", file=str(path), line=line)]
         ) from exc
+    if default_strategy is None:
+        default_strategy = _default_strategy(path, limits)
     raw = data.get("case", [])
     problems: list[Problem] = []
     extra = sorted(set(data) - {"case"})
@@ -117,7 +124,7 @@ def load_cases(path: Path, limits: FileLimits = DEFAULT_LIMITS) -> list[Decision
         cases.append(
             DecisionCase(
                 name=item["name"],
-                strategy=item.get("strategy", DEFAULT_STRATEGY),
+                strategy=item.get("strategy", default_strategy),
                 motion=item["motion"],
                 task=item["task"],
                 sensors=None if sensors is None else tuple(sensors),
@@ -130,6 +137,12 @@ def load_cases(path: Path, limits: FileLimits = DEFAULT_LIMITS) -> list[Decision
     if problems:
         raise KnowledgeBaseError(problems)
     return cases
+
+
+def _default_strategy(path: Path, limits: FileLimits) -> str:
+    if not (path.parent / STRATEGIES_FILE).exists():
+        return "ranked"  # a cases file on its own (the strategies are checked with the rules)
+    return read_strategies(path.parent, limits).default
 
 
 def _line_of_key(text: str) -> int | None:

@@ -77,6 +77,8 @@ class CompileResult:
             problems with their root cause by :func:`slipkb.service.engine.checks.root_causes`).
         seconds: The whole compile.
         clingo_seconds: Of which clingo.
+        reason_kinds: The ``rejected/3`` reasons the table holds, as (name, arity), for the
+            check against ``interface.lp`` (:mod:`slipkb.service.engine.interface`).
     """
 
     table: DecisionTable
@@ -84,6 +86,7 @@ class CompileResult:
     uncovered: tuple[Uncovered, ...]
     seconds: float
     clingo_seconds: float
+    reason_kinds: frozenset[tuple[str, int]] = frozenset()
 
 
 def scenarios(kb: KnowledgeBase) -> list[Scenario]:
@@ -159,9 +162,19 @@ def compile_table(
     table = DecisionTable(
         spec.name, kb_hash, frozenset(detector_sensors(kb)), MappingProxyType(decisions)
     )
+    texts = {r for a in answers.values() for rs in a.reasons.values() for r in rs}
+    kinds = {_kind(r) for r in texts}
     return CompileResult(
-        table, problems, uncovered, time.perf_counter() - started, result.seconds
+        table, problems, uncovered, time.perf_counter() - started, result.seconds,
+        frozenset(kinds),
     )
+
+
+def _kind(reason: str) -> tuple[str, int]:
+    term = parse_term(reason)
+    if isinstance(term, tuple):
+        return term[0], len(term[1])
+    return str(term), 0
 
 
 @dataclass
@@ -329,6 +342,8 @@ def _explanation(
                     score=score,
                     score_label=label,
                     task=s.task,
+                    wording=spec.strategy.wording,
+                    motion=s.motion,
                     consumes=inputs.get(name),
                 )
                 for term in sorted(answer.reasons.get(name, ()))
@@ -343,7 +358,7 @@ def _explanation(
         candidates.extend(group)
     losers = [(c.name, c.reason) for c in candidates if c.kind == "detector" and not c.selected]
     summary = summary_text(
-        strategy=spec.name,
+        wording=spec.strategy.wording,
         score_label=label,
         motion=s.motion,
         task=s.task,

@@ -13,6 +13,7 @@ from functools import lru_cache
 from typing import Union
 
 from slipkb.ontology.errors import Problem
+from slipkb.service.engine.strategies import Wording
 
 #: A ground ASP term as plain Python: a number, a constant, or ``(name, (args...))``.
 Term = Union[int, str, tuple[str, tuple["Term", ...]]]  # noqa: UP007 - recursive alias
@@ -71,52 +72,49 @@ def reason_text(
     score: int | None,
     score_label: str,
     task: str,
+    wording: Wording,
+    motion: str = "",
     consumes: str | None = None,
 ) -> str:
-    """One ``rejected(Id, Name, Reason)`` reason in words (cached: reasons repeat a lot).
+    """One ``rejected(Id, Name, Reason)`` reason in the strategy's words (cached: reasons
+    repeat a lot; a strategy's :class:`Wording` is hashed by identity).
 
     Args:
         reason: The Reason term as clingo prints it, e.g. ``missing_sensor(wrench_sensor)``.
         kind: ``detector`` or ``controller``.
         score: The loser's own score, if it has one.
-        score_label: What detector scores mean for the strategy ("rank", "expected cost").
+        score_label: What detector scores mean for the strategy ("rank", "expected cost");
+            controllers' scores are their ranks for the task.
         task: The scenario's task context.
+        wording: The strategy's wording (``strategies.toml``).
+        motion: The scenario's motion context.
         consumes: For a controller, the data type its input port takes.
     """
     term = parse_term(reason)
     name, args = _name(term), _args(term)
-    if name == "missing_sensor":
-        return f"needs {args[0]}, which is not available"
-    if name == "not_ranked":
-        what = "motion" if kind == "detector" else "task"
-        return f"has no rank for {what} context {args[0]}"
-    if name == "not_consumable":
-        return f"its output {args[0]} cannot be consumed by any controller ranked for {task}"
-    if name == "worse":
-        label = score_label if kind == "detector" else "rank"
-        winner, winner_score = args[0], args[1]
-        if score is not None and str(score) == winner_score:
-            return f"{label} {score} ties with {winner}, which wins the tie-break"
-        word = "higher than" if label == "expected cost" else "worse than"
-        own = f"{label} {score}" if score is not None else "unscored"
-        return f"{own}, {word} {label} {winner_score} of {winner}"
-    if name == "cannot_consume":
-        takes = f"takes {consumes}" if consumes else "cannot take"
-        return f"{takes}; cannot consume {args[1]}, the output of {args[0]}"
-    if name == "no_detector_for":
-        return f"no admissible detector delivers the {args[0]} it consumes"
-    if name == "no_rates":
-        return f"no measured true/false positive rates for motion context {args[0]}"
-    if name == "unmeasured":
-        return f"no measured rates for {args[0]}: charged the worst case (tp 0, fp 1000)"
-    if name == "not_configured":
-        return f"the fixed strategy runs only {args[0]}"
-    return f"excluded by {_show(term)}"
+    label = score_label if kind == "detector" else "rank"
+    template = wording.reasons.get(name)
+    if name == "worse" and len(args) == 2 and score is not None and str(score) == args[1]:
+        template = wording.reasons.get("tie", template)
+    if template is None:
+        return f"excluded by {_show(term)}"
+    fields = {
+        "own": f"{label} {score}" if score is not None else "unscored",
+        "label": label,
+        "context_kind": "motion" if kind == "detector" else "task",
+        "task": task,
+        "motion": motion,
+        "consumes": consumes or "another type",
+    }
+    try:
+        return template.format(*args, **fields)
+    except (IndexError, KeyError):  # a template with more arguments than this reason has
+        return f"excluded by {_show(term)}"
 
 
 def summary_text(
     *,
-    strategy: str,
+    wording: Wording,
     score_label: str,
     motion: str,
     task: str,
@@ -128,28 +126,21 @@ def summary_text(
     controller_rank: int | None,
     loser_reasons: Sequence[tuple[str, str]],
 ) -> str:
-    """One line: why the winner won, or why nothing fits."""
+    """One line: why the winner won, in the strategy's words, or why nothing fits."""
     if detector is None:
         available = ", ".join(sorted(sensors)) or "no sensors"
         why = "; ".join(f"{name}: {reason}" for name, reason in loser_reasons[:4])
         return f"no detector fits {motion}/{task} with {available}: {why}" if why else (
             f"no detector fits {motion}/{task} with {available}"
         )
-    strat = strategy.partition(":")[0]
-    if strat == "fixed":
-        head = f"{detector} is the configured detector"
-    elif score_label == "expected cost":
-        head = (f"{detector} has the lowest expected cost ({detector_score}) for {task} "
-                f"in {motion}")
-    else:
-        head = (f"{detector} is the best-ranked admissible detector for {motion} "
-                f"(rank {detector_score})")
-    if controller is None:
-        return f"{head}; no controller for {task} consumes its {detector_output}"
-    return (
-        f"{head}; {controller} (rank {controller_rank} for {task}) is the best-ranked {task} "
-        f"controller that consumes its {detector_output}"
-    )
+    fields = {
+        "motion": motion, "task": task, "sensors": ", ".join(sorted(sensors)) or "no sensors",
+        "detector": detector, "score": detector_score, "score_label": score_label,
+        "output": detector_output, "controller": controller or "no controller",
+        "controller_score": controller_rank,
+    }
+    tail = wording.then if controller is not None else wording.no_controller
+    return "; ".join(t.format(**fields) for t in (wording.winner, tail) if t)
 
 
 def problem_from_atom(

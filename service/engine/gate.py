@@ -25,7 +25,6 @@ from slipkb.service.engine.cases import (
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.sandbox import Sandbox, stage
 from slipkb.service.engine.snapshot import Question, Snapshot, load_snapshot
-from slipkb.service.engine.strategies import STRATEGIES
 from slipkb.service.kb.paths import content_hash, kb_paths
 
 
@@ -53,8 +52,10 @@ def gate(
     strategies: Iterable[str] | None = None,
     limits: EngineLimits | None = None,
     reasoner: bool = False,
+    every_strategy: bool = False,
 ) -> GateResult:
-    """Check the knowledge base in ``kb_dir`` as ``validate`` and ``test`` do.
+    """Check the knowledge base in ``kb_dir`` as ``validate`` and ``test`` do (``strategies``
+    and ``every_strategy`` as :func:`~slipkb.service.engine.snapshot.load_snapshot` takes them).
 
     It passes when this returns and :attr:`GateResult.failed` is empty; the decision cases
     are reported rather than raised so that a change's impact can name the failing ones.
@@ -62,7 +63,8 @@ def gate(
     Raises:
         KnowledgeBaseError: every problem found before the cases could run.
     """
-    snapshot = load_snapshot(kb_dir, reasoner=reasoner, strategies=strategies, limits=limits)
+    snapshot = load_snapshot(kb_dir, reasoner=reasoner, strategies=strategies, limits=limits,
+                             every_strategy=every_strategy)
     cases_file = snapshot.paths.rules_dir / CASES_FILE
     files = (limits or EngineLimits()).files
     stage(f"running the decision cases of {cases_file.name}")
@@ -115,7 +117,7 @@ class ProcessGate:
             KnowledgeBaseError: every problem found, or the check went over its budget.
         """
         problems, cases = self.sandbox.run(
-            _gate_in_child, str(kb_dir), self._checked(), self._limits, self._reasoner,
+            _gate_in_child, str(kb_dir), self._strategies, self._limits, self._reasoner,
             what="checking the knowledge base",
         )
         if problems:
@@ -134,7 +136,7 @@ class ProcessGate:
                 while they were checked (reload again).
         """
         problems, kb_hash = self.sandbox.run(
-            _load_in_child, None if kb_dir is None else str(kb_dir), self._checked(),
+            _load_in_child, None if kb_dir is None else str(kb_dir), self._strategies,
             self._limits, list(questions), strategy, what="loading the knowledge base",
         )
         if problems:
@@ -152,19 +154,18 @@ class ProcessGate:
     def close(self) -> None:
         self.sandbox.close()
 
-    def _checked(self) -> list[str]:
-        # Every registered strategy is checked in the child, not only the one in force: a
-        # later PUT /v1/strategy then takes it as checked (from the disk cache) instead of
-        # grounding an edited strategy file in this process for the first time.
-        return list(dict.fromkeys([*(self._strategies or ()), *STRATEGIES]))
 
 
 def _gate_in_child(
     kb_dir: str, strategies: list[str] | None, limits: EngineLimits | None, reasoner: bool
 ) -> tuple[list[Problem], list[tuple[DecisionCase, bool, str]]]:
-    # What crosses back is plain data: the problems, or each case with its result.
+    # What crosses back is plain data: the problems, or each case with its result. Every
+    # strategy the knowledge base declares is checked in the child, not only the one in force:
+    # a later PUT /v1/strategy then takes it as checked (from the disk cache) instead of
+    # grounding an edited strategy file in this process for the first time.
     try:
-        result = gate(Path(kb_dir), strategies=strategies, limits=limits, reasoner=reasoner)
+        result = gate(Path(kb_dir), strategies=strategies, limits=limits, reasoner=reasoner,
+                      every_strategy=True)
     except KnowledgeBaseError as exc:
         return list(exc.problems), []
     except SlipkbError as exc:  # an unknown strategy: said as a problem, pickled as one
@@ -183,7 +184,8 @@ def _load_in_child(
     # the robots' questions are answered here too, so they ran within the budget first.
     try:
         snapshot = load_snapshot(
-            None if kb_dir is None else Path(kb_dir), strategies=strategies, limits=limits
+            None if kb_dir is None else Path(kb_dir), strategies=strategies, limits=limits,
+            every_strategy=True,
         )
         snapshot.prepare(questions, strategy)
     except KnowledgeBaseError as exc:

@@ -45,7 +45,7 @@ from slipkb.service.engine.compile import DecisionKey, DecisionTable, compile_ta
 from slipkb.service.engine.facts import FactParts, Scenario, detector_sensors, kb_fact_parts
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.query import DecisionCache, ScenarioSolver
-from slipkb.service.engine.strategies import DEFAULT_STRATEGY, STRATEGIES, StrategySpec, parse_spec
+from slipkb.service.engine.strategies import StrategySet, StrategySpec, read_strategies
 from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
 #: A question as the hub holds it: motion, task and the sensors reported (None: all).
@@ -63,8 +63,9 @@ class Snapshot:
         kb: What the ontology says.
         kb_hash: Content hash of the ontology and rules files (12 hex characters).
         kb_revision: Revision number in the knowledge base's history, once accepted.
-        strategies: The registered strategy names.
-        default_strategy: The strategy :meth:`decide` uses when given none (``ranked``).
+        catalog: The strategies this knowledge base declares (``rules/strategies.toml``);
+            :attr:`strategies` their names, :attr:`default_strategy` the one :meth:`decide`
+            uses when given none.
         paths: Where the knowledge base was read from.
         rules: The checked rules.
         facts: The knowledge base's facts, in parts.
@@ -74,8 +75,7 @@ class Snapshot:
 
     kb: KnowledgeBase
     kb_hash: str
-    strategies: tuple[str, ...]
-    default_strategy: str
+    catalog: StrategySet
     paths: KbPaths
     rules: RuleSet
     facts: FactParts
@@ -97,6 +97,27 @@ class Snapshot:
         object.__setattr__(self, "_tasks", frozenset(t.name for t in self.kb.task_contexts))
         object.__setattr__(self, "_sensors", frozenset(s.name for s in self.kb.sensors))
         object.__setattr__(self, "_detector_sensors", frozenset(detector_sensors(self.kb)))
+
+    @property
+    def strategies(self) -> tuple[str, ...]:
+        """The names of the strategies this knowledge base declares."""
+        return self.catalog.names
+
+    @property
+    def default_strategy(self) -> str:
+        """The strategy :meth:`decide` uses when given none."""
+        return self.catalog.default
+
+    def parse_spec(self, name: str) -> StrategySpec:
+        """``name`` (``ranked``, ``fixed:force_slip_detector``) as one of this knowledge
+        base's strategies, its argument checked against its detectors or controllers.
+
+        Raises:
+            UnknownNameError: unknown strategy or argument (lists the valid ones).
+        """
+        return self.catalog.parse_spec(
+            name, (d.name for d in self.kb.detectors), (c.name for c in self.kb.controllers)
+        )
 
     @property
     def tables(self) -> Mapping[str, DecisionTable]:
@@ -225,7 +246,7 @@ class Snapshot:
     def adopt(self, name: str, table: DecisionTable | None) -> None:
         """Take a strategy already checked at load (and its whole table, if compiled then);
         a large knowledge base gets its solver now, so no question pays for building it."""
-        spec = parse_spec(name, (d.name for d in self.kb.detectors))
+        spec = self.parse_spec(name)
         answers = _StrategyAnswers(self, spec, table)
         if table is None and not self.limits.small(self.kb):
             answers.solver()
@@ -237,7 +258,7 @@ class Snapshot:
         found = self._answers.get(name)
         if found is not None:
             return found
-        spec = parse_spec(name, (d.name for d in self.kb.detectors))
+        spec = self.parse_spec(name)
         with self._lock:
             found = self._answers.get(spec.name)
             if found is None:
@@ -365,6 +386,7 @@ def load_snapshot(
     strategies: Iterable[str] | None = None,
     limits: EngineLimits | None = None,
     cache: bool = True,
+    every_strategy: bool = False,
 ) -> Snapshot:
     """Load and check a knowledge base, ready to answer.
 
@@ -375,25 +397,32 @@ def load_snapshot(
             but what passed is kept there: the sandbox's gate runs HermiT and this process
             then takes the result from the cache instead of loading it again itself.
         strategies: The strategy specs checked (and, when small, compiled) now; default: the
-            default strategy. Others are checked when first used.
+            knowledge base's default strategy. Others are checked when first used.
         limits: The engine's budgets.
         cache: Take an unchanged knowledge base that passed the gate before from the disk
             cache (:mod:`slipkb.service.engine.disk_cache`), and keep this one there.
+        every_strategy: Also check every strategy the knowledge base declares (the gate's
+            child does, so a later strategy swap takes it as checked).
 
     Raises:
         KnowledgeBaseError: with every located problem found (RuleError for rules problems).
         UnknownNameError: a strategy spec that does not exist.
     """
     limits = limits or EngineLimits()
-    names = list(strategies) if strategies is not None else [DEFAULT_STRATEGY]
-    # A fixed:NAME argument is checked against the detectors once they are read (adopt).
-    specs = {name: parse_spec(name) for name in names}
     paths = kb_paths(kb_dir)
+    # The strategies are the knowledge base's own: read (a small TOML file) before anything
+    # else, so an unknown name is refused before the slow stages. A NAME:ARG argument is
+    # checked against the detectors once they are read (adopt).
+    catalog = read_strategies(paths.rules_dir, limits.files)
+    names = list(strategies) if strategies is not None else [catalog.default]
+    if every_strategy:
+        names = list(dict.fromkeys([*names, *catalog.names]))
+    specs = {name: catalog.parse_spec(name) for name in names}
     if cache and not reasoner:
         kb_hash = content_hash(paths, limits.files)
         cached = disk_cache.read(kb_hash)
         if cached is not None:
-            return _from_cache(cached, kb_hash, paths, limits)
+            return _from_cache(cached, kb_hash, paths, limits, catalog)
     from slipkb.service.engine.validate import check_kb  # rdflib, pySHACL: only when needed
 
     report = check_kb(kb_dir, reasoner=reasoner, strategies=specs, limits=limits)
@@ -404,8 +433,7 @@ def load_snapshot(
     snapshot = Snapshot(
         kb=report.kb,
         kb_hash=report.kb_hash,
-        strategies=tuple(STRATEGIES),
-        default_strategy=DEFAULT_STRATEGY,
+        catalog=catalog,
         paths=report.paths,
         rules=report.rules,
         facts=report.facts,
@@ -421,7 +449,8 @@ def load_snapshot(
 
 
 def _from_cache(
-    cached: disk_cache.Cached, kb_hash: str, paths: KbPaths, limits: EngineLimits
+    cached: disk_cache.Cached, kb_hash: str, paths: KbPaths, limits: EngineLimits,
+    catalog: StrategySet,
 ) -> Snapshot:
     """A snapshot of a knowledge base that passed the gate before, unchanged since."""
     started = time.perf_counter()
@@ -432,8 +461,7 @@ def _from_cache(
     snapshot = Snapshot(
         kb=cached.kb,
         kb_hash=kb_hash,
-        strategies=tuple(STRATEGIES),
-        default_strategy=DEFAULT_STRATEGY,
+        catalog=catalog,
         paths=paths,
         rules=rules,
         facts=facts,

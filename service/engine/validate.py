@@ -7,6 +7,8 @@ others still run, so one ``slipkb validate`` shows every mistake it can):
 2. SHACL shapes (``shacl``);
 3. extraction into a :class:`KnowledgeBase` (``extract``) and its names as ASP constants;
 4. rules: ``#script``/``#include`` screening, then syntax and safety of every rules file;
+   the strategies the knowledge base declares (``rules/strategies.toml``), each checked against
+   ``interface.lp`` (:mod:`slipkb.service.engine.interface`), and no ``.lp`` file unused;
 5. the structure, once (``consistency.lp``: port types, graph shape, rankings), and what each
    strategy asked for promises (``coverage.lp``: one selection per scenario, coverage), over
    the whole table of a small knowledge base or the scenarios with all sensors of a large one,
@@ -36,9 +38,17 @@ from slipkb.service.engine.compile import (
     CompileResult,
 )
 from slipkb.service.engine.facts import FactParts, kb_fact_parts
+from slipkb.service.engine.interface import (
+    count_warnings,
+    lacking_outputs,
+    read_interface,
+    reason_problems,
+    strategy_problems,
+    undeclared_files,
+)
 from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.sandbox import stage
-from slipkb.service.engine.strategies import STRATEGIES, StrategySpec
+from slipkb.service.engine.strategies import StrategySet, StrategySpec, read_strategies
 from slipkb.service.kb.files import FileLimits
 from slipkb.service.kb.paths import KbPaths, content_hash, kb_paths
 
@@ -59,6 +69,11 @@ class CheckReport:
     checked: Mapping[str, StrategyCheck] = field(default_factory=lambda: MappingProxyType({}))
     limits: EngineLimits = field(default_factory=EngineLimits)
     timings: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: The strategies the knowledge base declares (None: strategies.toml did not read).
+    catalog: StrategySet | None = None
+    #: What is worth saying but does not stop the knowledge base (a ranking without counts
+    #: that a strategy needs: it is charged the worst case).
+    warnings: tuple[Problem, ...] = ()
     reasoner: Any = None  # slipkb.service.kb.reasoner.ReasonerResult when the reasoner ran
     loaded: Any = None  # slipkb.service.kb.loader.LoadedGraph when the Turtle files parsed
 
@@ -89,7 +104,7 @@ def check_kb(
     Args:
         kb_dir: Folder with ``ontology/`` and ``rules/``; None for the packaged knowledge base.
         reasoner: Also run HermiT.
-        strategies: The strategies to check (default: every registered one).
+        strategies: The strategies to check (default: every one the knowledge base declares).
         limits: The rules' time budget and the size up to which whole tables are compiled.
     """
     limits = limits or EngineLimits()
@@ -125,10 +140,21 @@ def check_kb(
 
     kb_hash = content_hash(paths, limits.files)
     compiled: dict[str, CompileResult] = {}
-    specs = strategies or {name: StrategySpec(s) for name, s in STRATEGIES.items()}
+    catalog = _stage(timings, "strategies", problems, read_strategies, paths.rules_dir,
+                     limits.files)
+    specs: Mapping[str, StrategySpec] = strategies or (
+        {name: StrategySpec(s) for name, s in catalog.strategies.items()} if catalog else {}
+    )
+    interface = read_interface(rules) if rules is not None else None
+    if rules is not None and catalog is not None and interface is not None:
+        found = [*strategy_problems(catalog, rules, interface), *undeclared_files(catalog, rules)]
+        problems.extend(found)
+        # A strategy whose file is missing, or that never selects, was reported just now.
+        lacking = lacking_outputs(catalog, rules)
+        specs = {n: s for n, s in specs.items()
+                 if s.strategy.file in rules.files and s.strategy.name not in lacking}
     if rules is not None:
         needed = {CONSISTENCY_FILE: "the consistency checks", COVERAGE_FILE: "the coverage checks"}
-        needed.update({spec.strategy.file: f"strategy {name}" for name, spec in specs.items()})
         for file, user in needed.items():
             if file not in rules.files:
                 rules_ok = False
@@ -178,8 +204,20 @@ def check_kb(
                 continue
             if check.compiled is not None:
                 compiled[name] = check.compiled
+                if catalog is not None and interface is not None and spec.strategy.line:
+                    # Those passed on through a variable; the written-out ones were
+                    # reported at their rule's line already.
+                    said = {p.message for p in problems}
+                    problems.extend(p for p in reason_problems(
+                        spec.strategy, catalog, interface, check.compiled.reason_kinds,
+                        rules.files[spec.strategy.file].path,
+                    ) if p.message not in said)
             checked[name] = check
             problems.extend(check.problems)
+
+    warnings: list[Problem] = []
+    if kb is not None and catalog is not None:
+        warnings = count_warnings(kb, catalog, _locator(loaded))
 
     reasoner_result = None
     if reasoner and loaded is not None:
@@ -198,6 +236,8 @@ def check_kb(
         checked=MappingProxyType(checked),
         limits=limits,
         timings=MappingProxyType(timings),
+        catalog=catalog,
+        warnings=tuple(warnings),
         reasoner=reasoner_result,
         loaded=loaded,
     )
@@ -209,6 +249,7 @@ _STAGES = {
     "shacl": "checking the SHACL shapes",
     "extract": "reading the knowledge base from its graph",
     "rules": "reading the rules files",
+    "strategies": "reading the strategies (strategies.toml)",
     "structure": "checking the structure (consistency.lp)",
     "reasoner": "HermiT's OWL check",
 }

@@ -29,7 +29,6 @@ from fastapi.dependencies.models import Dependant
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 from slipkb.ontology.model import Decider
-from slipkb.service.engine.strategies import STRATEGIES
 from slipkb.service.http.auth import WRITES
 from slipkb.service.http.deps import Runtime, get_hub
 from slipkb.service.http.permissions import PERMISSIONS
@@ -181,15 +180,20 @@ def build(
 
 def kb_names(snapshot: Decider) -> dict[str, list[str]]:
     """The names a request may use, by kind: motion, task, sensor, strategy (with every
-    ``fixed:DETECTOR`` a strategy with an argument takes)."""
+    ``NAME:ARG`` a strategy with a parameter takes: ``fixed:DETECTOR``)."""
     kb = snapshot.kb
-    detectors = sorted(d.name for d in kb.detectors)
+    arguments = {
+        "detector": sorted(d.name for d in kb.detectors),
+        "controller": sorted(c.name for c in kb.controllers),
+    }
+    # The strategies are the served knowledge base's own (rules/strategies.toml).
+    catalog = getattr(snapshot, "catalog", None)
     strategies: list[str] = []
     for name in sorted(snapshot.strategies):
         strategies.append(name)
-        registered = STRATEGIES.get(name)
-        if registered is not None and registered.parameter is not None:
-            strategies.extend(f"{name}:{d}" for d in detectors)
+        declared = catalog.strategies.get(name) if catalog is not None else None
+        if declared is not None and declared.parameter is not None:
+            strategies.extend(f"{name}:{a}" for a in arguments[declared.parameter.kind])
     return {
         "motion": sorted(m.name for m in kb.motion_contexts),
         "task": sorted(t.name for t in kb.task_contexts),

@@ -66,22 +66,22 @@ def _package_dir(package: str) -> Path:
 
 
 def content_hash(paths: KbPaths, limits: FileLimits = DEFAULT_LIMITS) -> str:
-    """Content hash of a knowledge base: sha256 over its Turtle and rules files, 12 hex chars.
+    """Content hash of a knowledge base: sha256 over its Turtle and rules files and the
+    strategies it declares (``rules/strategies.toml``), 12 hex chars.
 
     The files are read as the loaders read them (:mod:`slipkb.service.kb.files`); one that
     is refused (a pipe, a link out, too large, too many) counts as refused: the loaders
     report it as a located problem.
     """
     digest = hashlib.sha256()
-    for label, root, suffix, recursive in (
-        ("ontology", paths.ontology_dir, ".ttl", False),
-        ("rules", paths.rules_dir, ".lp", True),
+    for label, root, wanted, recursive in (
+        ("ontology", paths.ontology_dir, lambda p: p.suffix == ".ttl", False),
+        ("rules", paths.rules_dir, lambda p: p.suffix == ".lp", True),
+        # What a strategy is and how it reads is part of what a knowledge base answers.
+        ("rules", paths.rules_dir, lambda p: p.name == "strategies.toml", False),
     ):
         try:
-            found = list_kb_files(
-                Path(root), lambda p, s=suffix: p.suffix == s,  # type: ignore[misc]
-                recursive=recursive, limits=limits,
-            )
+            found = list_kb_files(Path(root), wanted, recursive=recursive, limits=limits)
         except KnowledgeBaseError:
             digest.update(f"{label}\0too many files\0".encode())
             continue
