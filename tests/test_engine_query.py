@@ -117,7 +117,8 @@ def test_a_strategy_first_used_later_is_checked_then(tmp_path: object) -> None:
     write_kb(kb, out)
     # Leave expected_cost without an answer anywhere: a complete strategy that selects nothing.
     (out / "rules" / "expected_cost.lp").write_text(
-        '#include "admissible.lp".\n#show select_detector/2.\n', encoding="utf-8"
+        '#include "admissible.lp".\nselect_detector(Id,D) :- admissible(Id,D,_), #false.\n',
+        encoding="utf-8"
     )
     for limits in (EngineLimits(), EngineLimits(full_table=0)):
         snapshot = load_snapshot(out, cache=False, limits=limits)

@@ -203,7 +203,7 @@ def test_write_kb_copies_the_rules_and_refuses_a_folder_in_use(tmp_path: Path) -
     files = write_kb(kb, tmp_path / "kb")
     rules = sorted(p.name for p in (tmp_path / "kb" / "rules").iterdir())
     packaged = sorted(p.name for p in kb_paths(None).rules_dir.glob("*.lp"))
-    assert rules == sorted([*packaged, "cases.toml"])
+    assert rules == sorted([*packaged, "cases.toml", "strategies.toml"])
     assert {p.name for p in files} >= {"slipkb.ttl", "shapes.ttl", "robot.ttl", "contexts.ttl"}
     assert not (tmp_path / "kb" / "ontology" / "motion_space.ttl").exists()  # kb has no space
     with pytest.raises(FileExistsError, match="not empty"):

@@ -85,7 +85,7 @@ def test_a_motion_nothing_is_ranked_for_is_one_located_root_cause(kb: Path) -> N
     assert sorted(p.message for p in found) == [
         f"no detector is ranked for motion context move_arm, so strategy {s} has no detector "
         "for it in any task context"
-        for s in ("expected_cost", "ranked")
+        for s in ("controller_first", "expected_cost", "ranked")
     ]
     assert all(p.line == line_of(abox, "cob:move_arm a slip:MotionContext") for p in found)
 
@@ -149,9 +149,11 @@ def test_include_of_etc_is_refused(kb: Path) -> None:
 
 def test_missing_strategy_file_is_reported(kb: Path) -> None:
     (kb / "rules" / "fixed.lp").unlink()
-    found = problems_of(kb, "asp_missing")
+    found = problems_of(kb, "strategies")  # at its entry in strategies.toml
     assert len(found) == 1
-    assert "strategy fixed needs fixed.lp" in found[0].message
+    assert "strategy fixed names file fixed.lp, which is not in the rules folder" in (
+        found[0].message)
+    assert found[0].file == str(kb / "rules" / "strategies.toml") and found[0].line
 
 
 def test_a_folder_named_like_a_turtle_file_does_not_crash_validate(kb: Path) -> None:

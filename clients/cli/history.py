@@ -236,7 +236,10 @@ def _strategy(args: argparse.Namespace) -> str:
     from slipkb.service.kb.paths import kb_paths
 
     try:
-        return read_strategies(kb_paths(getattr(args, "kb", None)).rules_dir).default
+        kb = getattr(args, "kb", None)
+        if isinstance(kb, list):  # `kb diff --kb A --kb B`: the newer folder's default
+            kb = kb[-1] if kb else None
+        return read_strategies(kb_paths(kb).rules_dir).default
     except KnowledgeBaseError:
         return "ranked"  # the comparison then names what is wrong with the files
 

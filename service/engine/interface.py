@@ -37,6 +37,8 @@ INFRASTRUCTURE = ("interface.lp", "consistency.lp", "coverage.lp", "admissible.l
 #: What every strategy must define.
 REQUIRED_OUTPUTS = (("select_detector", 2), ("select_controller", 2))
 
+_COMMENT = getattr(clingo_ast.ASTType, "Comment", clingo_ast.ASTType.Program)
+
 Locator = Callable[[str], "tuple[str, int] | None"]
 
 
@@ -186,7 +188,8 @@ def reason_problems(
 
 
 def undeclared_files(catalog: StrategySet, rules: RuleSet) -> list[Problem]:
-    """Every ``.lp`` file that no declared strategy uses and that is not the checks' own."""
+    """Every ``.lp`` file with rules in it that no declared strategy uses and that is not the
+    checks' own (a file of comments only, a note, is left alone)."""
     used: set[str] = set()
     entries = [s.file for s in catalog.strategies.values() if s.file in rules.files]
     entries += [f for f in INFRASTRUCTURE if f in rules.files]
@@ -201,6 +204,7 @@ def undeclared_files(catalog: StrategySet, rules: RuleSet) -> list[Problem]:
             file=rules.files[name].path, line=1,
         )
         for name in sorted(set(rules.files) - used)
+        if _has_statements(rules.files[name].program)  # a file of comments says nothing
     ]
 
 
@@ -267,6 +271,21 @@ def _heads(program: str, *, facts: bool = False) -> list[_Head]:
     except RuntimeError:
         return found  # a syntax error is check_rules' to report, located
     return found
+
+
+def _has_statements(program: str) -> bool:
+    found: list[Any] = []
+
+    def visit(node: Any) -> None:
+        # clingo >= 5.7 hands comments over as nodes too.
+        if node.ast_type not in (clingo_ast.ASTType.Program, _COMMENT):
+            found.append(node)
+
+    try:
+        clingo_ast.parse_string(program, visit)
+    except RuntimeError:
+        return True  # check_rules reports the syntax error; the file is still not declared
+    return bool(found)
 
 
 def _atoms(node: Any) -> Iterator[Any]:

@@ -13,7 +13,8 @@ ranking's ``source`` where it was empty: SHACL requires one, so ``default_source
   detectors as perception graphs (members, connections, output, parameters), controllers;
 * ``ontology/contexts.ttl``: motion and task contexts, detector and controller rankings;
 * ``ontology/motion_space.ttl``: the conceptual space, when there is one;
-* ``rules/``: every ``*.lp`` of the rules folder (default: the packaged one) and a
+* ``rules/``: every ``*.lp`` of the rules folder (default: the packaged one), its
+  ``strategies.toml`` and a
   ``cases.toml`` for this knowledge base (the packaged one names the paper's contexts).
 
 Names are IRIs in one namespace, as the packaged ABox (``cob:``) has them, and the conceptual
@@ -138,6 +139,9 @@ def write_kb(
         target = rules_dir / path.relative_to(source_rules)
         target.parent.mkdir(parents=True, exist_ok=True)
         written.append(Path(shutil.copyfile(path, target)))
+    strategies = source_rules / "strategies.toml"  # the rules' files say which are strategies
+    if strategies.is_file():
+        written.append(Path(shutil.copyfile(strategies, rules_dir / strategies.name)))
     cases = rules_dir / CASES_FILE
     cases.write_text(_cases_toml(kb), encoding="utf-8")
     written.append(cases)
