@@ -352,3 +352,12 @@ def test_a_strategy_that_never_selects_is_one_problem_not_every_pair(kb: Path) -
     [found] = problems(kb)
     assert (found.check, found.file, found.line) == ("interface", str(lp), 1)
     assert "strategy ranked never defines select_detector/2" in found.message
+
+
+def test_a_misspelt_file_is_one_problem_at_the_entry_with_did_you_mean(kb: Path) -> None:
+    path = kb / "rules" / STRATEGIES_FILE
+    edit(path, 'file = "controller_first.lp"', 'file = "controller-first.lp"')
+    [found] = problems(kb)
+    assert (found.file, found.line) == (str(path), line_of(path, 'name = "controller_first"') - 1)
+    assert "names file controller-first.lp, which is not in the rules folder (did you mean " \
+        "controller_first.lp?" in found.message

@@ -21,6 +21,7 @@ checks' own (:func:`undeclared_files`). Syntax errors are
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -90,10 +91,12 @@ def strategy_problems(
         return problems
     for strategy in catalog.strategies.values():
         if strategy.file not in rules.files:
+            close = _misspelt(strategy.file, rules)
+            hint = f"did you mean {close}? " if close else ""
             problems.append(Problem(
                 "strategies",
                 f"strategy {strategy.name} names file {strategy.file}, which is not in the rules "
-                f"folder (found: {', '.join(sorted(rules.files)) or 'no .lp files'})",
+                f"folder ({hint}found: {', '.join(sorted(rules.files)) or 'no .lp files'})",
                 file=catalog.file, line=strategy.line or None, subject=strategy.name,
             ))
             continue
@@ -191,7 +194,10 @@ def undeclared_files(catalog: StrategySet, rules: RuleSet) -> list[Problem]:
     """Every ``.lp`` file with rules in it that no declared strategy uses and that is not the
     checks' own (a file of comments only, a note, is left alone)."""
     used: set[str] = set()
-    entries = [s.file for s in catalog.strategies.values() if s.file in rules.files]
+    # A file an entry misspells is that entry's problem (said there, with "did you mean").
+    entries = [s.file if s.file in rules.files else _misspelt(s.file, rules)
+               for s in catalog.strategies.values()]
+    entries = [e for e in entries if e is not None]
     entries += [f for f in INFRASTRUCTURE if f in rules.files]
     for rule_file in rules.closure(entries):
         used.add(rule_file.name)
@@ -206,6 +212,11 @@ def undeclared_files(catalog: StrategySet, rules: RuleSet) -> list[Problem]:
         for name in sorted(set(rules.files) - used)
         if _has_statements(rules.files[name].program)  # a file of comments says nothing
     ]
+
+
+def _misspelt(file: str, rules: RuleSet) -> str | None:
+    found = difflib.get_close_matches(file, sorted(rules.files), n=1, cutoff=0.8)
+    return found[0] if found else None
 
 
 def count_warnings(
