@@ -195,9 +195,9 @@ def undeclared_files(catalog: StrategySet, rules: RuleSet) -> list[Problem]:
     checks' own (a file of comments only, a note, is left alone)."""
     used: set[str] = set()
     # A file an entry misspells is that entry's problem (said there, with "did you mean").
-    entries = [s.file if s.file in rules.files else _misspelt(s.file, rules)
-               for s in catalog.strategies.values()]
-    entries = [e for e in entries if e is not None]
+    found = [s.file if s.file in rules.files else _misspelt(s.file, rules)
+             for s in catalog.strategies.values()]
+    entries = [e for e in found if e is not None]
     entries += [f for f in INFRASTRUCTURE if f in rules.files]
     for rule_file in rules.closure(entries):
         used.add(rule_file.name)
