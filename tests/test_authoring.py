@@ -113,5 +113,9 @@ def check(argv: list[str], out: str) -> None:
             assert name in out
     elif command == "validate":
         assert out.startswith("OK")
+    elif command == "strategies":
+        assert "fewest_sensors" in out
+    elif command == "decide" and "fewest_sensors" in argv:
+        assert "force_slip_detector" in out and "needs the fewest sensors (1)" in out
     elif command == "decide":
         assert "wrist_force_slip_detector" in out and "gentle_tighten_controller" in out
