@@ -301,6 +301,41 @@ cob:ranking_vibration_wipe_table a slip:ContextRanking ;
         expect_fragment="unknown parameter 'relax'; did you mean 'relax_rate'?",
         category="parameters",
     ),
+    # --- strategies (service/engine/strategies.py, interface.py) --------------------------------
+    Mistake(
+        id="misspelt_strategy_file",
+        file="rules/strategies.toml", old='file = "controller_first.lp"',
+        new='file = "controller-first.lp"',
+        expect_line_marker='[[strategy]]\nname = "controller_first"',  # at its entry
+        expect_fragment="did you mean controller_first.lp?",
+        category="strategies",
+    ),
+    Mistake(
+        id="an_undeclared_strategy_file",
+        file="rules/my_strategy.lp", old="",
+        new="select_detector(Id,D) :- admissible(Id,D,1).\n",
+        expect_line_marker="select_detector(Id,D)",
+        expect_fragment="my_strategy.lp is neither a strategy declared in strategies.toml nor "
+        "included by one",
+        category="strategies",
+    ),
+    Mistake(
+        id="a_score_of_the_wrong_arity",
+        file="rules/controller_first.lp", old="score(Id,D,R) :- motion_rank(Id,D,R).",
+        new="score(Id,D) :- motion_rank(Id,D,_).",
+        expect_line_marker="score(Id,D) :- motion_rank(Id,D,_).",
+        expect_fragment="strategy controller_first yields score/2; interface.lp declares score/3",
+        category="interface",
+    ),
+    Mistake(
+        id="a_strategy_that_never_selects",
+        file="rules/ranked.lp",
+        old="select_detector(Id,D) :- tie(Id,D), not tie_before(Id,D).",
+        new="chosen(Id,D) :- tie(Id,D), not tie_before(Id,D).",
+        expect_line_marker="%*",  # at the file
+        expect_fragment="strategy ranked never defines select_detector/2",
+        category="interface",
+    ),
 )
 
 
