@@ -388,7 +388,7 @@ def _load_ref(ref: str | Callable[..., Any], what: str) -> Callable[..., Any]:
         raise ParameterError(f"{what}: cannot import its build {ref!r} ({exc})") from None
     if not callable(found):
         raise ParameterError(f"{what}: build {ref!r} is not callable")
-    return found  # type: ignore[no-any-return]
+    return found
 
 
 def _is_number(value: object) -> bool:
@@ -417,7 +417,7 @@ def _convert(kind: ParameterKind, value: ParameterValue) -> ParameterValue | Non
     if not (isinstance(value, tuple) and len(value) == 3):  # matrix3, rotation
         return None
     rows = [
-        tuple(float(v) for v in row)  # type: ignore[arg-type]
+        tuple(float(v) for v in row)
         for row in value
         if isinstance(row, tuple) and len(row) == 3 and all(map(_is_number, row))
     ]

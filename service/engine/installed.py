@@ -96,15 +96,15 @@ def installed_problems(
             )
 
     for controller in kb.controllers:
-        algorithm = catalog.controller(controller.algorithm)
-        if algorithm is None:
+        runs = catalog.controller(controller.algorithm)
+        if runs is None:
             message = unknown_controller(controller.name, controller.algorithm, catalog)
             problems.append(at("algorithm", controller.name, message))
             continue
-        if controller.input_type != algorithm.input:
+        if controller.input_type != runs.input:
             problems.append(at("algorithm", controller.name, (
-                f"grasp controller {controller.name} runs {algorithm.name}, which takes "
-                f"{algorithm.input}; its input port {controller.input_port} says "
+                f"grasp controller {controller.name} runs {runs.name}, which takes "
+                f"{runs.input}; its input port {controller.input_port} says "
                 f"{controller.input_type}"
             )))
         _, found = check_values(controller_schema(controller, catalog), controller.parameters)
