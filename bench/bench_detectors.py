@@ -262,6 +262,51 @@ def bench_motion(rng: np.random.Generator, quick: bool) -> dict[str, Any]:
     }
 
 
+def bench_composed(rng: np.random.Generator, quick: bool) -> dict[str, Any]:
+    """The combined detector streaming, called directly and composed from the knowledge base's
+    graph (what a worker runs since issue 9): the same numbers, and what the composition costs.
+    Per tactile frame, with the wrench samples between frames (50 Hz wrench, 30 Hz tactile)."""
+    from slipkb.detectors.algorithms.combined import CombinedSlipDetector
+    from slipkb.detectors.algorithms.frames import TactileFrame, WrenchSample
+    from slipkb.detectors.algorithms.graph import compose
+    from slipkb.detectors.algorithms.params import CombinedParameters
+    from slipkb.service.engine.snapshot import load_snapshot
+
+    kb = load_snapshot().kb
+    graph = kb.detector("combined_slip_detector")
+    seconds = 10 if quick else 60
+    frames = tactile_frames(rng, 30 * seconds)
+    force = rng.normal(0.0, 0.5, (50 * seconds, 3))
+    samples: list[Any] = [WrenchSample(k / 50, k, force[k]) for k in range(len(force))]
+    samples += [
+        TactileFrame(k / 30 + 1e-6, k, [pad[k] for pad in frames]) for k in range(len(frames[0]))
+    ]
+    samples.sort(key=lambda s: s.t)
+
+    def run(build: Callable[[], Any]) -> Callable[[], list[Any]]:
+        def go() -> list[Any]:
+            det = build()
+            return [det.feed(s) for s in samples]
+
+        return go
+
+    direct = run(lambda: CombinedSlipDetector(CombinedParameters.from_detector(graph, kb)))
+    composed = run(lambda: compose(graph, kb))
+    assert direct() == composed(), "the composed detector must give the direct one's outputs"
+    repeat = 3 if quick else 5
+    n = len(frames[0])
+    t_direct = best_time(direct, repeat) / n * 1e6
+    t_composed = best_time(composed, repeat) / n * 1e6
+    return {
+        "tactile_frames": n,
+        "wrench_samples": len(force),
+        "direct_us_per_frame": t_direct,
+        "composed_us_per_frame": t_composed,
+        "composed_over_direct": t_composed / t_direct,
+        "same_outputs": True,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller inputs (a few seconds)")
@@ -277,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
             "tactile": bench_tactile(rng, args.quick),
             "force": bench_force(rng, args.quick),
             "motion": bench_motion(rng, args.quick),
+            "composed": bench_composed(rng, args.quick),
         }
     t, f, m = results["tactile"], results["force"], results["motion"]
     print("tactile (6 pads, 14x6/13x6)")
@@ -311,6 +357,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{m['cpu_batch_samples_per_s']:,.0f}/s, {m['cpu_stream_us_per_sample']:.2f} us"
     )
     print("targets met on wall time (batch, stream):", targets)
+    c = results["composed"]
+    print(
+        f"combined detector streaming, per tactile frame with its wrench samples: direct "
+        f"{c['direct_us_per_frame']:.1f} us, composed from the knowledge base's graph "
+        f"{c['composed_us_per_frame']:.1f} us (ratio {c['composed_over_direct']:.3f}; "
+        "same outputs)"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2, default=str) + "\n")
     print(f"wrote {args.out}")
