@@ -58,7 +58,8 @@ class Stack:
     root: Path = Path()
 
     def planner(self, who: str = "admin") -> PlannerClient:
-        return PlannerClient(self.service.url, token=self.secrets[who], timeout=10.0)
+        # An edit answers once the gate has checked it (its budget: 30 s in the sandbox).
+        return PlannerClient(self.service.url, token=self.secrets[who], timeout=60.0)
 
     def worker(self, robot: str, script: str, duration: float) -> SlipkbProcess:
         proc = SlipkbProcess(
