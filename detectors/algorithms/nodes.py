@@ -15,8 +15,8 @@ from slipkb.detectors.algorithms.frames import SlipDetector
 from slipkb.detectors.algorithms.params import (
     DEFAULT_HOLD_OFF,
     ForceParameters,
-    PadLayout,
     TactileParameters,
+    sensor_pads,
 )
 from slipkb.detectors.algorithms.tactile import TactileSlipDetector
 from slipkb.ontology.errors import ParameterError
@@ -33,12 +33,7 @@ def force_projection(parameters: Mapping[str, ParameterValue], inputs: Inputs) -
 
 def tactile_flow(parameters: Mapping[str, ParameterValue], inputs: Inputs) -> SlipDetector:
     """eq. 3-7 on the tactile sensor's pads (their layout from the knowledge base)."""
-    sensor = _sensor(inputs, "pressure_matrix", "tactile_flow")
-    if not sensor.pads:
-        raise ParameterError(f"sensor {sensor.name}: no pads (slip:hasPad) for tactile_flow")
-    pads = tuple(
-        PadLayout(p.name, p.rows, p.cols) for p in sorted(sensor.pads, key=lambda p: p.index)
-    )
+    pads = sensor_pads(_sensor(inputs, "pressure_matrix", "tactile_flow"))
     return TactileSlipDetector(TactileParameters.from_values(parameters, pads))
 
 

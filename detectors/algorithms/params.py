@@ -32,7 +32,13 @@ from slipkb.detectors.algorithms.catalog import (
 from slipkb.detectors.algorithms.streams import FloatArray
 from slipkb.ontology.algorithms import ParameterSpec, detector_parameters
 from slipkb.ontology.errors import ParameterError
-from slipkb.ontology.model import ConceptualSpace, Detector, KnowledgeBase, ParameterValue
+from slipkb.ontology.model import (
+    ConceptualSpace,
+    Detector,
+    KnowledgeBase,
+    ParameterValue,
+    Sensor,
+)
 
 _P = TypeVar("_P")
 
@@ -267,9 +273,13 @@ def pads_of(detector: Detector, kb: KnowledgeBase) -> tuple[PadLayout, ...]:
             f"detector {detector.name}: needs exactly one sensor of data type pressure_matrix, "
             f"found {[s.name for s in tactile]} among {sorted(detector.sensors)}"
         )
-    sensor = tactile[0]
+    return sensor_pads(tactile[0])
+
+
+def sensor_pads(sensor: Sensor) -> tuple[PadLayout, ...]:
+    """A tactile sensor's pads, ordered by their index (ParameterError when it has none)."""
     if not sensor.pads:
-        raise ParameterError(f"sensor {sensor.name}: no pads (slip:pad) in the knowledge base")
+        raise ParameterError(f"sensor {sensor.name}: no pads (slip:hasPad) in the knowledge base")
     return tuple(
         PadLayout(p.name, p.rows, p.cols) for p in sorted(sensor.pads, key=lambda p: p.index)
     )
