@@ -188,6 +188,42 @@ class MotionContext:
     commanded: bool = False
 
 
+#: Who sets the motion context when a command announces one (``slip:precedence``).
+Precedence = Literal["command", "monitor"]
+#: What a contradicted command gives way to (``slip:onContradiction``).
+OnContradiction = Literal["monitor", "keep"]
+
+
+@dataclass(frozen=True)
+class MotionArbitration:
+    """How an announced (commanded) motion context and the motion monitor's are fused.
+
+    The rule (``docs/motion.md``; :mod:`slipkb.detectors.algorithms.arbiter` applies it):
+
+    * ``precedence = "command"``: a command's context takes effect at once, before the joints
+      move, and holds for its expected duration plus ``grace`` seconds (the duration is the
+      commander's estimate). ``"monitor"``: commands are recorded but only the monitor sets
+      the context (the paper's behaviour).
+    * The monitor **confirms** a command when it reports the commanded context. It
+      **contradicts** it when it has not confirmed it ``confirm_within`` seconds after the
+      command (the motion did not start), or when it reports a motion other than the commanded
+      one and other than ``rest`` (the body does something else).
+    * On a contradiction ``on_contradiction = "monitor"`` gives the context back to the monitor
+      at once; ``"keep"`` keeps the command until it ends and only records the disagreement.
+    * When a command ends (its time is up, or it is cancelled) the monitor's context is used.
+    """
+
+    precedence: Precedence = "command"
+    confirm_within: float = 1.0
+    grace: float = 0.5
+    on_contradiction: OnContradiction = "monitor"
+    #: The context the monitor reports while the commanded motion has not begun or has ended:
+    #: not a contradiction within ``confirm_within``.
+    rest: str = "hold"
+    #: The IRI local name of the individual that said so (``""``: the built-in default).
+    name: str = ""
+
+
 @dataclass(frozen=True)
 class TaskContext:
     """A symbolic task context set by the planner.
@@ -265,6 +301,8 @@ class KnowledgeBase:
     conceptual_space: ConceptualSpace | None
     robots: tuple[Robot, ...]
     sources: tuple[SourceFile, ...] = ()
+    #: How commanded and monitored motion contexts are fused (the default when none is said).
+    motion_arbitration: MotionArbitration = MotionArbitration()
 
     def detector(self, name: str) -> Detector:
         return _by_name(self.detectors, name, "detector")

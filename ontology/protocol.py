@@ -12,7 +12,11 @@ Worker -> service::
               "unhealthy": {"wrench_sensor": "..."} (optional),
               "active": {"decision_seq": 3, "detector": "...", "controller": "...",
                          "detector_parameters": {...}, "controller_parameters": {...}} | null}
-    motion   {"type": "motion", "motion": "move_base", "confidence": 0.7, "t": 12.5}
+    motion   {"type": "motion", "motion": "move_base", "confidence": 0.7, "t": 12.5,
+              "source": "command" | "monitor" (optional, default monitor),
+              "note": "move_base commanded by planner at t=12.40 s for 4 s; ..." (optional),
+              "command": {"motion": "move_base", "duration": 4.0, "source": "planner",
+                          "t": 12.4, "state": "pending"} | null (optional)}
     sensors  {"type": "sensors", "sensors": ["tactile_sensor"], "t": 12.6,
               "unhealthy": {"wrench_sensor": "wrench_sensor: every value is 0.0 in 25
                             messages in a row (dead or unplugged?)"} (optional)}
@@ -32,6 +36,16 @@ Service -> worker::
               "activate": ["combined_slip_detector"], "deactivate": ["tactile_slip_detector"],
               "strategy": "ranked", "kb_hash": "3f2a9c0d1e2b", "kb_revision": 7,
               "reason": "one line"}
+    command  {"type": "command", "motion": "move_base" | null, "duration": 4.0 | null,
+              "source": "planner"}
+
+``command`` forwards a motion announced to the service (``PUT /v1/robots/{robot}/motion``;
+``motion`` null: cancelled) to the worker, whose arbiter
+(:mod:`slipkb.detectors.algorithms.arbiter`, the knowledge base's ``slip:MotionArbitration``)
+fuses it with its motion monitor on the stream's clock; the worker's ``motion`` messages then
+say which of the two set the context (``source``), why (``note``) and the command's state.
+A worker also takes commands from its own streams (a base velocity command, a hand trajectory
+goal) and reports them the same way.
 
 ``decision_seq`` counts this robot's decisions and only ever grows; ``kb_hash`` is the content
 hash of the knowledge base the decision came from and ``kb_revision`` its number in the
@@ -189,6 +203,8 @@ MAX_HELLO_SEQ = MAX_SEQ - 2**32
 MAX_TIME = 1e10
 #: A detector's signal value (N/s, pressure units, ...) is far below this in any real hand.
 MAX_SLIP_VALUE = 1e9
+#: Seconds a commanded motion may be expected to last.
+MAX_COMMAND_SECONDS = 3600.0
 #: Points of one ``signal`` message (the worker sends about 10 per 0.5 s).
 MAX_SIGNAL_POINTS = 256
 #: Parameters of one detector or controller in a worker's report.
@@ -235,6 +251,10 @@ class Hello(_Message):
     type: Literal["hello"] = "hello"
     motion: Name | None = None
     confidence: Unit = 1.0
+    #: As in ``motion``: who set the context, why, and the command the worker holds.
+    source: MotionSource = "monitor"
+    note: Reason | None = None
+    command: CommandInfo | None = None
     sensors: Sensors
     unhealthy: Unhealthy | None = None
     active: ActiveState | None = None
@@ -257,11 +277,31 @@ class Hello(_Message):
         return active
 
 
+#: Who set a robot's motion context: its motion monitor, or a command it was given.
+MotionSource = Literal["monitor", "command"]
+#: A command's state against the monitor (:mod:`slipkb.detectors.algorithms.arbiter`).
+CommandState = Literal["pending", "confirmed", "contradicted", "ended"]
+CommandSeconds = Annotated[float, Field(gt=0.0, le=MAX_COMMAND_SECONDS)]
+
+
+class CommandInfo(_Message):
+    """A command as the worker's arbiter holds it (``motion.command``, ``hello.command``)."""
+
+    motion: Name
+    duration: CommandSeconds
+    source: Name
+    t: Time
+    state: CommandState
+
+
 class MotionChange(_Message):
     type: Literal["motion"] = "motion"
     motion: Name
     confidence: Unit
     t: Time | None = None
+    source: MotionSource = "monitor"
+    note: Reason | None = None
+    command: CommandInfo | None = None
 
 
 class SensorsChange(_Message):
@@ -350,6 +390,21 @@ class DecisionMessage(_Message):
     kb_hash: str
     kb_revision: int | None = Field(default=None, ge=1, le=MAX_SEQ)
     reason: str
+
+
+class MotionCommandMessage(_Message):
+    """A motion announced to the service, forwarded to the worker (``motion`` None: cancel)."""
+
+    type: Literal["command"] = "command"
+    motion: Name | None
+    duration: CommandSeconds | None = None
+    source: Name = "planner"
+
+    @model_validator(mode="after")
+    def _duration_with_motion(self) -> MotionCommandMessage:
+        if (self.motion is None) != (self.duration is None):
+            raise ValueError("a command has both motion and duration, or neither (a cancel)")
+        return self
 
 
 def parse_worker_message(text: str | bytes) -> WorkerMessage:

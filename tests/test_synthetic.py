@@ -120,16 +120,17 @@ def test_generate_with_default_arguments_is_unchanged() -> None:
     use ``generate`` stay comparable). Taken again in issue 9: the motion contexts became
     ``commanded`` (a generated knowledge base has no conceptual space) and every detector a
     graph of registered algorithms (a wrench reader, a tactile reader, or both fused), which
-    changed the random draws."""
+    changed the random draws. In issue 12 a knowledge base gained its motion arbitration (the
+    default here): the draws are unchanged."""
     kb = generate()
-    assert _fingerprint(kb) == "ecf2a5487f8f3844ba11f13e122804d6247875623a88468ff945058e62f3e460"
+    assert _fingerprint(kb) == "76a2d40d48ff780e22fb2c0864cbe94771a8e803410c8ab394416d9b6bb39de3"
     assert (len(kb.components), len(kb.detectors), len(kb.detector_rankings)) == (336, 200, 8000)
     assert kb.robots[0].sensors == ("wrench_sensor", "tactile_sensor")
     assert kb.detectors[0].sensors == frozenset({"tactile_sensor"})
     assert (kb.task_contexts[0].miss_cost, kb.task_contexts[0].false_alarm_cost) == (8, 8)
     small = generate(detectors=20, motions=5, tasks=4, controllers=5, seed=3)
     assert _fingerprint(small) == (
-        "5f686c69bad619e58a0e1f3ba7004c7c106d599128b73db46077a9adca51d678"
+        "ef3ee6721a1184a5b104fe6a41210d30055b21f211a8f2d9860d40fe71767009"
     )
     assert generate(optional_sensors=2) == kb
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from slipkb.detectors.algorithms.arbiter import MotionCommand
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -81,4 +82,6 @@ class Recording:
     joints: JointStream | None = None
     labels: Labels | None = None
     source: str = ""  # file the recording was read from, for messages
+    #: Motions announced by whoever commanded the robot (planner, base, hand), in time order.
+    commands: tuple[MotionCommand, ...] = ()
     meta: dict[str, str] = field(default_factory=dict)

@@ -75,6 +75,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import lfilter
+from slipkb.detectors.algorithms.arbiter import MotionCommand
 from slipkb.detectors.algorithms.params import SDH2_PADS
 from slipkb.detectors.algorithms.streams import (
     FloatArray,
@@ -575,6 +576,15 @@ class _World:
     duration: float
 
 
+#: The robot's own actions and the controller that commands each (its motion context is the
+#: action's name). The others are a person's doing: nothing announces them.
+COMMANDED_BY = {
+    "grasp": "sdh_controller",
+    "release": "sdh_controller",
+    "move_base": "base_controller",
+}
+
+
 def _durations(action: str, rng: np.random.Generator) -> float:
     if action in ("grasp", "release"):
         return float(rng.uniform(0.8, 1.1))
@@ -819,6 +829,7 @@ def simulate_trial(spec: TrialSpec, config: SimulationConfig | None = None) -> R
     )
     meta = {**{k: str(v) for k, v in spec.to_json().items()}, "source": "slipkb simulator"}
     return Recording(
+        commands=_commands(spec.action, labels),
         start_ns=cfg.start_ns,
         tactile=tactile,
         wrench=wrench,
@@ -827,6 +838,20 @@ def simulate_trial(spec: TrialSpec, config: SimulationConfig | None = None) -> R
         source=f"simulated:{spec.name}",
         meta=meta,
     )
+
+
+def _commands(action: str, labels: Labels) -> tuple[MotionCommand, ...]:
+    """What the robot's controller announced: the action's motion, when it starts, for as long
+    as the plan says (the labelled segment). Not drawn from the trial's random numbers, so the
+    sensor streams are those of the same seed without commands."""
+    source = COMMANDED_BY.get(action)
+    if source is None:
+        return ()
+    names = list(labels.names)
+    i = names.index(action)
+    start = float(labels.t[i])
+    end = float(labels.t[i + 1]) if i + 1 < len(names) else start
+    return (MotionCommand(t=start, motion=action, duration=max(end - start, 1e-3), source=source),)
 
 
 def action_segment(recording: Recording) -> tuple[float, float]:

@@ -47,6 +47,7 @@ class SLIP(DefinedNamespace):
     GraphOutput: URIRef
     GraspController: URIRef
     InPort: URIRef
+    MotionArbitration: URIRef
     MotionContext: URIRef
     OutPort: URIRef
     Parameter: URIRef
@@ -66,7 +67,9 @@ class SLIP(DefinedNamespace):
     # properties
     algorithm: URIRef
     cols: URIRef
+    commandGrace: URIRef
     commanded: URIRef
+    confirmWithin: URIRef
     consumesType: URIRef
     coordinate: URIRef
     dataType: URIRef
@@ -92,11 +95,13 @@ class SLIP(DefinedNamespace):
     measuredOn: URIRef
     missCost: URIRef
     negativeTrials: URIRef
+    onContradiction: URIRef
     outputComponent: URIRef
     outputPort: URIRef
     padIndex: URIRef
     parameterName: URIRef
     positiveTrials: URIRef
+    precedence: URIRef
     producesType: URIRef
     prototypeOf: URIRef
     provenance: URIRef
@@ -104,6 +109,7 @@ class SLIP(DefinedNamespace):
     rank: URIRef
     rankedComponent: URIRef
     rateHz: URIRef
+    restContext: URIRef
     rows: URIRef
     specialises: URIRef
     toComponent: URIRef

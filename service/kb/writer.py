@@ -452,6 +452,21 @@ def _contexts_turtle(kb: KnowledgeBase, names: _Names, default_source: str) -> s
         )
         for t in kb.task_contexts
     )
+    arbitration = kb.motion_arbitration
+    if arbitration.name:  # the built-in default is not written: reading it back gives it again
+        out.append(
+            _statement(
+                names.thing(arbitration.name),
+                [
+                    ("a", "slip:MotionArbitration"),
+                    ("slip:precedence", _string(arbitration.precedence)),
+                    ("slip:confirmWithin", _number(float(arbitration.confirm_within))),
+                    ("slip:commandGrace", _number(float(arbitration.grace))),
+                    ("slip:onContradiction", _string(arbitration.on_contradiction)),
+                    ("slip:restContext", names.thing(arbitration.rest)),
+                ],
+            )
+        )
     taken: set[str] = set()
     for ranking in (*kb.detector_rankings, *kb.controller_rankings):
         out.append(_ranking(ranking, _ranking_name(ranking, taken), names, default_source))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from rdflib.namespace import DCTERMS
 from rdflib.term import Literal, Node
-from slipkb.ontology.model import MotionContext, Ranking, TaskContext
+from slipkb.ontology.model import MotionArbitration, MotionContext, Ranking, TaskContext
 from slipkb.service.kb.extract.reader import Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
@@ -138,3 +138,42 @@ def provenance(reader: Reader, node: Node) -> str:
 
 def _ranking_key(r: Ranking) -> tuple[str, str, int]:
     return (r.context, r.subject, r.rank)
+
+
+def motion_arbitration(reader: Reader, motions: set[str]) -> MotionArbitration:
+    """The knowledge base's ``slip:MotionArbitration`` (the built-in default when it has none).
+
+    The values' kinds and ranges are the SHACL shape's to report (MotionArbitrationShape); a
+    second arbitration, or a rest context that is not a motion context, is reported here.
+    """
+    nodes = reader.instances(SLIP.MotionArbitration)
+    if not nodes:
+        return MotionArbitration()
+    for extra in nodes[1:]:
+        reader.fail(
+            extra,
+            f"{reader.describe(extra)}: a knowledge base has at most one slip:MotionArbitration; "
+            f"{reader.describe(nodes[0])} is one already",
+        )
+    node = nodes[0]
+    default = MotionArbitration()
+    precedence = reader.text(node, SLIP.precedence)
+    on_contradiction = reader.text(node, SLIP.onContradiction)
+    confirm = reader.number(node, SLIP.confirmWithin, required=False)
+    grace = reader.number(node, SLIP.commandGrace, required=False)
+    rest_node = reader.one_iri(node, SLIP.restContext, required=False)
+    rest = local_name(rest_node) if rest_node is not None else default.rest
+    if rest_node is not None and rest not in motions:
+        reader.fail(
+            node,
+            f"{reader.describe(node)}: slip:restContext {rest} is not a motion context; "
+            f"known: {', '.join(sorted(motions))}",
+        )
+    return MotionArbitration(
+        precedence="monitor" if precedence == "monitor" else "command",
+        confirm_within=confirm if confirm is not None and confirm > 0 else default.confirm_within,
+        grace=grace if grace is not None and grace >= 0 else default.grace,
+        on_contradiction="keep" if on_contradiction == "keep" else "monitor",
+        rest=rest,
+        name=local_name(node),
+    )

@@ -24,6 +24,7 @@ from slipkb.ontology.errors import KnowledgeBaseError
 from slipkb.ontology.model import KnowledgeBase
 from slipkb.service.kb.extract.components import components as read_components
 from slipkb.service.kb.extract.components import sensors as read_sensors
+from slipkb.service.kb.extract.contexts import motion_arbitration as read_arbitration
 from slipkb.service.kb.extract.contexts import motion_contexts as read_motion_contexts
 from slipkb.service.kb.extract.contexts import rankings as read_rankings
 from slipkb.service.kb.extract.contexts import task_contexts as read_task_contexts
@@ -63,6 +64,7 @@ def extract(loaded: LoadedGraph) -> KnowledgeBase:
         reader, {d.name for d in detectors}, {c.name for c in controllers}
     )
     space = conceptual_space(reader, {m.name for m in motion_contexts})
+    arbitration = read_arbitration(reader, {m.name for m in motion_contexts})
     robots = read_robots(reader)
     unique_names(
         reader,
@@ -90,6 +92,7 @@ def extract(loaded: LoadedGraph) -> KnowledgeBase:
         conceptual_space=space,
         robots=robots,
         sources=loaded.sources,
+        motion_arbitration=arbitration,
     )
     if reader.problems:
         raise KnowledgeBaseError(reader.problems)
