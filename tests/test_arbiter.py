@@ -87,3 +87,14 @@ def test_arbitrate_over_a_trial_is_the_streaming_rule_sample_by_sample() -> None
     assert names[:50] == ["hold"] * 50  # t < 1.0
     assert set(names[50:175]) == {"move_base"}  # 1.0 <= t < 3.5
     assert set(names[175:]) == {"hold"}
+
+
+def test_the_same_command_repeated_extends_it_and_keeps_the_verdict() -> None:
+    arbiter = MotionArbiter(RULE)
+    arbiter.command(MotionCommand(1.0, "move_base", 0.3, "base_controller"))
+    arbiter.observe(1.2, "move_base")
+    for k in range(1, 20):  # a velocity command at 10 Hz, each good for 0.3 s
+        again = arbiter.command(MotionCommand(1.0 + 0.1 * k, "move_base", 0.3, "base_controller"))
+        assert (again.motion, again.state) == ("move_base", "confirmed")
+    assert arbiter.observe(3.5, "hold").motion == "move_base"  # 2.9 + 0.3 + 0.5 = 3.7
+    assert arbiter.observe(3.7, "hold").state == "ended"

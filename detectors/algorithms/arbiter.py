@@ -16,7 +16,8 @@ move. The rule that fuses both is the knowledge base's
 * Contradicted, ``on_contradiction "monitor"`` follows the monitor at once; ``"keep"`` keeps
   the command until it ends and records the disagreement.
 * A command that ends (its time is up, or it is cancelled) gives the context to the monitor.
-  A newer command replaces the one before.
+  A newer command replaces the one before; the same motion again from the same source while
+  it runs extends it (a velocity command repeated at its rate).
 
 Times are seconds on one clock: the stream's (a worker's frames, a recording) or the
 service's. :class:`MotionArbiter` is the streaming rule (a worker); :func:`arbitrate` runs it
@@ -94,7 +95,18 @@ class MotionArbiter:
         return self.tick(t)
 
     def command(self, command: MotionCommand) -> Arbitration:
-        """A new command (replaces any earlier one)."""
+        """A new command: replaces any earlier one, except that the same motion from the same
+        source while that one runs only extends it (a velocity command repeated at its rate, or
+        a planner's renewed announcement: the monitor's verdict so far stands)."""
+        old = self._command
+        if (
+            old is not None
+            and self._state in ("pending", "confirmed", "contradicted")
+            and (old.motion, old.source) == (command.motion, command.source)
+        ):
+            end = max(old.t + old.duration, command.t + command.duration)
+            self._command = MotionCommand(old.t, old.motion, end - old.t, old.source)
+            return self.tick(command.t)
         self._command = command
         self._state = "pending"
         self._why = ""
