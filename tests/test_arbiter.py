@@ -98,3 +98,16 @@ def test_the_same_command_repeated_extends_it_and_keeps_the_verdict() -> None:
         assert (again.motion, again.state) == ("move_base", "confirmed")
     assert arbiter.observe(3.5, "hold").motion == "move_base"  # 2.9 + 0.3 + 0.5 = 3.7
     assert arbiter.observe(3.7, "hold").state == "ended"
+
+
+def test_the_motion_before_the_command_does_not_contradict_it_until_the_monitor_changes() -> None:
+    arbiter = MotionArbiter(RULE)
+    arbiter.observe(1.0, "grasp")  # the grasp is over, the monitor's dwell still shows it
+    lift = arbiter.command(MotionCommand(1.1, "move_arm", 1.0, "arm_controller"))
+    assert (lift.motion, lift.state) == ("move_arm", "pending")
+    assert arbiter.observe(1.2, "grasp").state == "pending"
+    assert arbiter.observe(1.26, "move_arm").state == "confirmed"
+    # A motion the monitor changes to after the command does contradict it.
+    arbiter.command(MotionCommand(3.0, "move_base", 1.0, "base_controller"))
+    arbiter.observe(3.1, "hold")
+    assert arbiter.observe(3.2, "move_arm").state == "contradicted"

@@ -59,8 +59,9 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command(
         "evaluate",
-        "sim",
-        "Tables 1-2 of the paper (+ adaptive column) on simulated or recorded trials",
+        "evaluate",
+        "Tables 1-2 of the paper with adaptive columns against every fixed detector, "
+        "rankings measured on a training set",
     ),
     Command("serve", "service", "run the decision service (HTTP + worker push channel)"),
     Command("task", "service", "set a robot's task context"),

@@ -8,7 +8,8 @@ exit code):
 * ``history``   kb init, log, show, diff, rollback, set-rank, set-param, put (its history and
   edits through a service)
 * ``detect``    detect, calibrate, prototypes (recordings and detectors)
-* ``sim``       simulate, evaluate (the simulated experiment and the paper's tables)
+* ``sim``       simulate (the simulated experiment as labelled bags)
+* ``evaluate``  evaluate (the paper's tables, adaptive against fixed, measured rankings)
 * ``service``   serve, task, robot, robots, events, strategy (the service and its clients)
 * ``runtime``   worker, demo (the detector worker and the end-to-end demo)
 

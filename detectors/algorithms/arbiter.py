@@ -11,8 +11,9 @@ move. The rule that fuses both is the knowledge base's
 * ``precedence "command"``: a command's context takes effect at once and holds for its
   expected duration plus ``grace``; ``"monitor"``: only the monitor sets the context.
 * The monitor confirms a command by reporting its context; it contradicts it by not doing so
-  within ``confirm_within`` s, or by reporting a motion that is neither the command's nor the
-  ``rest`` context (``hold``).
+  within ``confirm_within`` s, or by reporting, after the command, a motion that is neither the
+  command's nor the ``rest`` context (``hold``). What the monitor reported when the command
+  came (the motion before, still within its dwell) does not contradict it until it changes.
 * Contradicted, ``on_contradiction "monitor"`` follows the monitor at once; ``"keep"`` keeps
   the command until it ends and records the disagreement.
 * A command that ends (its time is up, or it is cancelled) gives the context to the monitor.
@@ -82,6 +83,9 @@ class MotionArbiter:
         self._state: CommandState = "none"
         self._why = ""
         self._since = 0.0  # when the state was entered
+        # The monitor's report when the command came: the motion before it (the monitor lags
+        # by its dwell), which is not a contradiction until the monitor changes.
+        self._found: str | None = None
         self.current = Arbitration(None, "monitor", None, "none", "no joint state yet")
 
     @property
@@ -91,6 +95,8 @@ class MotionArbiter:
 
     def observe(self, t: float, monitor: str | None) -> Arbitration:
         """The monitor reports ``monitor`` at ``t`` (its context after its dwell)."""
+        if monitor != self._monitor:
+            self._found = None
         self._monitor = monitor
         return self.tick(t)
 
@@ -108,6 +114,7 @@ class MotionArbiter:
             self._command = MotionCommand(old.t, old.motion, end - old.t, old.source)
             return self.tick(command.t)
         self._command = command
+        self._found = self._monitor
         self._state = "pending"
         self._why = ""
         self._since = command.t
@@ -138,7 +145,7 @@ class MotionArbiter:
             if self._state == "pending":
                 self._state, self._since = "confirmed", t
             return
-        if seen is not None and seen not in (cmd.motion, policy.rest):
+        if seen is not None and seen not in (cmd.motion, policy.rest) and seen != self._found:
             self._state, self._since = "contradicted", t
             self._why = f"the monitor reports {seen}"
         elif self._state == "pending" and t - cmd.t >= policy.confirm_within:

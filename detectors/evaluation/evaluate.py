@@ -19,11 +19,22 @@ in a slip state there, inside the action segment. The task context is fixed for 
 disturbs it, which is carrying; the task also fixes which detectors are admissible through
 the controller that must consume their output, so other tasks give other adaptive columns).
 
+**Commands and rankings: the adaptive columns.** A trial's commands (``Recording.commands``:
+what the robot's controllers announced) are fused with the monitor's context by the knowledge
+base's arbitration (:mod:`slipkb.detectors.algorithms.arbiter`, the same code as a worker's).
+The harness runs up to four adaptive columns, so the gain of each part shows:
+``Adaptive`` (commands and the ``measured`` knowledge base's rankings, when one is given, else
+the knowledge base's own), ``Adaptive (monitor)`` (the same rankings, the monitor alone),
+and with a measured knowledge base also ``Adaptive (kb ranks)`` and
+``Adaptive (kb ranks, monitor)`` (the given knowledge base's rankings: the shipped one's are
+the paper's). :mod:`.compare` sets each against the fixed detectors the task admits.
+
 **Motion monitor confusion.** Every joint sample's true context comes from its label:
 ``grasp -> grasp``, ``release -> release``, ``move_base -> move_base``, and ``hold``,
 ``rotate_*``, ``slip_*`` -> ``hold`` (the robot itself does not move in those; a person moves
 the object). Rows are true contexts, columns the monitor's reported contexts (after its
-minimum dwell), counts are joint samples.
+minimum dwell), counts are joint samples; ``fused`` is the same for the context the primary
+adaptive column decided on (commands and monitor, fused).
 """
 
 from __future__ import annotations
@@ -34,6 +45,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from slipkb.detectors.algorithms.arbiter import arbitrate
 from slipkb.detectors.algorithms.events import NONE, SLIP_DOWN, SLIP_UP
 from slipkb.detectors.algorithms.frames import SlipTrace
 from slipkb.detectors.algorithms.motion import MotionMonitor
@@ -47,7 +59,7 @@ from slipkb.detectors.algorithms.registry import DETECTORS, Parameters
 from slipkb.detectors.algorithms.streams import Recording, TactileStream, WrenchStream
 from slipkb.detectors.sim.simulator import ACTIONS, HOLD, SLIP_ACTIONS, action_segment
 from slipkb.ontology.errors import SignalError, SlipkbError
-from slipkb.ontology.model import Decider, KnowledgeBase
+from slipkb.ontology.model import ConceptualSpace, Decider, KnowledgeBase
 
 #: The paper's three detectors (registry names), in the order of the tables' columns.
 PAPER_DETECTORS: tuple[str, ...] = (
@@ -55,8 +67,31 @@ PAPER_DETECTORS: tuple[str, ...] = (
     "force_slip_detector",
     "combined_slip_detector",
 )
-COLUMNS: tuple[str, ...] = ("Tactile", "Force", "Combined", "Adaptive")
-COLUMN_OF = dict(zip(PAPER_DETECTORS, COLUMNS[:3], strict=True))
+FIXED_COLUMNS: tuple[str, ...] = ("Tactile", "Force", "Combined")
+COLUMN_OF = dict(zip(PAPER_DETECTORS, FIXED_COLUMNS, strict=True))
+DETECTOR_OF = {column: name for name, column in COLUMN_OF.items()}
+ADAPTIVE = "Adaptive"
+ADAPTIVE_MONITOR = "Adaptive (monitor)"
+ADAPTIVE_KB = "Adaptive (kb ranks)"
+ADAPTIVE_KB_MONITOR = "Adaptive (kb ranks, monitor)"
+#: The columns of a run with a measured knowledge base (without one, the first two adaptive).
+COLUMNS: tuple[str, ...] = (
+    *FIXED_COLUMNS,
+    ADAPTIVE,
+    ADAPTIVE_MONITOR,
+    ADAPTIVE_KB,
+    ADAPTIVE_KB_MONITOR,
+)
+#: Short headers of the text tables.
+HEADERS = {
+    "Tactile": "Tactile",
+    "Force": "Force",
+    "Combined": "Combined",
+    ADAPTIVE: "Adaptive",
+    ADAPTIVE_MONITOR: "-commands",
+    ADAPTIVE_KB: "-measured",
+    ADAPTIVE_KB_MONITOR: "-both",
+}
 #: Table 1 rows (non-slip actions) and Table 2 rows (slip actions), in the paper's order.
 TABLE1_ACTIONS: tuple[str, ...] = tuple(a for a in ACTIONS if a not in SLIP_ACTIONS)
 TABLE2_ACTIONS: tuple[str, ...] = SLIP_ACTIONS
@@ -139,6 +174,15 @@ class TrialInfo:
     grasp: str = "unknown"
     trial: int = 0
     source: str = ""
+    #: The simulation seed the trial was drawn with (None: a recording).
+    seed: int | None = None
+
+    @property
+    def key(self) -> tuple[object, ...]:
+        """What makes two trials the same trial: the simulated draw, or the file."""
+        if self.seed is not None:
+            return ("simulated", self.seed, self.action, self.object, self.grasp, self.trial)
+        return ("recorded", self.source)
 
 
 @dataclass(frozen=True)
@@ -148,12 +192,14 @@ class TrialResult:
     Attributes:
         info: the trial.
         segment: ``(start, end)`` of the action (s).
-        fired: per column (``Tactile``, ``Force``, ``Combined``, ``Adaptive``) whether it fired
-            inside the action segment.
+        fired: per column (``Tactile``, ..., ``Adaptive``, ...) whether it fired inside the
+            action segment.
         direction: per column the first directional state inside the segment
             (``slip_up``/``slip_down``) or ``""``.
-        adaptive_detectors: the detectors the adaptive column activated, in order.
+        adaptive_detectors: the detectors the primary adaptive column activated, in order.
         confusion: ``(n_true, n_reported)`` joint-sample counts (see :class:`Evaluation`).
+        fused: the same for the primary adaptive column's context (commands and monitor).
+        activated: per adaptive column the detectors it activated, in order.
     """
 
     info: TrialInfo
@@ -162,6 +208,8 @@ class TrialResult:
     direction: Mapping[str, str]
     adaptive_detectors: tuple[str, ...]
     confusion: np.ndarray
+    fused: np.ndarray | None = None
+    activated: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
 
 @dataclass
@@ -175,6 +223,13 @@ class Evaluation:
     thresholds: dict[str, float]
     trials: list[TrialResult] = field(default_factory=list)
     decisions: dict[str, str | None] = field(default_factory=dict)
+    columns: tuple[str, ...] = COLUMNS[:5]
+    #: The fixed columns whose detector the task admits (the knowledge base's fixed strategy
+    #: finds a controller for it in some motion context).
+    admissible: tuple[str, ...] = FIXED_COLUMNS
+    #: Per adaptive column: its rankings' knowledge base, whether commands count, the
+    #: selection per motion context.
+    adaptive: dict[str, dict[str, object]] = field(default_factory=dict)
 
     def counts(self, action: str, column: str) -> tuple[int, int]:
         """``(fired, trials)`` of ``column`` over the trials of ``action``."""
@@ -186,7 +241,7 @@ class Evaluation:
         out: list[dict[str, object]] = []
         for action in actions:
             row: dict[str, object] = {"action": action}
-            for column in COLUMNS:
+            for column in self.columns:
                 row[column] = list(self.counts(action, column))
             out.append(row)
         return out
@@ -201,18 +256,32 @@ class Evaluation:
         for r in self.trials:
             value = str(getattr(r.info, attribute))
             cell = out.setdefault(r.info.action, {}).setdefault(
-                value, {c: [0, 0] for c in COLUMNS}
+                value, {c: [0, 0] for c in self.columns}
             )
-            for c in COLUMNS:
+            for c in self.columns:
                 cell[c][0] += int(bool(r.fired[c]))
                 cell[c][1] += 1
         return out
 
-    def confusion(self) -> np.ndarray:
-        """``(contexts, contexts)`` joint-sample counts, rows true, columns reported."""
-        if not self.trials:
-            return np.zeros((len(self.contexts), len(self.contexts)), dtype=np.int64)
-        return np.asarray(sum(r.confusion for r in self.trials), dtype=np.int64)
+    def confusion(self, fused: bool = False) -> np.ndarray:
+        """``(contexts, contexts)`` joint-sample counts, rows true, columns reported (by the
+        monitor, or ``fused``: the primary adaptive column's context)."""
+        n = len(self.contexts)
+        total = np.zeros((n, n), dtype=np.int64)
+        for r in self.trials:
+            part = r.fused if fused else r.confusion
+            if part is not None:
+                total += part
+        return total
+
+    def accuracy(self, fused: bool = False) -> dict[str, float]:
+        """Per true context with samples: the share of its joint samples reported right."""
+        matrix = self.confusion(fused)
+        return {
+            name: float(matrix[i, i] / matrix[i].sum())
+            for i, name in enumerate(self.contexts)
+            if matrix[i].sum()
+        }
 
     def direction_counts(self) -> dict[str, dict[str, list[int]]]:
         """Per slip action and column: ``[correct direction, fired]``."""
@@ -224,7 +293,7 @@ class Evaluation:
                     sum(r.fired[c] and r.direction[c] == action for r in rows),
                     sum(bool(r.fired[c]) for r in rows),
                 ]
-                for c in COLUMNS
+                for c in self.columns
             }
         return out
 
@@ -236,6 +305,9 @@ class Evaluation:
             "kb_hash": self.kb_hash,
             "thresholds": self.thresholds,
             "decisions": self.decisions,
+            "columns": list(self.columns),
+            "admissible": list(self.admissible),
+            "adaptive": self.adaptive,
             "trials": len(self.trials),
             "table1_false_positives": self.table(TABLE1_ACTIONS),
             "table2_true_positives": self.table(TABLE2_ACTIONS),
@@ -247,6 +319,9 @@ class Evaluation:
                 "rows": "true context (from labels)",
                 "columns": "reported by the motion monitor",
                 "counts": matrix.tolist(),
+                "accuracy": self.accuracy(),
+                "fused_counts": self.confusion(fused=True).tolist(),
+                "fused_accuracy": self.accuracy(fused=True),
             },
             "per_trial": [
                 {
@@ -255,24 +330,53 @@ class Evaluation:
                     "grasp": r.info.grasp,
                     "trial": r.info.trial,
                     "source": r.info.source,
+                    "seed": r.info.seed,
                     "segment": list(r.segment),
                     "fired": dict(r.fired),
                     "direction": dict(r.direction),
                     "adaptive_detectors": list(r.adaptive_detectors),
+                    "activated": {c: list(v) for c, v in r.activated.items()},
                 }
                 for r in self.trials
             ],
         }
 
 
+@dataclass(frozen=True)
+class AdaptiveColumn:
+    """One adaptive column: whose rankings select, and whether commands count.
+
+    Attributes:
+        column: its name in the tables.
+        selected: the detector selected per motion context (one decision each, looked up once:
+            the context space is finite).
+        commands: whether the trial's commands are fused with the monitor (else the monitor
+            alone sets the context).
+        rankings: where its rankings came from (``measured`` or ``knowledge base``).
+        kb_hash: the knowledge base that decided.
+    """
+
+    column: str
+    selected: Mapping[str, str | None]
+    commands: bool
+    rankings: str
+    kb_hash: str
+
+
 class Harness:
     """Runs the detectors, the motion monitor and the selection on trials.
 
     Args:
-        snapshot: a knowledge-base snapshot (``load_snapshot(kb_dir)``).
-        task: the task context of the adaptive column.
+        snapshot: a knowledge-base snapshot (``load_snapshot(kb_dir)``): its detectors,
+            conceptual space and arbitration run; its rankings give the ``kb ranks`` columns.
+        task: the task context of the adaptive columns.
         strategy: the selection strategy (None: the snapshot's default).
         min_dwell: the motion monitor's minimum dwell (s).
+        measured: the same knowledge base with measured rankings (:mod:`.rankings`): its
+            decisions make the primary ``Adaptive`` columns. None: the snapshot's do.
+        space: a conceptual space to run the monitor with instead of the snapshot's (e.g. one
+            learned from the training set).
+        adaptive: False runs the fixed detectors only (a training set's measurement).
     """
 
     def __init__(
@@ -282,12 +386,17 @@ class Harness:
         task: str = DEFAULT_TASK,
         strategy: str | None = None,
         min_dwell: float = 0.2,
+        measured: Decider | None = None,
+        space: ConceptualSpace | None = None,
+        adaptive: bool = True,
     ) -> None:
         kb = snapshot.kb
-        if kb.conceptual_space is None:
+        space = space or kb.conceptual_space
+        if space is None:
             raise SignalError("the knowledge base has no conceptual space for the motion monitor")
         self.detectors = DetectorSet.from_kb(kb)
-        self.monitor = MotionMonitor(motion_space(kb.conceptual_space), min_dwell=min_dwell)
+        self.monitor = MotionMonitor(motion_space(space), min_dwell=min_dwell)
+        self.arbitration = kb.motion_arbitration
         self.task = task
         self.strategy = strategy or snapshot.default_strategy
         contexts = [m.name for m in kb.motion_contexts]
@@ -295,14 +404,56 @@ class Harness:
             if concept not in contexts:
                 contexts.append(concept)
         self.contexts = tuple(contexts)
-        # The context space is finite: one decision per motion context, looked up once.
-        self.selected: dict[str, str | None] = {}
+        deciders: list[tuple[str, Decider, bool, str]] = []
+        if measured is not None:
+            deciders += [
+                (ADAPTIVE, measured, True, "measured"),
+                (ADAPTIVE_MONITOR, measured, False, "measured"),
+                (ADAPTIVE_KB, snapshot, True, "knowledge base"),
+                (ADAPTIVE_KB_MONITOR, snapshot, False, "knowledge base"),
+            ]
+        else:
+            deciders += [
+                (ADAPTIVE, snapshot, True, "knowledge base"),
+                (ADAPTIVE_MONITOR, snapshot, False, "knowledge base"),
+            ]
+        self.adaptive = tuple(
+            self._column(column, decider, commands, rankings)
+            for column, decider, commands, rankings in (deciders if adaptive else [])
+        )
+        self.selected = dict(self.adaptive[0].selected) if self.adaptive else {}
+        self.kb_hash = self.adaptive[0].kb_hash if self.adaptive else snapshot.kb_hash
+        self.admissible = self._admissible(snapshot)
+
+    def _column(
+        self, column: str, decider: Decider, commands: bool, rankings: str
+    ) -> AdaptiveColumn:
+        selected: dict[str, str | None] = {}
         kb_hash = ""
         for motion in self.contexts:
-            decision = snapshot.decide(motion, task, None, self.strategy)
-            self.selected[motion] = decision.detector
+            decision = decider.decide(motion, self.task, None, self.strategy)
+            selected[motion] = decision.detector
             kb_hash = decision.kb_hash
-        self.kb_hash = kb_hash
+        return AdaptiveColumn(column, selected, commands, rankings, kb_hash)
+
+    def _admissible(self, snapshot: Decider) -> tuple[str, ...]:
+        """The fixed columns the task admits: the fixed strategy of the detector finds a
+        controller for the task in some motion context (what the knowledge base would run).
+        A knowledge base without the fixed strategy cannot say: every fixed column counts."""
+        if "fixed" not in snapshot.strategies:
+            return FIXED_COLUMNS
+        return tuple(
+            COLUMN_OF[name]
+            for name in PAPER_DETECTORS
+            if any(
+                snapshot.decide(m, self.task, None, f"fixed:{name}").detector == name
+                for m in self.contexts
+            )
+        )
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return (*FIXED_COLUMNS, *(a.column for a in self.adaptive))
 
     def new_evaluation(self) -> Evaluation:
         return Evaluation(
@@ -316,8 +467,20 @@ class Harness:
                 "combined_force": self.detectors.combined.force.threshold,
                 "combined_tactile": self.detectors.combined.tactile.threshold,
                 "tare_samples": float(self.detectors.force.tare_samples),
+                "min_dwell": self.monitor.min_dwell,
             },
             decisions=dict(self.selected),
+            columns=self.columns,
+            admissible=self.admissible,
+            adaptive={
+                a.column: {
+                    "rankings": a.rankings,
+                    "commands": a.commands,
+                    "kb_hash": a.kb_hash,
+                    "selected": dict(a.selected),
+                }
+                for a in self.adaptive
+            },
         )
 
     def evaluate(
@@ -336,7 +499,7 @@ class Harness:
         return result
 
     def trial(self, info: TrialInfo, recording: Recording) -> TrialResult:
-        """One trial: the three detectors, the adaptive selection, the monitor's confusion."""
+        """One trial: the three detectors, the adaptive columns, the monitor's confusion."""
         where = recording.source or info.source or "recording"
         try:
             start, end = action_segment(recording)
@@ -348,26 +511,57 @@ class Harness:
                 fired[COLUMN_OF[name]], direction[COLUMN_OF[name]] = _outcome(trace.states[inside])
             joints = _need(recording.joints, "joint", recording)
             motion = self.monitor.classify(joints)
-            states, used = self._adaptive(recording, motion.t, motion.reported, start, end)
-            fired["Adaptive"], direction["Adaptive"] = _outcome(states)
-            confusion = self._confusion(recording, motion.t, motion.reported)
+            monitored = motion.names()
+            fused = self._fused(recording, motion.t, monitored)
+            activated: dict[str, tuple[str, ...]] = {}
+            fused_confusion = None
+            runs: dict[tuple[tuple[str | None, ...]], tuple[np.ndarray, tuple[str, ...]]] = {}
+            for column in self.adaptive:
+                contexts = fused if column.commands else monitored
+                chosen = tuple(column.selected.get(c) for c in contexts)
+                if (chosen,) not in runs:  # two columns that choose alike run once
+                    runs[(chosen,)] = self._adaptive(recording, motion.t, chosen, start, end)
+                states, used = runs[(chosen,)]
+                fired[column.column], direction[column.column] = _outcome(states)
+                activated[column.column] = used
+            confusion = self._confusion(recording, motion.t, monitored)
+            if self.adaptive:
+                fused_confusion = self._confusion(recording, motion.t, fused)
         except SlipkbError as exc:
             if where in str(exc):
                 raise
             raise type(exc)(f"{where}: {exc}") from exc
-        return TrialResult(info, (start, end), fired, direction, used, confusion)
+        primary = activated[self.adaptive[0].column] if self.adaptive else ()
+        return TrialResult(
+            info, (start, end), fired, direction, primary, confusion, fused_confusion, activated
+        )
+
+    def _fused(self, recording: Recording, t: np.ndarray, monitored: list[str]) -> list[str]:
+        """The context per joint sample with the trial's commands fused in (the arbiter)."""
+        known = set(self.contexts)
+        for k, command in enumerate(recording.commands):
+            if command.motion not in known:
+                raise SignalError(
+                    f"command {k} ({command.source} at t={command.t:.3f} s) names the motion "
+                    f"context {command.motion!r}, which the knowledge base does not have; "
+                    f"valid: {', '.join(self.contexts)}"
+                )
+        fused = arbitrate(t.tolist(), monitored, recording.commands, self.arbitration)
+        return [a.motion or monitored[k] for k, a in enumerate(fused)]
 
     def _adaptive(
         self,
         recording: Recording,
         t_joint: np.ndarray,
-        reported: np.ndarray,
+        chosen: Sequence[str | None],
         start: float,
         end: float,
     ) -> tuple[np.ndarray, tuple[str, ...]]:
-        """States of the selected detector inside the action segment, and the detectors used."""
-        concepts = self.monitor.concepts
-        chosen = [self.selected.get(concepts[int(i)]) for i in reported.tolist()]
+        """States of the selected detector inside the action segment, and the detectors used.
+
+        ``chosen`` is the detector selected at each joint sample; each run of one detector is
+        a fresh activation (§3.3) over the stream samples inside the run.
+        """
         # Runs of one selected detector: [t of first sample, t of the next run's first sample).
         runs: list[tuple[float, float, str | None]] = []
         for k, name in enumerate(chosen):
@@ -392,7 +586,9 @@ class Harness:
         merged = np.concatenate(states) if states else np.zeros(0, dtype=np.int8)
         return merged, tuple(used)
 
-    def _confusion(self, recording: Recording, t: np.ndarray, reported: np.ndarray) -> np.ndarray:
+    def _confusion(
+        self, recording: Recording, t: np.ndarray, reported: Sequence[str]
+    ) -> np.ndarray:
         labels = recording.labels
         assert labels is not None  # action_segment checked it
         index = {c: i for i, c in enumerate(self.contexts)}
@@ -401,10 +597,39 @@ class Harness:
         true_idx = np.array(
             [index[TRUE_CONTEXT.get(n, "hold")] for n in true_names], dtype=np.int64
         )
-        concept_idx = np.array([index[c] for c in self.monitor.concepts], dtype=np.int64)
-        rep_idx = concept_idx[reported]
+        rep_idx = np.array([index[c] for c in reported], dtype=np.int64)
         n = len(self.contexts)
         return np.bincount(true_idx * n + rep_idx, minlength=n * n).reshape(n, n)
+
+
+def check_apart(training: Iterable[TrialInfo], test: Iterable[TrialInfo]) -> None:
+    """Refuse a training set that shares a trial or a seed with the test set.
+
+    Measured rankings (or a learned monitor) judged on the trials they were measured on would
+    report their fit, not how they do on trials they have not seen. Two trials are the same
+    when :attr:`TrialInfo.key` is (the simulated draw, or the same file); simulated trials must
+    also not share a trial seed.
+
+    Raises:
+        SignalError: naming the first shared trial or seed.
+    """
+    train = list(training)
+    held = list(test)
+    keys = {info.key: info for info in train}
+    for info in held:
+        if info.key in keys:
+            raise SignalError(
+                f"the training and test sets share the trial {info.source or info.key}: "
+                "rankings measured on a trial must be evaluated on others (another "
+                "--train-seed or other --train-recordings)"
+            )
+    seeds = {info.seed for info in train if info.seed is not None}
+    shared = sorted(s for s in {info.seed for info in held if info.seed is not None} if s in seeds)
+    if shared:
+        raise SignalError(
+            f"the training and test sets share the simulation seed {shared[0]}: choose "
+            "another --train-seed"
+        )
 
 
 def _outcome(states: np.ndarray) -> tuple[bool, str]:
@@ -453,18 +678,20 @@ def _window(recording: Recording, t_on: float, t_off: float) -> Recording:
 
 
 def format_tables(result: Evaluation) -> str:
-    """Tables 1 and 2 and the confusion matrix as plain text (the paper's layout + Adaptive)."""
+    """Tables 1 and 2 and the confusion matrices as plain text (the paper's layout + the
+    adaptive columns)."""
     width = max(len(t) for t in ACTION_TITLES.values()) + 2
     cells = 10
+    columns = result.columns
     lines: list[str] = []
 
     def block(title: str, kind: str, actions: Sequence[str]) -> None:
         lines.append(title)
-        lines.append(" " * width + f"{kind:^{cells * len(COLUMNS)}}")
-        lines.append(" " * width + "".join(f"{c:>{cells}}" for c in COLUMNS))
+        lines.append(" " * width + f"{kind:^{cells * len(columns)}}")
+        lines.append(" " * width + "".join(f"{HEADERS.get(c, c):>{cells}}" for c in columns))
         for action in actions:
             row = ACTION_TITLES.get(action, action).ljust(width)
-            for column in COLUMNS:
+            for column in columns:
                 k, n = result.counts(action, column)
                 row += f"{k}/{n}".rjust(cells)
             lines.append(row)
@@ -478,16 +705,37 @@ def format_tables(result: Evaluation) -> str:
     block(
         "Table 2. Slip actions: trials in which a detector fired.", "True positives", TABLE2_ACTIONS
     )
-    lines.append(
-        f"Adaptive: task {result.task}, strategy {result.strategy}; selected per motion context: "
-        + ", ".join(f"{m} -> {d or 'none'}" for m, d in result.decisions.items())
-    )
+    lines.append(f"Adaptive columns (task {result.task}, strategy {result.strategy}):")
+    for column, about in result.adaptive.items():
+        selected = about["selected"]
+        assert isinstance(selected, dict)
+        how = "commands + monitor" if about["commands"] else "monitor only"
+        lines.append(
+            f"  {HEADERS.get(column, column):>9}  {column}: {how}, {about['rankings']} rankings; "
+            + ", ".join(f"{m} -> {_short(d)}" for m, d in selected.items())
+        )
     lines.append("")
-    matrix = result.confusion()
+    for fused in (False, True):
+        lines.extend(_confusion_lines(result, fused))
+    return "\n".join(lines)
+
+
+def _short(detector: object) -> str:
+    return str(detector).removesuffix("_slip_detector") if detector else "none"
+
+
+def _confusion_lines(result: Evaluation, fused: bool) -> list[str]:
+    matrix = result.confusion(fused)
+    if not matrix.sum():
+        return []
     names = result.contexts
     cw = max(10, max(len(n) for n in names) + 2)
-    lines.append("Motion monitor: joint samples, rows true context (labels), columns reported.")
-    lines.append(" " * cw + "".join(f"{n:>{cw}}" for n in names))
+    title = (
+        "Fused context (commands + monitor, the Adaptive column's): joint samples, rows true."
+        if fused
+        else "Motion monitor alone: joint samples, rows true context (labels), columns reported."
+    )
+    lines = [title, " " * cw + "".join(f"{n:>{cw}}" for n in names)]
     for i, name in enumerate(names):
         total = int(matrix[i].sum())
         if total == 0:
@@ -497,15 +745,17 @@ def format_tables(result: Evaluation) -> str:
             + "".join(f"{int(v):>{cw}}" for v in matrix[i])
             + f"   ({100.0 * matrix[i, i] / total:.1f} % right)"
         )
-    return "\n".join(lines)
+    lines.append("")
+    return lines
 
 
 def table_rows_csv(result: Evaluation, actions: Sequence[str]) -> list[list[str]]:
     """A table in the paper's layout for CSV: action, then ``k/n`` per column, then rates."""
-    header = ["action", *COLUMNS, *(f"{c}_rate" for c in COLUMNS)]
+    columns = result.columns
+    header = ["action", *columns, *(f"{c}_rate" for c in columns)]
     rows = [header]
     for action in actions:
-        counts = [result.counts(action, c) for c in COLUMNS]
+        counts = [result.counts(action, c) for c in columns]
         rows.append(
             [action]
             + [f"{k}/{n}" for k, n in counts]

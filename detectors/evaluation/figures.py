@@ -4,6 +4,7 @@
   force/torque of the wrench sensor, (b) the tactile slip signal of eq. 7 with the threshold.
 * :func:`figure_counts` - the per-action counts of Tables 1-2 as grouped bars.
 * :func:`figure_confusion` - the motion monitor's confusion matrix.
+* :func:`figure_adaptive` - each adaptive column against the fixed detectors the task admits.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from slipkb.detectors.algorithms.frames import SlipTrace
 from slipkb.detectors.algorithms.streams import Recording
 from slipkb.detectors.evaluation.evaluate import (
     ACTION_TITLES,
-    COLUMNS,
+    FIXED_COLUMNS,
     TABLE1_ACTIONS,
     TABLE2_ACTIONS,
     Evaluation,
@@ -67,14 +68,15 @@ def figure_counts(path: Path, result: Evaluation, *, title: str = "") -> Path:
     """Grouped bars: per action, the share of trials in which each column fired."""
     actions = (*TABLE1_ACTIONS, *TABLE2_ACTIONS)
     fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
-    width = 0.8 / len(COLUMNS)
+    columns = result.columns
+    width = 0.8 / len(columns)
     x = np.arange(len(actions))
-    for j, column in enumerate(COLUMNS):
+    for j, column in enumerate(columns):
         rates = []
         for action in actions:
             k, n = result.counts(action, column)
             rates.append(k / n if n else 0.0)
-        ax.bar(x + (j - (len(COLUMNS) - 1) / 2) * width, rates, width, label=column)
+        ax.bar(x + (j - (len(columns) - 1) / 2) * width, rates, width, label=column)
     ax.axvline(len(TABLE1_ACTIONS) - 0.5, color="grey", linestyle="--")
     ax.text(
         len(TABLE1_ACTIONS) / 2 - 0.5,
@@ -127,6 +129,44 @@ def figure_confusion(path: Path, result: Evaluation) -> Path:
     ax.set_xlabel("reported by the motion monitor")
     ax.set_ylabel("true context (labels)")
     ax.set_title("Motion monitor, share of joint samples", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure_adaptive(path: Path, result: Evaluation, *, title: str = "") -> Path:
+    """Per action: each fixed detector the task admits (grey) and each adaptive column
+    (colour), false positives above (lower is better), true positives below (higher)."""
+    fixed = [c for c in result.columns if c in result.admissible]
+    adaptive = [c for c in result.columns if c not in FIXED_COLUMNS]
+    columns = fixed + adaptive
+    fig, axes = plt.subplots(
+        2, 1, figsize=(10, 6.5), constrained_layout=True,
+        gridspec_kw={"height_ratios": [len(TABLE1_ACTIONS), len(TABLE2_ACTIONS) + 1]},
+    )
+    greys = ["0.75", "0.55", "0.35"]
+    colours = ["tab:red", "tab:orange", "tab:blue", "tab:cyan"]
+    for ax, actions, what in (
+        (axes[0], TABLE1_ACTIONS, "false positives (lower is better)"),
+        (axes[1], TABLE2_ACTIONS, "true positives (higher is better)"),
+    ):
+        width = 0.8 / len(columns)
+        x = np.arange(len(actions))
+        for j, column in enumerate(columns):
+            counts = [result.counts(a, column) for a in actions]
+            values = [k for k, _ in counts]
+            colour = greys[j % 3] if column in fixed else colours[(j - len(fixed)) % 4]
+            bars = ax.bar(
+                x + (j - (len(columns) - 1) / 2) * width, values, width, label=column, color=colour
+            )
+            ax.bar_label(bars, fontsize=6, padding=1)
+        ax.set_xticks(x, [ACTION_TITLES[a] for a in actions], fontsize=8)
+        total = max((result.counts(a, columns[0])[1] for a in actions), default=0)
+        ax.set_ylabel(f"trials of {total}" if total else "trials")
+        ax.set_title(what, fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.suptitle(title or f"Adaptive against fixed detectors (task {result.task})", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

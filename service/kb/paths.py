@@ -93,3 +93,47 @@ def content_hash(paths: KbPaths, limits: FileLimits = DEFAULT_LIMITS) -> str:
                 digest.update(b"\0refused")
             digest.update(b"\0")
     return digest.hexdigest()[:12]
+
+
+#: The file of a knowledge base's detector rankings per motion context (the paper's, shipped),
+#: which measured rankings (``slipkb evaluate --rankings-out``) replace.
+DETECTOR_RANKINGS = "ontology/detector_rankings.ttl"
+
+
+def copy_with(
+    paths: KbPaths, out: Path, replace: dict[str, bytes], limits: FileLimits = DEFAULT_LIMITS
+) -> KbPaths:
+    """Copy a knowledge base into ``out`` (``out/ontology``, ``out/rules``) with some files
+    replaced (or added): ``replace`` maps a path relative to the folder (``ontology/x.ttl``)
+    to its new content. The files are read as the loaders read them (bounded, regular files
+    inside the folder only), so the copy is what a load of the original would read: its
+    Turtle, rules and TOML files (the packaged folders are also Python packages).
+
+    Raises:
+        KnowledgeBaseError: a file of the original is refused, or a replaced path is not
+            inside ``ontology/`` or ``rules/``.
+    """
+    for relative in replace:
+        parts = Path(relative).parts
+        if len(parts) < 2 or parts[0] not in ("ontology", "rules") or ".." in parts:
+            raise KnowledgeBaseError(
+                [Problem("kb_dir", f"{relative}: only files inside ontology/ or rules/ can be "
+                         "replaced", file=relative)]
+            )
+    copied = KbPaths(ontology_dir=out / "ontology", rules_dir=out / "rules")
+    for root, target in ((paths.ontology_dir, copied.ontology_dir),
+                         (paths.rules_dir, copied.rules_dir)):
+        target.mkdir(parents=True, exist_ok=True)
+        for path in list_kb_files(Path(root), _kb_file, recursive=True, limits=limits):
+            dest = target / path.relative_to(root)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(read_kb_file(path, Path(root).parent, limits))
+    for relative, content in replace.items():
+        dest = out / relative
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_bytes(content)
+    return copied
+
+
+def _kb_file(path: Path) -> bool:
+    return path.suffix in (".ttl", ".lp", ".toml") and "__pycache__" not in path.parts
