@@ -4,8 +4,9 @@ The contract is :mod:`slipkb.ontology.protocol` (level-triggered): on every (re)
 link sends ``hello`` with the worker's full state and the service answers with the robot's
 current decision in full. The link then sends what the worker produced (motion and sensor
 changes, slip events, controller actions, acks) and hands every decision it receives to
-:meth:`~slipkb.detectors.runtime.worker.Worker.push`; the worker applies it between two steps and
-acknowledges.
+:meth:`~slipkb.detectors.runtime.worker.Worker.push` and every motion command to
+:meth:`~slipkb.detectors.runtime.worker.Worker.command`; the worker applies both between two
+steps (and acknowledges the decisions).
 
 Faults:
 
@@ -26,7 +27,8 @@ Faults:
 * The service closes with 4004 (the robot is not registered), 4009 (the fleet is full) or 4010
   (the robot was removed): the link stops and says so; the worker goes on with its last
   decision. Reconnecting could not help, and after a removal it would register the robot again.
-* A message from the service that does not parse is logged and ignored.
+* A message from the service that does not parse (as a decision or a command) is logged and
+  ignored.
 
 :func:`run_worker` steps the worker on the same asyncio loop as the link (so a step and a
 pushed decision never race): in real time, or as fast as the machine goes ("fast"), where the
@@ -44,9 +46,10 @@ import random
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Annotated
 from urllib.parse import quote, urlsplit, urlunsplit
 
-from pydantic import ValidationError
+from pydantic import Field, TypeAdapter, ValidationError
 from slipkb.clients.errors import ClientError
 from slipkb.detectors.runtime.worker import OutMessage, Worker
 from slipkb.ontology.protocol import (
@@ -60,10 +63,16 @@ from slipkb.ontology.protocol import (
     Ack,
     ControllerAction,
     DecisionMessage,
+    MotionCommandMessage,
     SlipMessage,
 )
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+
+#: What the service sends a worker, told apart by ``type``.
+_SERVICE_MESSAGE: TypeAdapter[DecisionMessage | MotionCommandMessage] = TypeAdapter(
+    Annotated[DecisionMessage | MotionCommandMessage, Field(discriminator="type")]
+)
 
 #: The close codes after which the link does not reconnect, with what they mean.
 FINAL_CLOSES = {
@@ -142,6 +151,7 @@ class WorkerLink:
         self.connects = 0
         self.disconnects = 0
         self.decisions = 0
+        self.commands = 0
         self.sent = 0
         self._held: deque[OutMessage] = deque(maxlen=keep_events)
         self._received: set[int] = set()
@@ -265,13 +275,20 @@ class WorkerLink:
     async def _receive(self, ws: ClientConnection) -> None:
         async for text in ws:
             try:
-                decision = DecisionMessage.model_validate_json(text)
+                message = _SERVICE_MESSAGE.validate_json(text)
             except ValidationError as exc:
-                self._status(f"link: ignored a message that is not a decision: {exc.errors()[0]}")
+                self._status(
+                    "link: ignored a message that is not a decision or a command: "
+                    f"{exc.errors()[0]}"
+                )
+                continue
+            if isinstance(message, MotionCommandMessage):
+                self.commands += 1
+                self.worker.command(message)
                 continue
             self.decisions += 1
-            self._received.add(decision.decision_seq)
-            self.worker.push(decision)
+            self._received.add(message.decision_seq)
+            self.worker.push(message)
         # The iterator ends on a normal close; report it like an abnormal one.
         proto = ws.protocol
         raise ConnectionClosed(proto.close_rcvd, proto.close_sent, proto.close_rcvd_then_sent)

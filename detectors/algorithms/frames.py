@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from slipkb.detectors.algorithms.arbiter import MotionCommand
 from slipkb.detectors.algorithms.events import GapMarks, SlipEvent, StateArray
 from slipkb.detectors.algorithms.streams import FloatArray
 
@@ -48,8 +49,10 @@ class JointFrame:
 
 #: What a detector is fed.
 Sample = WrenchSample | TactileFrame
-#: What a worker's source yields: detector samples and, for the motion monitor, joint states.
-Frame = WrenchSample | TactileFrame | JointFrame
+#: What a worker's source yields: detector samples; for the motion monitor, joint states; and
+#: the motions its controllers were commanded (a base velocity command, a hand or arm
+#: trajectory goal), which the worker's arbiter fuses with the monitor's context.
+Frame = WrenchSample | TactileFrame | JointFrame | MotionCommand
 
 
 @dataclass(frozen=True, slots=True)

@@ -37,6 +37,7 @@ from slipkb.detectors.io.bagtypes import (
     BagFormat,
     typestore,
 )
+from slipkb.detectors.io.commands import COMMAND_TOPICS, command_messages
 from slipkb.ontology.errors import RecordingError
 
 _INT16 = (-(2**15), 2**15 - 1)
@@ -200,6 +201,17 @@ def _messages(
         for i, (ns, name) in enumerate(zip(t_ns, lstream.names, strict=True)):
             check(bool(name.strip()), topic, i, "empty label; a label is an action name")
             out.append(_Outgoing(int(ns), topic, LABEL_TYPE, i, label_msg(name)))
+    if recording.commands:
+        out.extend(
+            _Outgoing(*message)
+            for message in command_messages(
+                recording.commands,
+                store,
+                lambda t_ns, seq: _header(store, bag_format, t_ns, seq, ""),
+                recording.start_ns,
+                file,
+            )
+        )
     for item in out:
         check(
             item.t_ns >= 0,
@@ -225,7 +237,9 @@ def write_bag(
 
     Each stream goes to its topic with the types :func:`read_recording` reads; header stamps
     and log times are ``start_ns + t``; tactile readings are rounded to the driver's int16
-    counts. ROS 2 headers have no sequence number, so ``seq`` survives only in ROS 1 bags.
+    counts. The recording's commands go to the controllers' command topics
+    (:mod:`.commands`: base velocity commands, hand and arm trajectory goals). ROS 2 headers
+    have no sequence number, so ``seq`` survives only in ROS 1 bags.
     The bag is written beside ``path`` under a temporary name and moved into place when
     complete, so a failed write leaves nothing behind.
 
@@ -264,8 +278,12 @@ def write_bag(
         "joints": joint_topic,
         "labels": label_topic,
     }
-    if len(set(topics.values())) != len(topics):
-        raise RecordingError(f"two streams share a topic: {topics}", file=file)
+    if len(set(topics.values())) != len(topics) or set(topics.values()) & set(COMMAND_TOPICS):
+        raise RecordingError(
+            f"two streams share a topic: {topics} (the command topics are "
+            f"{', '.join(COMMAND_TOPICS)})",
+            file=file,
+        )
     store = typestore(format)
     outgoing = _messages(recording, store, format, topics, file)
     outgoing.sort(key=lambda m: m.t_ns)

@@ -17,7 +17,14 @@ topic (default)                        type                                     
 (auto-detected by type)                ``birl_baxter_tasks/Tag_MultiModal``       joints,
                                                                                   wrench,
                                                                                   labels
+``/base_controller/command``           ``geometry_msgs/Twist``                    commands
+``/sdh_controller/command``,           ``trajectory_msgs/JointTrajectory``        commands
+``/arm_controller/command``
 =====================================  =========================================  ==========
+
+The command topics become ``Recording.commands`` (:mod:`.commands` states how: a velocity
+command's timeout, a trajectory's duration, a hand goal's closing or opening); a CSV file
+carries no commands.
 
 Rules this module applies (so nothing is silent):
 
@@ -99,6 +106,7 @@ from slipkb.detectors.io.bagtypes import (
     typestore,
 )
 from slipkb.detectors.io.bagwrite import write_bag
+from slipkb.detectors.io.commands import COMMAND_TOPICS, CommandReader
 from slipkb.detectors.io.csvfile import Window, read_csv_windows
 from slipkb.ontology.errors import LabelError, RecordingError
 
@@ -648,8 +656,9 @@ def read_recording(
             here is read as the multimodal topic).
         multimodal_topic: a ``birl_baxter_tasks/Tag_MultiModal`` topic supplying the joint,
             wrench and label streams; None detects one by type.
-        require: streams (``tactile``, ``wrench``, ``joints``, ``labels``) that must be present;
-            the others are read when their topic is in the bag and are None otherwise.
+        require: streams (``tactile``, ``wrench``, ``joints``, ``labels``, ``commands``) that
+            must be present; the others are read when their topic is in the bag and are None
+            (no commands) otherwise.
         streams: read only these streams (plus ``require``); None reads every stream. The
             others are None, and their topics are not checked.
         known_actions: when given, every label must be one of these names (``LabelError``).
@@ -662,8 +671,8 @@ def read_recording(
             the bag's topics), or a message is invalid (file, topic and message index).
         LabelError: a label names no known action.
     """
-    wanted = set(STREAMS if streams is None else streams) | set(require)
-    unknown = wanted - set(STREAMS)
+    wanted = set((*STREAMS, COMMANDS) if streams is None else streams) | set(require)
+    unknown = wanted - {*STREAMS, COMMANDS}
     if unknown:
         raise ValueError(f"unknown streams: {sorted(unknown)}; valid: {STREAMS}")
     kind, bag = recording_kind(path)
@@ -705,6 +714,9 @@ def read_recording(
             known_actions=known_actions,
         )
 
+
+#: The stream of motion commands (``streams``/``require``; topics of :mod:`.commands`).
+COMMANDS = "commands"
 
 _TYPES = {
     "tactile": TACTILE_TYPE,
@@ -788,6 +800,26 @@ def _read_open(
             handlers[topic] = labels = _LabelReader(file, topic, known_actions)
     if multimodal is not None:
         wrench, joints, labels = multimodal.wrench, multimodal.joints, multimodal.labels
+    commands: list[CommandReader] = []
+    if COMMANDS in wanted:
+        for topic, (msgtype, _, _) in COMMAND_TOPICS.items():
+            if topic not in by_topic:
+                continue
+            if type_of(topic) != msgtype:
+                raise RecordingError(
+                    f"topic {topic} has type {_ros_type(type_of(topic))}, a command topic "
+                    f"needs {_ros_type(msgtype)}",
+                    file=file,
+                    topic=topic,
+                )
+            if topic in handlers:
+                raise RecordingError(
+                    f"topic {topic} is given for a stream and is a command topic",
+                    file=file,
+                    topic=topic,
+                )
+            handlers[topic] = reader_ = CommandReader(file, topic)
+            commands.append(reader_)
 
     connections = [c for t in handlers for c in by_topic[t]]
     counts = dict.fromkeys(handlers, 0)
@@ -807,7 +839,14 @@ def _read_open(
     }
     # A multimodal message carries three streams; the ones not asked for are left out.
     present = {stream: ok and stream in wanted for stream, ok in present.items()}
+    present[COMMANDS] = any(c.first_ns() is not None for c in commands)
     for stream in sorted(require):
+        if stream == COMMANDS and not present[COMMANDS]:
+            raise RecordingError(
+                f"no command messages on {', '.join(COMMAND_TOPICS)}; the bag has: "
+                f"{_topics_text(reader)}",
+                file=file,
+            )
         if not present[stream]:
             topic = streams_of.get(stream, topics[stream])
             raise RecordingError(
@@ -825,6 +864,8 @@ def _read_open(
         firsts.append(int(joints.kept().samples.times_ns()[0][0]))
     if present["labels"] and labels is not None:
         firsts.append(min(labels.t_ns))
+    if not firsts:  # only commands: they set t = 0 (otherwise they do not move it)
+        firsts.extend(t for c in commands if (t := c.first_ns()) is not None)
     start_ns = min(firsts)
 
     meta: dict[str, str] = {"format": "ros2" if reader.is2 else "ros1"}
@@ -841,8 +882,10 @@ def _read_open(
             meta[f"{stream}_resent"] = f"{n} repeated samples kept once"
     if reader.is2:
         meta["seq"] = "message order (ROS 2 headers carry no sequence number)"
+    found = sorted((cmd for c in commands for cmd in c.finish(start_ns)), key=lambda c: c.t)
     return Recording(
         start_ns=start_ns,
+        commands=tuple(found),
         tactile=tactile.finish(start_ns) if present["tactile"] and tactile else None,
         wrench=wrench.finish(start_ns) if present["wrench"] and wrench else None,
         joints=joints.finish(start_ns, meta) if present["joints"] and joints else None,

@@ -7,6 +7,7 @@ service). The worker has an explicit lifecycle::
     worker.setup()                       # motion monitor, sensors, initial grip
     hello = worker.hello()               # full state, sent on every (re)connect
     worker.push(decision)                # from the service; applied at the next step
+    worker.command(motion_command)       # a motion announced to the service, likewise
     while not worker.done:
         worker.step()                    # short, never blocks
         for message in worker.drain():   # motion/sensors changes, slip events, actions, acks
@@ -15,15 +16,22 @@ service). The worker has an explicit lifecycle::
 
 What one :meth:`Worker.step` does, in order:
 
-1. apply the decisions pushed since the last step (a queue), as the service decided them
+1. apply the decisions and motion commands pushed since the last step (one queue, in the
+   order they came), the decisions as the service decided them
    (§3.3 of the paper is the service's to decide, :mod:`slipkb.ontology.protocol`): activate
    exactly what the decision's ``activate`` names (a controller keeps the current grip), stop
    what its ``deactivate`` names, keep the rest running with its state, tell the robot its
    task, acknowledge what runs now (names and parameters);
 2. advance the source by ``step_dt`` seconds of its time and take its frames in time order:
-   every joint-state sample goes to the motion monitor and only a *change* of the reported
-   context is sent; wrench and tactile frames go to the active detector, whose output feeds
-   the active controller, whose grip command goes to the gripper (closed loop for ``sim:``);
+   every joint-state sample goes to the motion monitor, whose context goes to the motion
+   arbiter (:mod:`slipkb.detectors.algorithms.arbiter`, the knowledge base's
+   ``motion_arbitration``) with the commands (the service's, and the source's own command
+   frames: a base velocity command, a trajectory goal); only a *change* of the fused context
+   (or of who set it, or of the command's state) is sent, saying its source and why. A
+   command that changes the context ends the step's frames there, so the decision it brings
+   is in force before the frames after it (a fast run waits for it between steps); wrench and
+   tactile frames go to the active detector, whose output feeds the active controller, whose
+   grip command goes to the gripper (closed loop for ``sim:``);
 3. a detector sensor with no frame for ``stale_after`` seconds, or whose frames are not
    healthy (all zero, frozen, NaN, far below its declared rate:
    :mod:`slipkb.detectors.algorithms.health`), is reported unavailable with the reason
@@ -38,12 +46,14 @@ If the service is away nothing changes here: the last decision stays in force.
 
 from __future__ import annotations
 
+import re
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, TypeAlias
 
+from slipkb.detectors.algorithms.arbiter import Arbitration, MotionArbiter, MotionCommand
 from slipkb.detectors.algorithms.controllers import GraspController, GripCommand, make_controller
 from slipkb.detectors.algorithms.frames import (
     Frame,
@@ -61,13 +71,16 @@ from slipkb.detectors.runtime.signal import SignalSampler
 from slipkb.ontology.errors import SignalError, SlipkbError, WorkerError
 from slipkb.ontology.model import KnowledgeBase, ParameterValue
 from slipkb.ontology.protocol import (
+    MAX_COMMAND_SECONDS,
     MAX_REASON_LENGTH,
     Ack,
     ActiveState,
+    CommandInfo,
     ControllerAction,
     DecisionMessage,
     Hello,
     MotionChange,
+    MotionCommandMessage,
     SensorsChange,
     SignalMessage,
     SlipMessage,
@@ -80,6 +93,14 @@ DETECTOR_SENSORS = ("tactile_sensor", "wrench_sensor")
 #: Seconds a relax or keep must last before it is reported as a controller action.
 ACTION_SETTLE = 0.3
 SENSOR_OF_FRAME: dict[type, str] = {WrenchSample: "wrench_sensor", TactileFrame: "tactile_sensor"}
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]+")
+
+
+def one_line(text: str, limit: int = MAX_REASON_LENGTH) -> str:
+    """``text`` as the protocol's one-line reason: control characters as spaces, cut to
+    ``limit`` characters (with ``...``)."""
+    flat = _CONTROL.sub(" ", text)
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
 
 
 
@@ -98,7 +119,10 @@ class Source(Protocol):
     closed_loop: bool
 
     def frames(self, until: float) -> Iterator[Frame]:
-        """The frames with times up to ``until`` (s), in time order."""
+        """The frames with times up to ``until`` (s), in time order.
+
+        The worker may stop taking them early (after a command that changes the motion
+        context); the frames it did not take come first at the next call."""
 
     @property
     def done(self) -> bool: ...
@@ -198,7 +222,11 @@ class Worker:
         self.timeline: deque[TimelineEntry] = deque(maxlen=keep)
         self.samples: deque[Sample] = deque(maxlen=keep)
         self._monitor: MotionMonitor | None = None
-        self._inbox: deque[DecisionMessage] = deque()
+        self._monitor_confidence = 1.0
+        self.arbiter = MotionArbiter(kb.motion_arbitration)
+        #: What the last motion message said: (motion, source, command, state).
+        self._reported: tuple[Any, ...] = (None, "monitor", None, "none")
+        self._inbox: deque[DecisionMessage | MotionCommandMessage] = deque()
         self._outbox: deque[OutMessage] = deque()
         self._lock = threading.Lock()
         self._last_seen: dict[str, float] = {}
@@ -242,9 +270,13 @@ class Worker:
         active = None
         if self.decision_seq > 0:
             active = ActiveState(**self._ack(self.decision_seq).model_dump(exclude={"type"}))
+        fused = self.arbiter.current
         return Hello(
             motion=self.motion,
             confidence=self.confidence,
+            source=fused.source,
+            note=one_line(fused.note),
+            command=_command_info(fused),
             sensors=list(self._available),
             unhealthy=dict(self._unhealthy) or None,
             active=active,
@@ -302,15 +334,24 @@ class Worker:
         with self._lock:
             self._inbox.append(decision)
 
+    def command(self, message: MotionCommandMessage) -> None:
+        """Queue a motion announced to the service (thread-safe); applied at the next step,
+        stamped with the worker's stream time then (``motion`` None: cancel the command)."""
+        with self._lock:
+            self._inbox.append(message)
+
     def has_pending(self) -> bool:
         """Whether a pushed decision waits for the next step."""
         with self._lock:
-            return bool(self._inbox)
+            return any(isinstance(m, DecisionMessage) for m in self._inbox)
 
     def discard_pending(self) -> None:
-        """Forget decisions not applied yet (a reconnect brings the current one in full)."""
+        """Forget decisions not applied yet (a reconnect brings the current one in full).
+        Commands stay: the service forwards each once."""
         with self._lock:
+            kept = [m for m in self._inbox if isinstance(m, MotionCommandMessage)]
             self._inbox.clear()
+            self._inbox.extend(kept)
 
     def note(self, text: str) -> None:
         """Add a line to the timeline (the connection's news, for example)."""
@@ -336,16 +377,27 @@ class Worker:
         with self._lock:
             pending = list(self._inbox)
             self._inbox.clear()
-        for decision in pending:
-            self._apply(decision)
+        for message in pending:
+            if isinstance(message, MotionCommandMessage):
+                self._on_service_command(message)
+            else:
+                self._apply(message)
         # Times from a step count, not a running sum, so they do not drift.
         self._steps += 1
-        self.t = self._steps * self.step_dt
-        for frame in self.source.frames(self.t):
-            if isinstance(frame, JointFrame):
+        before, until = self.t, self._steps * self.step_dt
+        self.t = until
+        for frame in self.source.frames(until):
+            if isinstance(frame, MotionCommand):
+                if self._on_command(frame, "its source"):
+                    # The decision this change brings is in force before the frames after it:
+                    # the step (and the worker's time) ends at the command.
+                    self.t = min(max(frame.t, before), until)
+                    break
+            elif isinstance(frame, JointFrame):
                 self._on_joints(frame)
             else:
                 self._on_sensor_frame(frame)
+        self._report(self.arbiter.tick(self.t), self.t)
         self._check_stale()
 
     def _apply(self, msg: DecisionMessage) -> None:
@@ -449,16 +501,90 @@ class Worker:
                 "monitor classifies the joints of the knowledge base's conceptual space; a "
                 "recording of another robot needs a knowledge base (--kb) with its joints"
             ) from exc
-        self.confidence = float(min(max(estimate.confidence, 0.0), 1.0))
-        if estimate.concept != self.motion:
-            self.motion = estimate.concept
+        self._monitor_confidence = float(min(max(estimate.confidence, 0.0), 1.0))
+        self._report(self.arbiter.observe(frame.t, estimate.concept), frame.t)
+
+    # --- motion commands -----------------------------------------------------------------------
+
+    def _on_service_command(self, message: MotionCommandMessage) -> None:
+        """A command the service forwarded, on the worker's clock: now."""
+        if message.motion is None:
+            self._log("info", f"command cancelled by {message.source}")
+            self._report(self.arbiter.cancel(self.t, f"cancelled by {message.source}"), self.t)
+            return
+        assert message.duration is not None  # the message's own check: both or neither
+        self._on_command(
+            MotionCommand(self.t, message.motion, message.duration, message.source),
+            "the service",
+        )
+
+    def _on_command(self, command: MotionCommand, via: str) -> bool:
+        """Give ``command`` to the arbiter; whether the fused motion changed."""
+        known = {m.name for m in self.kb.motion_contexts}
+        if command.motion not in known:
+            self._log(
+                "info",
+                f"ignored a command of motion {command.motion!r} from {command.source} (via "
+                f"{via}): not a motion context of this worker's knowledge base; known: "
+                f"{', '.join(sorted(known))}",
+            )
+            return False
+        fused = self.arbiter.command(command)
+        if fused.command is command:  # a new command, not one repeated to extend it
+            self._log(
+                "info",
+                f"command {command.motion} from {command.source} for {command.duration:g} s "
+                f"(via {via}, t={command.t:.3f} s)",
+                {"motion": command.motion, "source": command.source,
+                 "duration": command.duration},
+                t=command.t,
+            )
+        return self._report(fused, command.t)
+
+    def _report(self, fused: Arbitration, t: float) -> bool:
+        """Send the fused context if it, its source or the command's state changed; whether
+        the motion changed (a decision should follow)."""
+        cmd = fused.command
+        key = (fused.motion, fused.source, (cmd.t, cmd.motion, cmd.source) if cmd else None,
+               fused.state)
+        if key == self._reported or fused.motion is None:
+            return False
+        old_motion, _, old_cmd, old_state = self._reported
+        self._reported = key
+        if fused.state == "contradicted" and (old_state != "contradicted" or old_cmd != key[2]):
+            assert cmd is not None
+            self._log(
+                "info",
+                f"command {cmd.motion} from {cmd.source} contradicted: {one_line(fused.note)}",
+                {"motion": cmd.motion, "source": cmd.source, "state": fused.state},
+                t=t,
+            )
+        changed = fused.motion != old_motion
+        self.motion = fused.motion
+        self.confidence = 1.0 if fused.source == "command" else self._monitor_confidence
+        note = one_line(fused.note)
+        if changed:
             self._log(
                 "motion",
-                f"motion context -> {self.motion} (confidence {self.confidence:.2f})",
-                {"motion": self.motion, "confidence": self.confidence},
+                f"motion context -> {self.motion} (from the {fused.source}, confidence "
+                f"{self.confidence:.2f}; {note})",
+                {"motion": self.motion, "confidence": self.confidence,
+                 "source": fused.source, "note": note, "state": fused.state},
+                t=t,
             )
-            self._send(MotionChange(motion=self.motion, confidence=self.confidence, t=frame.t))
+        self._send(
+            MotionChange(
+                motion=self.motion,
+                confidence=self.confidence,
+                t=max(t, 0.0),
+                source=fused.source,
+                note=note,
+                command=_command_info(fused),
+            )
+        )
+        if changed:
             self.awaiting_decision = True
+        return changed
 
     def _on_sensor_frame(self, frame: WrenchSample | TactileFrame) -> None:
         sensor = SENSOR_OF_FRAME[type(frame)]
@@ -488,7 +614,7 @@ class Worker:
             event = out.state if out.state != "none" else None
             slip: float | str | None = event if self._discrete else out.value
             command = self.controller.step(out.t, slip)
-            self._command(out.t, command)
+            self._grip(out.t, command)
         self.samples.append(
             Sample(out.t, name, out.value, self._signal_threshold, out.state, self.grip)
         )
@@ -497,7 +623,7 @@ class Worker:
             if signal is not None:
                 self._send(signal)
 
-    def _command(self, t: float, command: GripCommand) -> None:
+    def _grip(self, t: float, command: GripCommand) -> None:
         self.grip = command.grip
         self.source.set_grip(command.grip)
         action = command.action
@@ -583,11 +709,27 @@ class Worker:
         with self._lock:
             self._outbox.append(message)
 
-    def _log(self, kind: Any, text: str, data: dict[str, Any] | None = None) -> None:
-        entry = TimelineEntry(self.t, kind, text, data or {})
+    def _log(
+        self, kind: Any, text: str, data: dict[str, Any] | None = None, t: float | None = None
+    ) -> None:
+        entry = TimelineEntry(self.t if t is None else t, kind, text, data or {})
         self.timeline.append(entry)
         if self.on_entry is not None:
             self.on_entry(entry)
+
+
+def _command_info(fused: Arbitration) -> CommandInfo | None:
+    """The arbiter's command as the protocol carries it (times and duration in its ranges)."""
+    cmd = fused.command
+    if cmd is None or fused.state == "none":
+        return None
+    return CommandInfo(
+        motion=cmd.motion,
+        duration=min(max(cmd.duration, 1e-6), MAX_COMMAND_SECONDS),
+        source=cmd.source,
+        t=max(cmd.t, 0.0),
+        state=fused.state,
+    )
 
 
 def _freeze(parameters: dict[str, Any]) -> dict[str, ParameterValue]:

@@ -38,6 +38,11 @@ axis of the grasp, positive = up along the object):
 * Joint states (50 Hz, the 17 joints of the motion monitor): velocities of the robot's motion
   plan (hand closing/opening, arm lift, base forward/backward, all still when holding) with
   smooth ramps, plus noise; positions integrate velocities.
+* Commands: at the start of each of the robot's own motion phases the world yields the
+  :class:`~slipkb.detectors.algorithms.arbiter.MotionCommand` its controller would send, with
+  the phase's planned duration (:data:`COMMANDS`), before the phase's first physics step: the
+  command comes before the joints move. A ``stall`` fault (``stall=move_base@T0[-T1]``) sends
+  the command but the body does not follow (no joint motion, no bumps) while it lasts.
 
 A script is a list of phases; a phase may wait for the planner's task (``gate``), so the
 robot does what its task says and the order of events stays real when the world runs faster
@@ -47,15 +52,18 @@ than real time.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
+from slipkb.detectors.algorithms.arbiter import MotionCommand
 from slipkb.detectors.algorithms.frames import Frame, JointFrame, TactileFrame, WrenchSample
 from slipkb.detectors.algorithms.params import IDENTITY, SDH2_PADS
 from slipkb.detectors.sim.simulator import (
     CELL_PITCH_MM,
+    COMMANDED_BY,
     GRASPS,
     GRAVITY,
     JOINT_NAMES,
@@ -96,6 +104,17 @@ MOTION_VELOCITIES: dict[str, dict[str, float]] = {
     "move_base_backward": {"base_x": -0.22},
 }
 MOTION_VELOCITIES["release"] = {k: -v for k, v in MOTION_VELOCITIES["grasp"].items()}
+
+#: The robot's own motions: the motion context (the knowledge base's) and the controller that
+#: commands it (the simulator's :data:`COMMANDED_BY`; the arm's is the COB3's arm_controller).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "grasp": ("grasp", COMMANDED_BY["grasp"]),
+    "release": ("release", COMMANDED_BY["release"]),
+    "lift": ("move_arm", "arm_controller"),
+    "lower": ("move_arm", "arm_controller"),
+    "move_base_forward": ("move_base", COMMANDED_BY["move_base"]),
+    "move_base_backward": ("move_base", COMMANDED_BY["move_base"]),
+}
 
 
 _OUTCOME_TEXT = {
@@ -210,6 +229,11 @@ SCRIPT_ALIASES = {"handover": "hand_over"}
 #: frames), ``dead`` (frames of zeros: an unplugged sensor's driver), ``frozen`` (the last
 #: frame before ``start`` again and again: a hung driver).
 FAULT_KINDS = ("stop", "dead", "frozen")
+#: What can go wrong with a commanded motion: ``stall`` (the command is sent, the body does
+#: not move: brakes on, a drive fault), for these motion contexts. A stalled arm or hand would
+#: contradict the script's contact physics (an object lifted by an arm that stays put).
+STALL_KIND = "stall"
+STALLABLE = ("move_base",)
 
 
 @dataclass(frozen=True)
@@ -223,28 +247,43 @@ class SensorStop:
     kind: str = "stop"
 
 
-def parse_script(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
-    """Read ``NAME[?KIND=SENSOR@T0[-T1][,SENSOR@T0[-T1]][&KIND=...]]``, KIND one of
-    ``stop``, ``dead``, ``frozen`` (:data:`FAULT_KINDS`).
+@dataclass(frozen=True)
+class Stall:
+    """The body does not follow commands of ``motion`` from ``start`` s (to ``end``)."""
+
+    motion: str
+    start: float
+    end: float = math.inf
+
+
+def parse_script(spec: str) -> tuple[str, tuple[SensorStop | Stall, ...]]:
+    """Read ``NAME[?KIND=WHAT@T0[-T1][,WHAT@T0[-T1]][&KIND=...]]``, KIND one of
+    ``stop``, ``dead``, ``frozen`` (:data:`FAULT_KINDS`; WHAT a sensor) or ``stall`` (WHAT a
+    motion of :data:`STALLABLE`).
 
     Raises:
-        WorldError: unknown script, sensor or a malformed option (says what is valid).
+        WorldError: unknown script, sensor, motion or a malformed option (says what is valid).
     """
     name, _, query = spec.partition("?")
     name = SCRIPT_ALIASES.get(name, name)
     if name not in SCRIPTS:
         raise WorldError(f"unknown script {name!r}; valid: {', '.join(sorted(SCRIPTS))}")
-    stops: list[SensorStop] = []
+    stops: list[SensorStop | Stall] = []
     for option in filter(None, query.split("&")):
         key, _, value = option.partition("=")
-        if key not in FAULT_KINDS:
+        if key not in (*FAULT_KINDS, STALL_KIND):
             raise WorldError(
                 f"script option {key!r} unknown; valid: stop=SENSOR@T0[-T1], "
-                "dead=SENSOR@T0[-T1], frozen=SENSOR@T0[-T1]"
+                "dead=SENSOR@T0[-T1], frozen=SENSOR@T0[-T1], stall=MOTION@T0[-T1]"
             )
         for item in value.split(","):
             sensor, _, times = item.partition("@")
-            if sensor not in ("wrench_sensor", "tactile_sensor"):
+            if key == STALL_KIND and sensor not in STALLABLE:
+                raise WorldError(
+                    f"{key}={item!r}: motion {sensor!r} cannot stall; valid: "
+                    f"{', '.join(STALLABLE)}"
+                )
+            if key != STALL_KIND and sensor not in ("wrench_sensor", "tactile_sensor"):
                 raise WorldError(
                     f"{key}={item!r}: sensor {sensor!r} unknown; valid: tactile_sensor, "
                     "wrench_sensor"
@@ -260,7 +299,10 @@ def parse_script(spec: str) -> tuple[str, tuple[SensorStop, ...]]:
                 ) from None
             if not 0 <= start < end:
                 raise WorldError(f"{key}={item!r}: need 0 <= start < end")
-            stops.append(SensorStop(sensor, start, end, key))
+            if key == STALL_KIND:
+                stops.append(Stall(sensor, start, end))
+            else:
+                stops.append(SensorStop(sensor, start, end, key))
     return name, tuple(stops)
 
 
@@ -306,7 +348,11 @@ class World:
     def __init__(
         self, script: str = "hand_over", *, config: WorldConfig | None = None, seed: int = 0
     ) -> None:
-        self.script, self.stops = parse_script(script)
+        self.script, faults = parse_script(script)
+        self.stops = tuple(f for f in faults if isinstance(f, SensorStop))
+        self.stalls = tuple(f for f in faults if isinstance(f, Stall))
+        #: Frames made but not yet taken (a consumer may stop taking in the middle of a step).
+        self._ready: deque[Frame] = deque()
         #: The last frame each sensor sent before a fault (what a frozen stream repeats).
         self._last_good: dict[str, WrenchSample | TactileFrame] = {}
         self.description, phases = SCRIPTS[self.script]
@@ -351,6 +397,8 @@ class World:
         self._slip_start = 0.0
         #: Called with ``(t, text)`` for everything that happens in the world.
         self.on_event: Callable[[float, str], None] | None = None
+        #: When the physics step now running began (a phase starting in it starts then).
+        self._step_from = 0.0
         self._enter_phase(0)
 
     # --- commands ------------------------------------------------------------------------------
@@ -391,11 +439,22 @@ class World:
 
     # --- simulation ----------------------------------------------------------------------------
 
+    def stalled(self, motion: str, t: float) -> bool:
+        """Whether the body does not follow a command of ``motion`` at ``t`` (``stall=``)."""
+        return any(s.motion == motion and s.start <= t < s.end for s in self.stalls)
+
     def advance(self, until: float) -> Iterator[Frame]:
-        """Integrate the physics up to ``until`` s and yield the frames due, in time order."""
-        while self.state.t + PHYSICS_DT <= until + 1e-12:
+        """Integrate the physics up to ``until`` s and yield the frames due, in time order.
+
+        A caller may stop taking frames early: what it did not take, and the physics after
+        it, come with the next call."""
+        while True:
+            while self._ready:
+                yield self._ready.popleft()
+            if self.state.t + PHYSICS_DT > until + 1e-12:
+                return
             self._tick(PHYSICS_DT)
-            yield from self._render()
+            self._ready.extend(self._render())
 
     def _enter_phase(self, index: int) -> None:
         self._phase_index = index
@@ -409,6 +468,13 @@ class World:
     def _start(self, phase: Phase) -> None:
         self.state.phase = phase.name
         self._event(f"robot: {phase.name}")
+        commanded = COMMANDS.get(phase.motion)
+        if commanded is not None and math.isfinite(phase.duration):
+            # Sent as the phase starts, before its first physics step moves a joint.
+            motion, controller = commanded
+            self._ready.append(MotionCommand(self._step_from, motion, phase.duration, controller))
+            if self.stalled(motion, self.state.t):
+                self._event(f"{controller}: commanded {motion}, but the body does not move")
         if phase.lift and self.state.contact:
             self.state.supported = False
         if phase.pull and self.state.outcome == "held":
@@ -417,6 +483,7 @@ class World:
 
     def _tick(self, dt: float) -> None:
         s, cfg = self.state, self.config
+        self._step_from = s.t
         s.t += dt
         phase = self.phase
         if phase is not None and self._phase_start is None and phase.gate == self.task:
@@ -428,7 +495,10 @@ class World:
             phase = self.phase
         active = phase if phase is not None and self._phase_start is not None else None
         elapsed = s.t - self._phase_start if self._phase_start is not None else 0.0
-        self._move_joints(active, elapsed, dt)
+        commanded = COMMANDS.get(active.motion) if active is not None else None
+        # A stalled body: the phase runs its time, its joints and the base stay put.
+        moving = None if commanded and self.stalled(commanded[0], s.t) else active
+        self._move_joints(moving, elapsed, dt)
         # Grasp: the fingers reach the object at 60 % of the grasp phase.
         closing = active is not None and active.grasp and elapsed >= 0.6 * active.duration
         if closing and not s.contact and s.outcome == "not_grasped":
@@ -438,8 +508,8 @@ class World:
         if active is not None and active.pull and s.person_holding:
             s.pull = min(cfg.pull_max, s.pull + cfg.pull_rate * dt)
         self._bump_accel = 0.0
-        if active is not None:
-            for at in active.bumps:
+        if moving is not None:
+            for at in moving.bumps:
                 x = (elapsed - at) / cfg.bump_duration
                 if 0.0 <= x <= 1.0:
                     self._bump_accel += cfg.bump * math.sin(math.pi * x)

@@ -1,7 +1,8 @@
 """A recording replayed as a worker's source: ``bag:PATH`` or ``csv:PATH`` (open loop).
 
 Frames come out in time order, wrench before tactile at equal times, as the combined detector
-needs them; the grip the controller commands goes nowhere.
+needs them, and the recording's motion commands (``Recording.commands``: a bag's command topics)
+among them, each before the samples of its time; the grip the controller commands goes nowhere.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ class RecordingSource:
     def __init__(self, recording: Recording, spec: str = "bag") -> None:
         self.spec = spec
         self.recording = recording
-        frames: list[tuple[float, int, Frame]] = []
+        # A command before the samples of its time: it was sent before they were measured.
+        frames: list[tuple[float, int, Frame]] = [(c.t, -1, c) for c in recording.commands]
         if recording.wrench is not None:
             w = recording.wrench
             for i in range(len(w)):
