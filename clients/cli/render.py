@@ -318,5 +318,6 @@ def timeline_row(t: float, who: str, text: str) -> str:
 
 
 def worker_row(t: float, kind: str, text: str) -> str:
-    """One line of ``slipkb worker``'s timeline: its time, the entry's kind, what."""
-    return f"{t:8.2f}  {kind:<8} {text}"
+    """One line of ``slipkb worker``'s timeline: its time (to the millisecond: a command and
+    the 50 Hz joint frame after it are apart by less than 20 ms), the entry's kind, what."""
+    return f"{t:9.3f}  {kind:<8} {text}"

@@ -559,6 +559,13 @@ class Worker:
                 {"motion": cmd.motion, "source": cmd.source, "state": fused.state},
                 t=t,
             )
+        if fused.state == "confirmed" and old_state == "pending" and cmd is not None:
+            self._log(
+                "info",
+                f"command {cmd.motion} from {cmd.source} confirmed by the monitor",
+                {"motion": cmd.motion, "source": cmd.source, "state": fused.state},
+                t=t,
+            )
         changed = fused.motion != old_motion
         self.motion = fused.motion
         self.confidence = 1.0 if fused.source == "command" else self._monitor_confidence
