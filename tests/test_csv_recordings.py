@@ -124,6 +124,11 @@ def test_the_worker_replays_a_csv_as_it_replays_the_bag(sim_trial: Any, tmp_path
     assert from_csv.spec == f"csv:{csv_path}"
     assert from_csv.sensors == from_bag.sensors == ("tactile_sensor", "wrench_sensor")
     a, b = list(from_bag.frames(1e9)), list(from_csv.frames(1e9))
+    # A CSV file carries no motion commands (docs/recordings.md); the bag gives its own.
+    commands = [f for f in a if type(f).__name__ == "MotionCommand"]
+    assert tuple(commands) == read_recording(bag).commands
+    assert len(commands) == len(sim_trial.commands)
+    a = [f for f in a if type(f).__name__ != "MotionCommand"]
     assert [type(f).__name__ for f in a] == [type(f).__name__ for f in b]
     assert [f.t for f in a] == pytest.approx([f.t for f in b], abs=1e-9)
 

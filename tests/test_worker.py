@@ -147,10 +147,14 @@ def test_only_motion_context_changes_are_sent(snapshot):
     for _ in range(900):  # 9 s: grasp, lift, hold, drive, drive back, stop, drive ...
         worker.step()
         sent += worker.drain()
-    motions = [m.motion for m in sent if isinstance(m, MotionChange)]
+    changes = [m for m in sent if isinstance(m, MotionChange)]
+    # A message when the context, who set it or its command's state changes; never twice the
+    # same (the world's commands bring "pending", "confirmed", "ended" of the same motion).
+    keys = [(m.motion, m.source, m.command.state if m.command else None) for m in changes]
+    assert all(a != b for a, b in itertools.pairwise(keys))
+    motions = [motion for motion, _ in itertools.groupby(m.motion for m in changes)]
     assert motions[:5] == ["hold", "grasp", "move_arm", "hold", "move_base"]
-    assert all(a != b for a, b in itertools.pairwise(motions))
-    assert len(motions) < 12  # 450 joint-state samples, a handful of changes
+    assert len(keys) < 24  # 450 joint-state samples, a handful of changes
     assert worker.motion == motions[-1]
 
 

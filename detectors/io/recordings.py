@@ -882,10 +882,10 @@ def _read_open(
             meta[f"{stream}_resent"] = f"{n} repeated samples kept once"
     if reader.is2:
         meta["seq"] = "message order (ROS 2 headers carry no sequence number)"
-    found = sorted((cmd for c in commands for cmd in c.finish(start_ns)), key=lambda c: c.t)
+    announced = sorted((cmd for c in commands for cmd in c.finish(start_ns)), key=lambda c: c.t)
     return Recording(
         start_ns=start_ns,
-        commands=tuple(found),
+        commands=tuple(announced),
         tactile=tactile.finish(start_ns) if present["tactile"] and tactile else None,
         wrench=wrench.finish(start_ns) if present["wrench"] and wrench else None,
         joints=joints.finish(start_ns, meta) if present["joints"] and joints else None,
