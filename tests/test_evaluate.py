@@ -42,8 +42,8 @@ def test_one_trial_per_cell_gives_both_tables_with_the_adaptive_column(snapshot:
                                              "rotate_cw"]
     assert [r["action"] for r in table2] == ["slip_down", "slip_up"]
     for row in table1 + table2:
-        assert set(row) == {"action", *COLUMNS}
-        for column in COLUMNS:
+        assert set(row) == {"action", *result.columns}
+        for column in result.columns:
             fired, n = row[column]  # type: ignore[misc]
             assert n == 6 and 0 <= fired <= n
     text = format_tables(result)
@@ -101,8 +101,8 @@ def test_simulate_then_evaluate_bags_equals_in_memory(
                  "--no-progress")
     assert mem.returncode == 0, mem.stderr
     assert "Table 1" in mem.stdout and "Adaptive" in mem.stdout and "SIMULATED" in mem.stdout
-    rec = slipkb(capsys, "evaluate", "--recordings", str(bags), "--out", str(bag_out),
-                 "--no-progress")
+    rec = slipkb(capsys, "evaluate", "--recordings", str(bags), "--train-seed", "5", "--out",
+                 str(bag_out), "--no-progress")
     assert rec.returncode == 0, rec.stderr
 
     a = json.loads((mem_out / "evaluation.json").read_text())
@@ -114,7 +114,7 @@ def test_simulate_then_evaluate_bags_equals_in_memory(
     for out in (mem_out, bag_out):
         with (out / "table1_false_positives.csv").open() as fh:
             rows = list(csv.reader(fh))
-        assert rows[0][:5] == ["action", *COLUMNS]
+        assert rows[0][:8] == ["action", *COLUMNS]
         assert [r[0] for r in rows[1:]] == list(TABLE1_ACTIONS)
         with (out / "table2_true_positives.csv").open() as fh:
             assert [r[0] for r in list(csv.reader(fh))[1:]] == list(TABLE2_ACTIONS)
@@ -144,7 +144,7 @@ def test_evaluate_reports_an_unknown_task_with_the_valid_ones(
 
 def test_bags_without_a_manifest_take_the_action_from_their_labels(tmp_path: Path,
                                                                    snapshot: Snapshot) -> None:
-    from slipkb.clients.cli.sim import _read_trials, _recorded_trials
+    from slipkb.clients.cli.evaluate import _read_trials, _recorded_trials
     from slipkb.detectors.io.recordings import write_bag
 
     specs = trial_specs(1, 9, actions=("slip_up", "move_base"), objects=("paper_cup",),
@@ -162,7 +162,7 @@ def test_bags_without_a_manifest_take_the_action_from_their_labels(tmp_path: Pat
 
 
 def test_a_manifest_that_contradicts_the_labels_is_refused(tmp_path: Path) -> None:
-    from slipkb.clients.cli.sim import _read_trials, _recorded_trials
+    from slipkb.clients.cli.evaluate import _read_trials, _recorded_trials
     from slipkb.detectors.io.recordings import write_bag
     from slipkb.ontology.errors import RecordingError
 
