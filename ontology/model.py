@@ -259,15 +259,44 @@ class Prototype:
     values: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
 
+#: What a dimension of the conceptual space measures of its joint (:class:`Feature`).
+VELOCITY = "velocity"
+WINDOW_MAX = "window_max"
+WINDOW_MIN = "window_min"
+FEATURE_KINDS: tuple[str, ...] = (VELOCITY, WINDOW_MAX, WINDOW_MIN)
+
+
+@dataclass(frozen=True)
+class Feature:
+    """What one dimension measures: a causal feature of one joint's velocity.
+
+    ``velocity``: the sample's velocity (the paper's space). ``window_max`` / ``window_min``:
+    the highest / lowest velocity of the joint over the samples of the last ``window`` seconds
+    (``t_now - window < t <= t_now``, the current sample included).
+    """
+
+    joint: str
+    kind: str = VELOCITY
+    window: float = 0.0
+
+
 @dataclass(frozen=True)
 class ConceptualSpace:
+    """The motion monitor's space. ``features`` says what a dimension measures; a dimension
+    not in it is the velocity of the joint of the same name (the paper's space)."""
+
     name: str
     domains: tuple[Domain, ...]
     prototypes: tuple[Prototype, ...]
+    features: Mapping[str, Feature] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def dimensions(self) -> tuple[str, ...]:
         return tuple(d for domain in self.domains for d in domain.dimensions)
+
+    def feature(self, dimension: str) -> Feature:
+        """What ``dimension`` measures (the velocity of the joint of its name by default)."""
+        return self.features.get(dimension) or Feature(dimension)
 
 
 @dataclass(frozen=True)

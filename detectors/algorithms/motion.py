@@ -16,9 +16,19 @@ for ``min_dwell`` seconds without interruption (from the first sample of that ru
 current one). The very first sample's context is reported at once: at start-up there is no
 earlier context to protect. ``min_dwell = 0`` reports every sample's nearest concept.
 
+**Features.** A dimension is a causal feature of one joint's velocity
+(:class:`~slipkb.ontology.model.Feature`): ``velocity`` (the sample's own, the paper's space),
+``window_max`` / ``window_min`` (the highest / lowest velocity of the joint over the samples
+with ``t_now - window < t <= t_now``). The window features keep a motion visible while it
+pauses or ends slowly (fingers stop once the pads touch, the base stops between its legs;
+docs/detectors.md, "Motion monitor features") and keep its sign (closing vs opening). Both
+paths compute them from the same samples with max / min, which are exact, so batch and
+streaming give the same features bit for bit (the streaming path keeps the last ``window``
+seconds of samples; a sample older than the one before restarts its history).
+
 **Joint names.** A :class:`~slipkb.detectors.algorithms.streams.JointStream`'s columns are
-matched to the space's dimensions by name; joints missing from the stream are a SignalError
-naming them, extra joints are ignored.
+matched to the joints of the space's dimensions by name; joints missing from the stream are a
+SignalError naming them, extra joints are ignored.
 
 The batch path computes ``|x|^2_w - 2 x.(w p) + |p|^2_w`` with one matrix product per chunk;
 the streaming path computes ``sum w (x - p)^2`` directly; they agree to rounding.
@@ -28,6 +38,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -37,6 +48,7 @@ from numpy.typing import NDArray
 from slipkb.detectors.algorithms.params import MotionSpace
 from slipkb.detectors.algorithms.streams import FloatArray, JointStream
 from slipkb.ontology.errors import SignalError
+from slipkb.ontology.model import VELOCITY, WINDOW_MAX
 
 IndexArray = NDArray[np.intp]
 _CHUNK = 8192  # rows per block: keeps the (chunk, k) temporaries in cache
@@ -118,6 +130,85 @@ def dwell_filter(t: FloatArray, raw: IndexArray, min_dwell: float) -> IndexArray
     return np.asarray(raw[last])
 
 
+def window_features(space: MotionSpace, t: FloatArray, velocity: FloatArray) -> FloatArray:
+    """``(n, d)`` features of the space's dimensions from ``(n, J)`` velocities of its joints.
+
+    Args:
+        space: the space (its :attr:`~MotionSpace.features` say what each dimension is).
+        t: ``(n,)`` non-decreasing sample times.
+        velocity: ``(n, J)`` velocities in the order of :attr:`MotionSpace.joints`.
+    """
+    joints = {name: j for j, name in enumerate(space.joints)}
+    n = velocity.shape[0]
+    out = np.empty((n, len(space.features)))
+    reduced: dict[tuple[str, float], FloatArray] = {}
+    for dim, feature in enumerate(space.features):
+        col = joints[feature.joint]
+        if feature.kind == VELOCITY:
+            out[:, dim] = velocity[:, col]
+            continue
+        key = (feature.kind, feature.window)
+        if key not in reduced:
+            reduced[key] = _window_reduce(t, velocity, feature.window, feature.kind == WINDOW_MAX)
+        out[:, dim] = reduced[key][:, col]
+    return out
+
+
+def _window_reduce(t: FloatArray, x: FloatArray, window: float, highest: bool) -> FloatArray:
+    """Max (or min) of ``x`` over the samples ``j <= i`` with ``t[j] > t[i] - window``."""
+    first = np.searchsorted(t, t - window, side="right")
+    out = x.copy()
+    index = np.arange(t.shape[0])
+    reduce = np.maximum if highest else np.minimum
+    span = int((index - first).max()) if t.shape[0] else 0
+    for back in range(1, span + 1):  # the window's samples at this distance back, all rows at once
+        rows = np.flatnonzero(index - back >= first)
+        out[rows] = reduce(out[rows], x[rows - back])
+    return out
+
+
+class _WindowState:
+    """The streaming side of :func:`window_features`: the last ``window`` seconds of samples."""
+
+    def __init__(self, space: MotionSpace) -> None:
+        self.space = space
+        self.joints = {name: j for j, name in enumerate(space.joints)}
+        self.windows = sorted({f.window for f in space.features if f.kind != VELOCITY})
+        self.longest = self.windows[-1] if self.windows else 0.0
+        self.times: deque[float] = deque()
+        self.rows: deque[FloatArray] = deque()
+
+    def reset(self) -> None:
+        self.times.clear()
+        self.rows.clear()
+
+    def features(self, t: float, x: FloatArray) -> FloatArray:
+        if not self.windows:
+            return x[[self.joints[f.joint] for f in self.space.features]]
+        if self.times and t < self.times[-1]:
+            self.reset()  # time went back (a new recording): its history is not this one's
+        self.times.append(t)
+        self.rows.append(x)
+        while self.times[0] <= t - self.longest:
+            self.times.popleft()
+            self.rows.popleft()
+        stacked = np.array(self.rows)
+        times = np.array(self.times)
+        reduced: dict[tuple[str, float], FloatArray] = {}
+        out = np.empty(len(self.space.features))
+        for dim, feature in enumerate(self.space.features):
+            col = self.joints[feature.joint]
+            if feature.kind == VELOCITY:
+                out[dim] = x[col]
+                continue
+            key = (feature.kind, feature.window)
+            if key not in reduced:
+                part = stacked[int(np.searchsorted(times, t - feature.window, side="right")):]
+                reduced[key] = part.max(axis=0) if feature.kind == WINDOW_MAX else part.min(axis=0)
+            out[dim] = reduced[key][col]
+        return out
+
+
 class MotionMonitor:
     """Nearest-prototype classification of joint velocities, batch and streaming.
 
@@ -148,7 +239,8 @@ class MotionMonitor:
         # per concept: its first prototype row and the other rows (for the streaming scan)
         self._scan = [(c, lo, tuple(range(lo + 1, hi))) for c, (lo, hi) in enumerate(self._groups)]
         self._sorted_names = [space.prototype_names[i] for i in self._order.tolist()]
-        self._sample_shape = (len(space.dimensions),)
+        self._sample_shape = (len(space.joints),)
+        self._window = _WindowState(space)
         self._pnorm = (protos * protos) @ w  # (k,)
         self._index_cache: dict[tuple[str, ...], IndexArray] = {}
         self.reset()
@@ -160,25 +252,28 @@ class MotionMonitor:
     # --- name mapping -------------------------------------------------------------------------
 
     def columns(self, names: Sequence[str]) -> IndexArray:
-        """Column of each space dimension in a sample whose joints are ``names``."""
+        """Column of each of the space's joints (:attr:`MotionSpace.joints`) in a sample whose
+        joints are ``names``."""
         key = tuple(names)
         cached = self._index_cache.get(key)
         if cached is not None:
             return cached
         where = {name: i for i, name in enumerate(key)}
-        missing = [d for d in self.space.dimensions if d not in where]
+        missing = [d for d in self.space.joints if d not in where]
         if missing:
             raise SignalError(
                 f"joint states lack the motion monitor's dimensions {missing}; present: {list(key)}"
             )
-        cols = np.array([where[d] for d in self.space.dimensions], dtype=np.intp)
+        cols = np.array([where[d] for d in self.space.joints], dtype=np.intp)
         self._index_cache[key] = cols
         return cols
 
     # --- batch --------------------------------------------------------------------------------
 
     def nearest(self, velocity: FloatArray) -> Nearest:
-        """Nearest prototype and confidence of every sample of ``velocity`` ``(n, d)``."""
+        """Nearest prototype and confidence of every sample of ``velocity`` ``(n, d)``: the
+        features of the space's dimensions (:func:`window_features`; for a space of velocities
+        only, the velocities in dimension order)."""
         x = np.asarray(velocity, dtype=np.float64)
         d = len(self.space.dimensions)
         if x.ndim != 2 or x.shape[1] != d:
@@ -260,7 +355,7 @@ class MotionMonitor:
         if t.size > 1 and np.any(np.diff(t) < 0):
             k = int(np.flatnonzero(np.diff(t) < 0)[0]) + 1
             raise SignalError(f"joint states: time goes backwards at sample {k}")
-        near = self.nearest(velocity[:, cols])
+        near = self.nearest(window_features(self.space, t, velocity[:, cols]))
         return MotionTrace(
             t=t,
             concepts=self.concepts,
@@ -277,6 +372,8 @@ class MotionMonitor:
         self._run = -1
         self._run_start = 0.0
         self._samples = 0
+        if hasattr(self, "_window"):
+            self._window.reset()
 
     @property
     def context(self) -> str | None:
@@ -288,7 +385,10 @@ class MotionMonitor:
     ) -> MotionEstimate:
         """One joint-velocity sample; ``names`` (the message's joint names) selects columns.
 
-        Without ``names`` the sample must be in the space's dimension order.
+        Without ``names`` the sample must be in the order of the space's joints
+        (:attr:`MotionSpace.joints`; the dimension order for a space of velocities only).
+        Window features are computed from this sample and the ones before it (module
+        docstring), exactly as :meth:`classify` computes them.
         """
         x = np.asarray(velocity, dtype=np.float64)
         if names is not None:
@@ -301,8 +401,15 @@ class MotionMonitor:
         elif x.shape != self._sample_shape:
             raise SignalError(
                 f"joint state sample {self._samples}: shape {x.shape}, expected "
-                f"({self._protos.shape[1]},) in the order {list(self.space.dimensions)}"
+                f"({len(self.space.joints)},) in the order {list(self.space.joints)}"
             )
+        if not np.all(np.isfinite(x)):
+            order = list(self.space.joints)
+            bad = [order[j] for j in np.flatnonzero(~np.isfinite(x))]
+            raise SignalError(
+                f"joint state sample {self._samples}: non-finite velocities for {bad}"
+            )
+        x = self._window.features(float(t), x)
         diff = self._protos - x
         diff *= diff
         dists = (diff @ self._w).tolist()  # k squared distances, grouped by concept

@@ -33,8 +33,11 @@ from slipkb.detectors.algorithms.streams import FloatArray
 from slipkb.ontology.algorithms import ParameterSpec, detector_parameters
 from slipkb.ontology.errors import ParameterError
 from slipkb.ontology.model import (
+    FEATURE_KINDS,
+    VELOCITY,
     ConceptualSpace,
     Detector,
+    Feature,
     KnowledgeBase,
     ParameterValue,
     Sensor,
@@ -298,6 +301,8 @@ class MotionSpace:
         prototypes: prototype matrix, shape ``(k, d)``.
         prototype_names: ``(k,)`` names of the prototypes.
         prototype_concepts: ``(k,)`` the concept (motion context) of each prototype.
+        features: ``(d,)`` what each dimension measures (:class:`~slipkb.ontology.model.Feature`);
+            empty: every dimension is the velocity of the joint of its name.
     """
 
     dimensions: tuple[str, ...]
@@ -305,9 +310,28 @@ class MotionSpace:
     prototypes: FloatArray
     prototype_names: tuple[str, ...]
     prototype_concepts: tuple[str, ...]
+    features: tuple[Feature, ...] = ()
 
     def __post_init__(self) -> None:
         d, k = len(self.dimensions), len(self.prototype_names)
+        if not self.features:
+            object.__setattr__(self, "features", tuple(Feature(x) for x in self.dimensions))
+        if len(self.features) != d:
+            raise ParameterError(
+                f"conceptual space: {len(self.features)} features for {d} dimensions"
+            )
+        for name, feature in zip(self.dimensions, self.features, strict=True):
+            if feature.kind not in FEATURE_KINDS:
+                raise ParameterError(
+                    f"conceptual space: dimension {name} has feature {feature.kind!r}; valid: "
+                    f"{', '.join(FEATURE_KINDS)}"
+                )
+            windowed = feature.kind != VELOCITY
+            if windowed != (math.isfinite(feature.window) and feature.window > 0):
+                raise ParameterError(
+                    f"conceptual space: dimension {name} ({feature.kind}) has window "
+                    f"{feature.window!r} s; a window feature needs a window > 0 s, a velocity none"
+                )
         if len(set(self.dimensions)) != d:
             dup = sorted({x for x in self.dimensions if self.dimensions.count(x) > 1})
             raise ParameterError(f"conceptual space: dimensions named twice: {dup}")
@@ -326,6 +350,11 @@ class MotionSpace:
             raise ParameterError("conceptual space: every domain weight must be finite and > 0")
         if not np.all(np.isfinite(self.prototypes)):
             raise ParameterError("conceptual space: prototype values must be finite")
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The distinct joints the dimensions are features of, in first-appearance order."""
+        return tuple(dict.fromkeys(f.joint for f in self.features))
 
     @property
     def concepts(self) -> tuple[str, ...]:
@@ -356,6 +385,7 @@ def motion_space(space: ConceptualSpace) -> MotionSpace:
         prototypes=rows,
         prototype_names=tuple(p.name for p in space.prototypes),
         prototype_concepts=tuple(p.concept for p in space.prototypes),
+        features=tuple(space.feature(d) for d in dims),
     )
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from slipkb.detectors.algorithms.streams import JointStream, Labels
 from slipkb.ontology.errors import RecordingError
+from slipkb.ontology.model import Feature
 
 _LOCAL_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 #: Learned values are written with this many decimals; a value that rounds to 0 is left out.
@@ -57,6 +58,7 @@ class LearnedPrototype:
     spread: Mapping[str, float]
     samples: int
     segments: int
+    label: str = ""  # rdfs:label to write; "" says how it was learned
 
 
 def learn_prototypes(
@@ -165,12 +167,20 @@ def _wrapped(lead: str, items: Sequence[str], width: int = 96) -> list[str]:
     return lines
 
 
+def _feature_text(feature: Feature | None) -> str:
+    if feature is None:
+        return ""
+    text = f' ;\n    slip:joint "{feature.joint}" ; slip:feature "{feature.kind}"'
+    return text + (f" ; slip:window {_decimal(feature.window)}" if feature.window else "")
+
+
 def prototypes_turtle(
     prototypes: Sequence[LearnedPrototype],
     domains: Sequence[DomainSpec],
     *,
     space: str = "motion_space",
     header: Sequence[str] = (),
+    features: Mapping[str, Feature] | None = None,
 ) -> str:
     """Turtle in the form of ``ontology/motion_space.ttl`` (space, domains, prototypes).
 
@@ -179,6 +189,8 @@ def prototypes_turtle(
         domains: the space's domains in vector order.
         space: local name of the ``slip:ConceptualSpace``.
         header: comment lines to put on top (provenance: command, file, counts).
+        features: what the dimensions that are not their joint's velocity measure
+            (``slip:joint``, ``slip:feature``, ``slip:window``).
 
     Returns:
         The Turtle text; values rounded to :data:`DECIMALS` decimals, zeros left out.
@@ -216,8 +228,9 @@ def prototypes_turtle(
             *_wrapped("    slip:hasDimension ", [f"ms:{d}" for d in domain.dimensions]),
             "",
         ]
+        said = features or {}
         lines += [
-            f"ms:{dim} a slip:Dimension ; slip:index {i} ."
+            f"ms:{dim} a slip:Dimension ; slip:index {i}{_feature_text(said.get(dim))} ."
             for i, dim in enumerate(domain.dimensions)
         ]
     for proto in prototypes:
@@ -226,7 +239,7 @@ def prototypes_turtle(
             for dim, value in proto.values.items()
             if round(value, DECIMALS) != 0.0
         ]
-        label = (
+        label = proto.label or (
             f"mean joint velocity of {proto.samples} samples in {proto.segments} "
             f"segment{'s' if proto.segments != 1 else ''} labelled {proto.name}"
         )

@@ -82,6 +82,7 @@ class SLIP(DefinedNamespace):
     fromComponent: URIRef
     fromPort: URIRef
     hasComponent: URIRef
+    feature: URIRef
     hasConnection: URIRef
     hasDimension: URIRef
     hasDomain: URIRef
@@ -92,6 +93,7 @@ class SLIP(DefinedNamespace):
     hasSensor: URIRef
     index: URIRef
     inputPort: URIRef
+    joint: URIRef
     measuredOn: URIRef
     missCost: URIRef
     negativeTrials: URIRef
@@ -117,6 +119,7 @@ class SLIP(DefinedNamespace):
     truePositives: URIRef
     value: URIRef
     weight: URIRef
+    window: URIRef
 
     # data types (individuals of DataType)
     continuous_slip_signal: URIRef

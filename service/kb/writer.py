@@ -513,6 +513,15 @@ def _ranking(ranking: Ranking, name: str, names: _Names, default_source: str) ->
 # --- ontology/motion_space.ttl --------------------------------------------------------------------
 
 
+def _feature(space: ConceptualSpace, dimension: str) -> list[tuple[str, str]]:
+    """A dimension's slip:joint / slip:feature / slip:window, when it says what it measures."""
+    feature = space.features.get(dimension)
+    if feature is None:
+        return []
+    out = [("slip:joint", json.dumps(feature.joint)), ("slip:feature", json.dumps(feature.kind))]
+    return out + ([("slip:window", _number(feature.window))] if feature.window else [])
+
+
 def _space_turtle(space: ConceptualSpace, names: _Names) -> str:
     out = [
         "# The motion monitor's conceptual space; written by slipkb's write_kb.\n",
@@ -539,7 +548,10 @@ def _space_turtle(space: ConceptualSpace, names: _Names) -> str:
             )
         )
         out.extend(
-            _statement(names.space(d), [("a", "slip:Dimension"), ("slip:index", _number(i))])
+            _statement(
+                names.space(d),
+                [("a", "slip:Dimension"), ("slip:index", _number(i)), *_feature(space, d)],
+            )
             for i, d in enumerate(domain.dimensions)
         )
     for prototype in space.prototypes:

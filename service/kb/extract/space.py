@@ -2,8 +2,10 @@
 
 A knowledge base has at most one ``slip:ConceptualSpace``. Domain and dimension indices give
 the order of the coordinates, so they must run 0..n-1; a prototype is of a known motion context
-and gives each dimension at most once. Its values are put in dimension order, so equal graphs
-give equal spaces.
+and gives each dimension at most once. A dimension may say what it measures (``slip:joint``,
+``slip:feature``, ``slip:window``: :class:`~slipkb.ontology.model.Feature`); one that does not
+is the velocity of the joint of its local name. Its values are put in dimension order, so
+equal graphs give equal spaces.
 """
 
 from __future__ import annotations
@@ -11,8 +13,15 @@ from __future__ import annotations
 from types import MappingProxyType
 
 from rdflib.term import URIRef
-from slipkb.ontology.model import ConceptualSpace, Domain, Prototype
-from slipkb.service.kb.extract.reader import Reader
+from slipkb.ontology.model import (
+    FEATURE_KINDS,
+    VELOCITY,
+    ConceptualSpace,
+    Domain,
+    Feature,
+    Prototype,
+)
+from slipkb.service.kb.extract.reader import MISSING, Reader
 from slipkb.service.kb.loader import local_name
 from slipkb.service.kb.vocab import SLIP
 
@@ -39,7 +48,7 @@ def conceptual_space(reader: Reader, motion_contexts: set[str]) -> ConceptualSpa
             )
         return None
     space = spaces[0]
-    domains, dimensions = _domains(reader, space)
+    domains, dimensions, features = _domains(reader, space)
     prototypes = _prototypes(reader, space, dimensions, motion_contexts)
     order = {name: i for i, name in enumerate(n for d in domains for n in d.dimensions)}
     prototypes = [
@@ -53,14 +62,21 @@ def conceptual_space(reader: Reader, motion_contexts: set[str]) -> ConceptualSpa
         for p in prototypes
     ]
     return ConceptualSpace(
-        name=local_name(space), domains=tuple(domains), prototypes=tuple(prototypes)
+        name=local_name(space),
+        domains=tuple(domains),
+        prototypes=tuple(prototypes),
+        features=MappingProxyType({d: features[d] for d in order if d in features}),
     )
 
 
-def _domains(reader: Reader, space: URIRef) -> tuple[list[Domain], set[str]]:
-    """The space's domains in index order, and the names of all their dimensions."""
+def _domains(
+    reader: Reader, space: URIRef
+) -> tuple[list[Domain], set[str], dict[str, Feature]]:
+    """The space's domains in index order, the names of all their dimensions, and the features
+    of the dimensions that say what they measure."""
     domains: list[tuple[int, Domain]] = []
     dimensions: set[str] = set()
+    features: dict[str, Feature] = {}
     for domain in reader.graph.objects(space, SLIP.hasDomain):
         index = reader.integer(domain, SLIP.index, minimum=0)
         weight = reader.number(domain, SLIP.weight, required=False)
@@ -73,6 +89,9 @@ def _domains(reader: Reader, space: URIRef) -> tuple[list[Domain], set[str]]:
                     reader.fail(dimension, f"dimension {name} is in more than one domain")
                 dimensions.add(name)
                 dims.append((d_index, name))
+                feature = _feature(reader, dimension, name)
+                if feature is not None:
+                    features[name] = feature
         dims.sort()
         if [i for i, _ in dims] != list(range(len(dims))):
             reader.fail(
@@ -100,7 +119,36 @@ def _domains(reader: Reader, space: URIRef) -> tuple[list[Domain], set[str]]:
             f"conceptual space {local_name(space)}: domain indices must be "
             f"0..{len(domains) - 1}, found {[i for i, _ in domains]}",
         )
-    return [d for _, d in domains], dimensions
+    return [d for _, d in domains], dimensions, features
+
+
+def _feature(reader: Reader, dimension: URIRef, name: str) -> Feature | None:
+    """What the dimension measures, when it says so (None: its joint's velocity)."""
+    joint = reader.one(dimension, SLIP.joint, required=False)
+    kind = reader.one(dimension, SLIP.feature, required=False)
+    window = reader.number(dimension, SLIP.window, required=False)
+    if joint is MISSING and kind is MISSING and window is None:
+        return None
+    joint_name = name if joint is MISSING else str(joint)
+    kind_name = VELOCITY if kind is MISSING else str(kind)
+    if kind_name not in FEATURE_KINDS:
+        reader.fail(
+            dimension,
+            f"dimension {name}: slip:feature {kind_name!r} is not a feature; valid: "
+            f"{', '.join(FEATURE_KINDS)}",
+        )
+        return None
+    if (kind_name != VELOCITY) != (window is not None):
+        reader.fail(
+            dimension,
+            f"dimension {name}: a {kind_name} feature "
+            + ("needs a slip:window in seconds" if window is None else "takes no slip:window"),
+        )
+        return None
+    if window is not None and not window > 0:
+        reader.fail(dimension, f"dimension {name}: slip:window must be > 0 s, found {window}")
+        return None
+    return Feature(joint_name, kind_name, 0.0 if window is None else float(window))
 
 
 def _prototypes(

@@ -1,0 +1,79 @@
+"""The motion monitor's figures on labelled trials, for a space learned on other trials.
+
+* :func:`check_apart` refuses a training and a test set of simulated trials that share a seed
+  or a trial (the test figures would then say nothing about unseen data).
+* :func:`score_trials` runs the monitor (the space, a dwell) over every trial from its start
+  and scores it against the labels by the rules of :mod:`.monitor_score`, summed over trials.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
+
+import numpy as np
+from slipkb.detectors.algorithms.motion import MotionMonitor
+from slipkb.detectors.algorithms.params import motion_space
+from slipkb.detectors.algorithms.streams import Recording
+from slipkb.detectors.evaluation.monitor_score import MonitorScore, score
+from slipkb.detectors.sim.simulator import TrialSpec
+from slipkb.ontology.errors import ParameterError, RecordingError
+from slipkb.ontology.model import ConceptualSpace
+
+
+def check_apart(train: Sequence[TrialSpec], test: Sequence[TrialSpec],
+                train_seed: int, test_seed: int) -> None:
+    """Raise ParameterError unless the two sets have different seeds and share no trial."""
+    if train_seed == test_seed:
+        raise ParameterError(
+            f"the training and the test set have the same seed {train_seed}; a test set must "
+            "be seeded apart from the training set"
+        )
+    shared = sorted({s.seed for s in train} & {s.seed for s in test})
+    if shared:
+        names = sorted(s.name for s in test if s.seed in shared)
+        raise ParameterError(
+            f"the training and the test set share {len(shared)} trials ({', '.join(names[:3])}"
+            f"{', ...' if len(names) > 3 else ''}); a test trial must not be trained on"
+        )
+
+
+def score_trials(space: ConceptualSpace, trials: Iterable[Recording],
+                 truth: Mapping[str, str], min_dwell: float) -> MonitorScore:
+    """The monitor (``space``, ``min_dwell``) run on every trial from its start and scored
+    against its labels (:func:`~slipkb.detectors.evaluation.monitor_score.score`), summed."""
+    monitor = MotionMonitor(motion_space(space), min_dwell)
+    total: MonitorScore | None = None
+    for recording in trials:
+        if recording.joints is None or recording.labels is None:
+            raise RecordingError("a scored trial needs joint states and labels",
+                                 file=recording.source or None)
+        monitor.reset()
+        part = score(monitor.classify(recording.joints), recording.labels, truth)
+        if total is None:
+            total = part
+            continue
+        if part.contexts != total.contexts:
+            raise RecordingError("trials with different contexts cannot be summed",
+                                 file=recording.source or None)
+        unscored = dict(total.unscored)
+        for k, v in part.unscored.items():
+            unscored[k] = unscored.get(k, 0) + v
+        total = replace(
+            total, confusion=total.confusion + part.confusion,
+            samples=total.samples + part.samples, unscored=unscored,
+            scored_mask=np.concatenate([total.scored_mask, part.scored_mask]),
+            truth=np.concatenate([total.truth, part.truth]),
+            predicted=np.concatenate([total.predicted, part.predicted]),
+        )
+    if total is None:
+        raise RecordingError("no trials to score")
+    return total
+
+
+def recall(result: MonitorScore, context: str) -> float | None:
+    """The share of ``context``'s samples reported as it (None: it has none)."""
+    for s in result.per_context():
+        if s.context == context:
+            return s.recall
+    return None
