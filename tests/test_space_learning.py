@@ -125,3 +125,29 @@ def test_a_test_set_sharing_a_seed_or_a_trial_is_refused() -> None:
     twin = TrialSpec("slip_up", train[1].object, train[1].grasp, 0, train[1].seed)
     with pytest.raises(ParameterError, match="must not be trained on"):
         check_apart(train, [twin], TRAIN_SEED, TEST_SEED)
+
+
+def test_cli_prints_shipped_beside_learned_and_writes_the_space(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "learned.ttl"
+    assert main(["prototypes", "learn", "--simulate", "--trials", "1", "--test-trials", "1",
+                 "--validation-trials", "0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "test seed 3 (42 trials); learned on seed 1 (42 trials)" in text
+    rows = {tuple(line.split()[:2]): line.split()[2:] for line in text.splitlines()
+            if line.strip().startswith(("0.2s", "0.1s", "0s"))}
+    assert set(rows) == {(d, s) for d in ("0.2s", "0.1s", "0s")
+                         for s in ("shipped", "learned", "limit")}
+    header = next(line.split() for line in text.splitlines() if line.strip().startswith("dwell"))
+    grasp = header.index("grasp") - 2
+    assert float(rows[("0.2s", "learned")][grasp]) > float(rows[("0.2s", "shipped")][grasp])
+    assert float(rows[("0.2s", "learned")][grasp]) <= float(rows[("0.2s", "limit")][grasp])
+    assert "slip:feature" in out.read_text(encoding="utf-8")
+
+
+def test_cli_refuses_a_test_seed_equal_to_the_training_seed(
+    capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["prototypes", "learn", "--simulate", "--seed", "2", "--test-seed", "2"]) == 2
+    assert "same seed 2" in capsys.readouterr().err

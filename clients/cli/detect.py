@@ -32,6 +32,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from slipkb.clients.cli import space_learn
 from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.render import slip_events
 from slipkb.detectors.algorithms import batch, health
@@ -139,8 +140,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Mean joint velocity per label of a labelled recording, written as Turtle "
         "in the form of ontology/motion_space.ttl.",
     )
-    _recording_options(learn)
+    _recording_options(
+        learn,
+        simulate="learn window features and several prototypes per concept on simulated "
+        "trials of --seed and print their recall per context beside the knowledge base's "
+        "space on trials of --test-seed (the Turtle only with --out)",
+    )
     learn.add_argument("--out", type=Path, help="Turtle file to write (default: stdout)")
+    space_learn.add_options(learn)
     learn.add_argument(
         "--joints",
         metavar="J1,J2,...",
@@ -174,10 +181,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _recording_options(
-    parser: argparse.ArgumentParser, *, window: bool = True, many: bool = False
+    parser: argparse.ArgumentParser, *, window: bool = True, many: bool = False,
+    simulate: str | None = None,
 ) -> None:
     """``--bag`` or ``--csv`` (one of them, required), ``--kb``, the topics and the time window.
 
+    ``simulate``: the help of a ``--simulate`` in their place (simulated trials).
     ``many``: each takes several files (``--bag a.bag b.bag``). :func:`recording_specs` gives
     them as ``bag:PATH`` / ``csv:PATH`` specs, :func:`read_windows_of` reads them.
     """
@@ -192,6 +201,8 @@ def _recording_options(
         source.add_argument("--bag", type=Path, help="ROS 1 .bag or ROS 2 bag folder")
         source.add_argument("--csv", type=Path,
                             help="CSV recording (layout: docs/recordings.md)")
+    if simulate is not None:
+        source.add_argument("--simulate", action="store_true", help=simulate)
     parser.add_argument("--kb", type=Path, help="knowledge-base directory (default: packaged)")
     topics = parser.add_argument_group("topics")
     topics.add_argument("--tactile-topic", default=TACTILE_TOPIC,
@@ -682,6 +693,8 @@ def _convert(args: argparse.Namespace) -> int:
 
 def _learn(args: argparse.Namespace) -> int:
     kb = load_kb(args.kb)
+    if args.simulate:
+        return space_learn.run(args, kb.conceptual_space)
     recording = _read(args, ("joints", "labels"))
     recording, start, end = _windowed(args, recording)
     assert recording.joints is not None and recording.labels is not None  # required above

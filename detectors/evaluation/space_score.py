@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 
@@ -77,3 +78,50 @@ def recall(result: MonitorScore, context: str) -> float | None:
         if s.context == context:
             return s.recall
     return None
+
+
+#: A joint moves once its velocity exceeds this many standard deviations of its noise (the
+#: spread of its velocity over the trial's first rest segment).
+ONSET_SIGMAS = 4.0
+
+
+def onset_limit(trials: Iterable[Recording], truth: Mapping[str, str], min_dwell: float,
+                rest: str = "hold") -> dict[str, float]:
+    """Per motion context, the highest share of its samples a monitor with ``min_dwell`` can
+    report right from the joints alone, whatever its space.
+
+    Until some joint moves (its velocity beyond :data:`ONSET_SIGMAS` times its noise in the
+    trial's first ``rest`` segment) the joints of a segment that starts from rest look like
+    rest, and a new context is reported only after winning for ``min_dwell``: the samples of
+    each segment before ``onset + min_dwell`` are lost to every causal monitor. (The labelled
+    tail where nothing moves any more is lost too unless a feature remembers the motion, so
+    this is an upper bound, not a forecast.)
+    """
+    lost: dict[str, int] = {}
+    total: dict[str, int] = {}
+    for recording in trials:
+        joints, labels = recording.joints, recording.labels
+        if joints is None or labels is None:
+            raise RecordingError("a scored trial needs joint states and labels",
+                                 file=recording.source or None)
+        t = np.asarray(joints.t, dtype=np.float64)
+        v = np.abs(np.asarray(joints.velocity, dtype=np.float64))
+        at = np.searchsorted(labels.t, t, side="right") - 1
+        context = np.array([truth.get(labels.names[k], "") if k >= 0 else "" for k in at])
+        quiet = context == rest
+        first_rest = quiet & (np.cumsum(~quiet & (at >= 0)) == 0)
+        if not first_rest.any():
+            raise RecordingError(f"no {rest} segment before the first motion: the joints' "
+                                 "noise cannot be measured", file=recording.source or None)
+        noise = v[first_rest].std(axis=0) + 1e-12
+        moving = (v > ONSET_SIGMAS * noise).any(axis=1)
+        for k in np.unique(at[at >= 0]).tolist():
+            c = truth.get(labels.names[k])
+            if c is None or c == rest:
+                continue
+            rows = np.flatnonzero(at == k)
+            moved = rows[moving[rows]]
+            onset = t[moved[0]] if moved.size else math.inf
+            total[c] = total.get(c, 0) + rows.size
+            lost[c] = lost.get(c, 0) + int(np.sum(t[rows] < onset + min_dwell))
+    return {c: 1.0 - lost[c] / total[c] for c in total}
