@@ -33,7 +33,7 @@ from typing import Any
 
 from slipkb.clients.cli.commands import add_command
 from slipkb.clients.cli.sim import _grasp_rotation, _progress, _writable_folder
-from slipkb.ontology.errors import RecordingError, SignalError
+from slipkb.ontology.errors import KnowledgeBaseError, RecordingError, SignalError
 
 DEFAULT_OUT = "slipkb-out/evaluation"
 #: The largest rankings file --rankings reads (the measured file for 3 detectors is ~8 KB).
@@ -116,6 +116,13 @@ def register(sub: Any) -> None:
         default=None,
         help="write the measured detector rankings here (Turtle; replaces "
         "ontology/detector_rankings.ttl in a knowledge-base folder)",
+    )
+    ev.add_argument(
+        "--learn-space",
+        action="store_true",
+        help="run the motion monitor with a conceptual space learned from the training set "
+        "(window features, prototypes per phase: docs/detectors.md) instead of the knowledge "
+        "base's",
     )
     ev.add_argument("--strategy", default=None, help="selection strategy (default: the KB's)")
     ev.add_argument(
@@ -294,7 +301,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
     task = args.task or ev.DEFAULT_TASK
     test = _test_set(args, snapshot)
     measured = None
+    learned = None
     measurement: dict[str, Any] = {"rankings": "knowledge base only (--no-measure)"}
+    if args.learn_space and (args.rankings is not None or args.no_measure):
+        raise SignalError("--learn-space learns from the training set: it cannot go with "
+                          "--rankings or --no-measure")
     text: bytes | None = None
     with tempfile.TemporaryDirectory(prefix="slipkb-measured-") as scratch:
         if args.rankings is not None:
@@ -307,10 +318,14 @@ def run_evaluate(args: argparse.Namespace) -> int:
                 snapshot, task=task, strategy=args.strategy, min_dwell=args.min_dwell,
                 adaptive=False,
             )
+            kept: list[tuple[Any, Any]] = []
             trained = trainer.evaluate(
-                _progress(training.items(), "measure", disable=args.no_progress,
-                          total=training.total)
+                _progress(_keep_joints(training.items(), kept, args.learn_space), "measure",
+                          disable=args.no_progress, total=training.total)
             )
+            if args.learn_space:
+                learned = _learn_space(kept, snapshot.kb, args.min_dwell)
+                measurement["space"] = "learned from the training set"
             counts = rk.measure(trained)
             today = dt.date.today()
             source = f"slipkb evaluate on {training.about}, {today.isoformat()}"
@@ -332,12 +347,17 @@ def run_evaluate(args: argparse.Namespace) -> int:
             }
         if text is not None:
             folder = copy_with(kb_paths(args.kb), Path(scratch), {DETECTOR_RANKINGS: text})
-            measured = load_snapshot(folder.ontology_dir.parent)
+            try:
+                measured = load_snapshot(folder.ontology_dir.parent)
+            except KnowledgeBaseError as exc:
+                origin = str(args.rankings) if args.rankings else "the measured rankings"
+                raise _located(exc, Path(scratch), origin, kb_paths(args.kb)) from exc
             measurement["kb_hash"] = measured.kb_hash
     if args.rankings_out is not None and text is not None:
         _write(args.rankings_out, text)
     harness = ev.Harness(
-        snapshot, task=task, strategy=args.strategy, min_dwell=args.min_dwell, measured=measured
+        snapshot, task=task, strategy=args.strategy, min_dwell=args.min_dwell, measured=measured,
+        space=learned,
     )
     progress = _progress(test.items(), "evaluate", disable=args.no_progress, total=test.total)
     result = harness.evaluate(progress)
@@ -363,6 +383,65 @@ def run_evaluate(args: argparse.Namespace) -> int:
         print(f"\nwrote the measured rankings to {args.rankings_out}")
     print(f"\n{seconds:.1f} s; wrote {', '.join(p.name for p in paths)} to {args.out}")
     return 0
+
+
+def _located(exc: Any, scratch: Path, rankings: str, paths: Any) -> Any:
+    """The problems of the knowledge base with measured rankings, located in the user's
+    files (the rankings file, or the knowledge base it was copied from), not in the copy."""
+    from dataclasses import replace
+
+    from slipkb.ontology.errors import KnowledgeBaseError
+    from slipkb.service.kb.paths import DETECTOR_RANKINGS
+
+    def where(file: str | None) -> str | None:
+        if file is None or not file.startswith(str(scratch)):
+            return file
+        relative = Path(file).relative_to(scratch).as_posix()
+        if relative == DETECTOR_RANKINGS:
+            return rankings
+        root = paths.ontology_dir if relative.startswith("ontology/") else paths.rules_dir
+        return str(Path(root) / relative.split("/", 1)[1])
+
+    def text(message: str) -> str:
+        return message.replace(str(scratch / DETECTOR_RANKINGS), rankings)
+
+    return KnowledgeBaseError(
+        [replace(p, file=where(p.file), message=text(p.message)) for p in exc.problems]
+    )
+
+
+def _keep_joints(
+    items: Iterator[tuple[Any, Any]], kept: list[tuple[Any, Any]], keep: bool
+) -> Iterator[tuple[Any, Any]]:
+    """Pass the trials on; with ``keep``, remember each one's joints and labels (all a space
+    is learned from: the tactile frames would not fit in memory for a whole set)."""
+    from slipkb.detectors.algorithms.streams import Recording
+
+    for info, recording in items:
+        if keep:
+            kept.append(
+                (info, Recording(joints=recording.joints, labels=recording.labels,
+                                 source=recording.source))
+            )
+        yield info, recording
+
+
+#: Every this-many-th trial of a cell (trial index k % VALIDATION_EVERY == last) of the
+#: training set is held out to decide where learned prototypes beat the hand-written ones.
+VALIDATION_EVERY = 5
+
+
+def _learn_space(kept: list[tuple[Any, Any]], kb: Any, min_dwell: float) -> Any:
+    from slipkb.detectors.calibration.space_learning import learn_space
+    from slipkb.detectors.evaluation.evaluate import TRUE_CONTEXT
+
+    if kb.conceptual_space is None:
+        raise SignalError("the knowledge base has no conceptual space to learn from")
+    train = [r for info, r in kept if info.trial % VALIDATION_EVERY != VALIDATION_EVERY - 1]
+    validation = [r for info, r in kept if info.trial % VALIDATION_EVERY == VALIDATION_EVERY - 1]
+    return learn_space(
+        train, TRUE_CONTEXT, kb.conceptual_space, validation=validation, min_dwell=min_dwell
+    ).space
 
 
 def _write(path: Path, data: bytes) -> None:
