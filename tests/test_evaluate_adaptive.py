@@ -115,7 +115,7 @@ def test_training_and_test_sets_never_share_a_seed_or_a_trial() -> None:
     with pytest.raises(SignalError, match="share the trial"):
         check_apart(a, b + a[:1])
     recorded = [TrialInfo("grasp", source="/data/x.bag")]
-    with pytest.raises(SignalError, match="share the trial /data/x.bag"):
+    with pytest.raises(SignalError, match=r"share the trial /data/x\.bag"):
         check_apart(recorded, recorded)
 
 

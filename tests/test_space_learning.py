@@ -21,9 +21,9 @@ from slipkb.detectors.algorithms.params import motion_space
 from slipkb.detectors.algorithms.streams import JointStream
 from slipkb.detectors.calibration.space_learning import LearnedSpace, featured, learn_space
 from slipkb.detectors.evaluation.evaluate import TRUE_CONTEXT
-from slipkb.detectors.evaluation.space_score import check_apart, recall, score_trials
+from slipkb.detectors.evaluation.space_score import check_specs_apart, recall, score_trials
 from slipkb.detectors.sim.simulator import TrialSpec, simulate_trial, trial_specs
-from slipkb.ontology.errors import ParameterError
+from slipkb.ontology.errors import SignalError
 from slipkb.ontology.model import WINDOW_MAX, WINDOW_MIN, ConceptualSpace
 from slipkb.service.engine.snapshot import load_snapshot
 
@@ -49,7 +49,7 @@ def _learned() -> LearnedSpace:
 def test_learned_space_beats_the_shipped_one_on_another_seed() -> None:
     train = trial_specs(1, TRAIN_SEED, actions=ACTIONS)
     test_specs = trial_specs(1, TEST_SEED, actions=ACTIONS)
-    check_apart(train, test_specs, TRAIN_SEED, TEST_SEED)
+    check_specs_apart(train, test_specs, TRAIN_SEED, TEST_SEED)
     test = [simulate_trial(s) for s in test_specs]
     learned = score_trials(_learned().space, test, TRUE_CONTEXT, 0.2)
     shipped = score_trials(_shipped(), test, TRUE_CONTEXT, 0.2)
@@ -116,15 +116,17 @@ def test_window_features_streamed_equal_the_batch_ones() -> None:
 
 def test_a_test_set_sharing_a_seed_or_a_trial_is_refused() -> None:
     train = trial_specs(1, TRAIN_SEED, actions=ACTIONS)
-    with pytest.raises(ParameterError, match="same seed 1"):
-        check_apart(train, trial_specs(1, TRAIN_SEED, actions=ACTIONS), TRAIN_SEED, TRAIN_SEED)
+    with pytest.raises(SignalError, match="same seed 1"):
+        check_specs_apart(
+            train, trial_specs(1, TRAIN_SEED, actions=ACTIONS), TRAIN_SEED, TRAIN_SEED
+        )
     shared = [*trial_specs(1, TEST_SEED, actions=ACTIONS), train[0]]
-    with pytest.raises(ParameterError, match=f"share 1 trials \\({train[0].name}\\)"):
-        check_apart(train, shared, TRAIN_SEED, TEST_SEED)
+    with pytest.raises(SignalError, match=f"share the trial {train[0].name}"):
+        check_specs_apart(train, shared, TRAIN_SEED, TEST_SEED)
     # Trials of other seeds whose per-trial seeds happen to be equal are one trial twice.
     twin = TrialSpec("slip_up", train[1].object, train[1].grasp, 0, train[1].seed)
-    with pytest.raises(ParameterError, match="must not be trained on"):
-        check_apart(train, [twin], TRAIN_SEED, TEST_SEED)
+    with pytest.raises(SignalError, match="share the simulation seed"):
+        check_specs_apart(train, [twin], TRAIN_SEED, TEST_SEED)
 
 
 def test_cli_prints_shipped_beside_learned_and_writes_the_space(

@@ -5,7 +5,7 @@ The training set (``--seed``, ``--trials`` per action x object x grasp), the val
 (``--validation-seed``; :func:`~slipkb.detectors.calibration.space_learning.learn_space` lets a
 learned concept replace a hand-written one only where it does at least as well there) and the
 test set (``--test-seed``) are checked apart by
-:func:`~slipkb.detectors.evaluation.space_score.check_apart` before anything is simulated. The
+:func:`~slipkb.detectors.evaluation.space_score.check_specs_apart` before anything is simulated. The
 figures are recall per context (the share of a context's joint samples the monitor reports as
 it, after its dwell) at each of :data:`DWELLS`, with the onset limit of every causal monitor
 (:func:`~slipkb.detectors.evaluation.space_score.onset_limit`) beside;
@@ -24,7 +24,7 @@ from typing import Any
 from slipkb.detectors.calibration.space_learning import LearnedSpace, learn_space
 from slipkb.detectors.evaluation.evaluate import TRUE_CONTEXT
 from slipkb.detectors.evaluation.space_score import (
-    check_apart,
+    check_specs_apart,
     onset_limit,
     recall,
     score_trials,
@@ -52,12 +52,12 @@ class SimulatedSets:
              validation_seed: int, validation_trials: int) -> SimulatedSets:
         train = trial_specs(trials, seed)
         test = trial_specs(test_trials, test_seed)
-        check_apart(train, test, seed, test_seed)
+        check_specs_apart(train, test, seed, test_seed)
         validation: list[TrialSpec] = []
         if validation_trials:
             validation = trial_specs(validation_trials, validation_seed)
-            check_apart(train, validation, seed, validation_seed)
-            check_apart(validation, test, validation_seed, test_seed)
+            check_specs_apart(train, validation, seed, validation_seed)
+            check_specs_apart(validation, test, validation_seed, test_seed)
         return cls(tuple(train), tuple(validation), tuple(test),
                    {"train": seed, "validation": validation_seed, "test": test_seed})
 

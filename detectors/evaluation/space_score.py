@@ -1,7 +1,7 @@
 """The motion monitor's figures on labelled trials, for a space learned on other trials.
 
-* :func:`check_apart` refuses a training and a test set of simulated trials that share a seed
-  or a trial (the test figures would then say nothing about unseen data).
+* :func:`check_specs_apart` refuses a training and a test set of simulated trials that share a
+  seed or a trial (the test figures would then say nothing about unseen data).
 * :func:`score_trials` runs the monitor (the space, a dwell) over every trial from its start
   and scores it against the labels by the rules of :mod:`.monitor_score`, summed over trials.
 """
@@ -16,27 +16,31 @@ import numpy as np
 from slipkb.detectors.algorithms.motion import MotionMonitor
 from slipkb.detectors.algorithms.params import motion_space
 from slipkb.detectors.algorithms.streams import Recording
+from slipkb.detectors.evaluation.evaluate import TrialInfo, check_apart
 from slipkb.detectors.evaluation.monitor_score import MonitorScore, score
 from slipkb.detectors.sim.simulator import TrialSpec
-from slipkb.ontology.errors import ParameterError, RecordingError
+from slipkb.ontology.errors import RecordingError, SignalError
 from slipkb.ontology.model import ConceptualSpace
 
 
-def check_apart(train: Sequence[TrialSpec], test: Sequence[TrialSpec],
-                train_seed: int, test_seed: int) -> None:
-    """Raise ParameterError unless the two sets have different seeds and share no trial."""
+def check_specs_apart(train: Sequence[TrialSpec], test: Sequence[TrialSpec],
+                      train_seed: int, test_seed: int) -> None:
+    """Refuse simulated sets drawn with the same seed, or sharing a trial or a trial seed
+    (:func:`~slipkb.detectors.evaluation.evaluate.check_apart`, the evaluation's check).
+
+    Raises:
+        SignalError: naming the shared seed or trial.
+    """
     if train_seed == test_seed:
-        raise ParameterError(
+        raise SignalError(
             f"the training and the test set have the same seed {train_seed}; a test set must "
             "be seeded apart from the training set"
         )
-    shared = sorted({s.seed for s in train} & {s.seed for s in test})
-    if shared:
-        names = sorted(s.name for s in test if s.seed in shared)
-        raise ParameterError(
-            f"the training and the test set share {len(shared)} trials ({', '.join(names[:3])}"
-            f"{', ...' if len(names) > 3 else ''}); a test trial must not be trained on"
-        )
+    check_apart(_infos(train), _infos(test))
+
+
+def _infos(specs: Sequence[TrialSpec]) -> list[TrialInfo]:
+    return [TrialInfo(s.action, s.object, s.grasp, s.trial, s.name, s.seed) for s in specs]
 
 
 def score_trials(space: ConceptualSpace, trials: Iterable[Recording],
