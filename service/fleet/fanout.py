@@ -26,6 +26,7 @@ from slipkb.ontology.protocol import (
     Ack,
     ActiveState,
     DecisionMessage,
+    MotionCommandMessage,
     Selected,
 )
 
@@ -42,6 +43,7 @@ MAX_SUBSCRIBERS = 1024
 ROBOT_EVENT_TYPES = frozenset(
     {
         "decision",
+        "motion",
         "slip",
         "action",
         "signal",
@@ -70,9 +72,10 @@ class HubStats:
 
 @dataclass(frozen=True)
 class Outgoing:
-    """One item of a worker's outbox: a decision (encoded once) or an order to close."""
+    """One item of a worker's outbox: a decision or a command (encoded once), or an order to
+    close."""
 
-    kind: Literal["decision", "close"]
+    kind: Literal["decision", "command", "close"]
     message: DecisionMessage | None = None
     text: str = ""
     #: ``time.perf_counter()`` when the worker message that caused it arrived (push latency).
@@ -120,6 +123,13 @@ class WorkerSession:
         self.put(Outgoing("decision", message, message.model_dump_json(), origin))
         return True
 
+    def send_command(self, message: MotionCommandMessage) -> bool:
+        """Queue a command (or its cancel) for the worker's arbiter; False when closed."""
+        if self.closed:
+            return False
+        self.put(Outgoing("command", text=message.model_dump_json()))
+        return True
+
     def acknowledge(self, ack: Ack, acked: ActiveState | None) -> ActiveState:
         """What the worker runs after ``ack``, given what it ``acked`` before.
 
@@ -160,8 +170,8 @@ class WorkerSession:
 class Event:
     """One thing that happened to a robot or to the fleet, for planners and dashboards.
 
-    ``type`` is ``registered``, ``decision``, ``slip``, ``action``, ``task``, ``worker`` or
-    ``removed`` for a robot's event;
+    ``type`` is ``registered``, ``decision``, ``motion``, ``slip``, ``action``, ``task``,
+    ``worker``, ``sensors`` or ``removed`` for a robot's event;
     ``robot`` is None for a fleet event (``revision``, ...). ``data`` is JSON-ready. ``seq``
     grows across the whole hub, so a subscriber can tell the order of events.
     """

@@ -4,7 +4,8 @@ The hub is domain code (no web framework). It holds, for every robot it has hear
 context the planner set, the motion context and sensors its worker reported, the current
 :class:`~slipkb.ontology.model.Decision`, the robot's decision counter (``decision_seq``) and
 what the worker acknowledged as active (:mod:`.robots`). Every change goes through one method
-(``set_task``, ``on_motion``, ``on_sensors``, ``on_ack``, ``set_strategy``, ``swap_snapshot``);
+(``set_task``, ``command_motion``, ``cancel_motion``, ``on_motion``, ``on_sensors``, ``on_ack``,
+``set_strategy``, ``swap_snapshot``);
 when a robot's decision changes the hub builds a
 :class:`~slipkb.ontology.protocol.DecisionMessage` (:mod:`.messages`) and puts it in the
 outbox of that robot's worker session, and publishes an :class:`~.fanout.Event` to the robot's
@@ -44,9 +45,12 @@ from slipkb.ontology.protocol import (
     CLOSE_REPLACED,
     Ack,
     ActiveState,
+    CommandInfo,
     ControllerAction,
     Hello,
     MotionChange,
+    MotionCommandMessage,
+    MotionSource,
     SensorsChange,
     SignalMessage,
     SlipMessage,
@@ -62,6 +66,13 @@ from slipkb.service.fleet.fanout import (
     WorkerSession,
 )
 from slipkb.service.fleet.journal import Journal
+from slipkb.service.fleet.motion import (
+    CANCEL,
+    Commanded,
+    cancel_note,
+    command_note,
+    default_note,
+)
 from slipkb.service.fleet.push import Pusher
 from slipkb.service.fleet.robot_store import (
     MemoryRobotStore,
@@ -248,6 +259,71 @@ class Hub:
         self._push.apply(state, decision, origin=None)
         return state.view(self.strategy, self.snapshot.kb_revision)
 
+    def command_motion(
+        self, robot: str, motion: str, duration: float, source: str = "planner",
+        *, origin: float | None = None,
+    ) -> RobotState:
+        """A motion announced for ``robot`` (``PUT /v1/robots/{robot}/motion``).
+
+        With the knowledge base's arbitration giving commands precedence it is the robot's
+        motion context at once: the decision is made with it and pushed, then the command is
+        forwarded to the worker, whose arbiter fuses it with the monitor from then on (its
+        later ``motion`` messages say what holds). With precedence ``monitor`` the command is
+        recorded and forwarded, and the context stays the monitor's. Without a worker the
+        command is kept and forwarded to one that attaches while its duration lasts.
+
+        Raises:
+            UnknownRobotError: ``robot`` is not registered.
+            UnknownNamesError: ``motion`` is not a motion context (nothing changed).
+        """
+        state = self._robots.get(robot)
+        self.snapshot.check_names(motion=motion)
+        command = Commanded.now(motion, duration, source)
+        who, note = command_note(command, self.snapshot.kb.motion_arbitration)
+        commanded = who == "command"
+        decision = self._push.decide(motion if commanded else state.motion, state.task,
+                                     state.sensors)
+        state.commanded = command
+        state.command = command.info()
+        if commanded:
+            state.motion, state.confidence, state.motion_source = motion, None, "command"
+        state.motion_note = note if state.motion is not None else None
+        self._publish_motion(state)
+        if commanded:
+            self._push.apply(state, decision, origin=origin)
+        else:
+            state.decision = self._push.renote(state)
+        if state.session is not None:
+            message = command.message(now=command.issued)  # just issued: all of it is left
+            assert message is not None
+            state.session.send_command(message)
+        return state.view(self.strategy, self.snapshot.kb_revision)
+
+    def cancel_motion(self, robot: str, *, origin: float | None = None) -> RobotState:
+        """Cancel the command announced for ``robot`` (``DELETE /v1/robots/{robot}/motion``):
+        the context goes back to what the monitor last reported, at once, and the worker is
+        told. A robot without a command is left as it is.
+
+        Raises:
+            UnknownRobotError: ``robot`` is not registered.
+        """
+        state = self._robots.get(robot)
+        command = state.commanded
+        if command is None:
+            return state.view(self.strategy, self.snapshot.kb_revision)
+        state.commanded = None
+        state.command = command.info("ended")
+        motion = state.monitor_motion
+        decision = self._push.decide(motion, state.task, state.sensors)
+        state.motion, state.confidence = motion, state.monitor_confidence
+        state.motion_source = "monitor" if motion is not None else None
+        state.motion_note = cancel_note(command) if motion is not None else None
+        self._publish_motion(state)
+        self._push.apply(state, decision, origin=origin)
+        if state.session is not None:
+            state.session.send_command(CANCEL)
+        return state.view(self.strategy, self.snapshot.kb_revision)
+
     def restore(self, robots: Iterable[StoredRobot]) -> list[str]:
         """Register the robots a previous run kept, with their tasks; returns the robots whose
         task the knowledge base no longer has (they come back without one, for their planner
@@ -332,7 +408,20 @@ class Hub:
             self._check_parts(hello.active.detector, hello.active.controller, "active.", known)
         health = self._checked_health(hello.unhealthy)
         # The sensors as the worker listed them, so an unknown one is located in its list.
-        decision = self._push.decide(hello.motion, state.task, hello.sensors)
+        self._check_command(hello.command)
+        # A command announced to the service that the worker does not hold yet (it attached
+        # after the announcement, or restarted) takes effect now and is forwarded below.
+        forward = _unheld(state.commanded, hello.command)
+        motion, confidence, command = hello.motion, hello.confidence, hello.command
+        source: MotionSource = hello.source
+        note = hello.note or default_note(hello.source, hello.command)
+        if forward is not None:
+            assert state.commanded is not None  # forward is its message
+            command = state.commanded.info()
+            source, note = command_note(state.commanded, self.snapshot.kb.motion_arbitration)
+            if source == "command":
+                motion, confidence = state.commanded.motion, None
+        decision = self._push.decide(motion, state.task, hello.sensors)
         old = state.session
         if old is not None and not old.closed and old.holder != holder:
             raise ChannelTaken(
@@ -344,8 +433,15 @@ class Hub:
             old.close(CLOSE_REPLACED, f"replaced by a newer worker connection for robot {robot!r}")
         session = WorkerSession(robot, next(self._session_ids), holder)
         state.session = session
-        state.motion, state.confidence = hello.motion, hello.confidence
-        state.motion_source = "worker" if hello.motion is not None else None
+        before = _motion_key(state)
+        if hello.source == "monitor":
+            state.monitor_motion, state.monitor_confidence = hello.motion, hello.confidence
+        if hello.command is not None or forward is None:
+            state.commanded = _still_held(state.commanded, hello.command)
+        state.motion, state.confidence = motion, confidence
+        state.motion_source = source if motion is not None else None
+        state.motion_note = note if motion is not None else None
+        state.command = command
         state.sensors = tuple(sorted(set(hello.sensors)))
         health_changed = health != state.sensor_health
         state.sensor_health = health
@@ -357,8 +453,12 @@ class Hub:
         )
         if health_changed:
             self._publish_sensors(state)
+        if _motion_key(state) != before:
+            self._publish_motion(state)
         # Level-triggered: a fresh connection always gets the full current decision.
         self._push.apply(state, decision, origin=origin, force=True)
+        if forward is not None:
+            session.send_command(forward)
         return session
 
     def detach_worker(self, session: WorkerSession) -> None:
@@ -374,13 +474,51 @@ class Hub:
     ) -> bool:
         """The worker's motion context changed; returns whether a decision was pushed."""
         state = self._robots.of_session(session)
-        if change.motion == state.motion:  # known already, so a known name
-            state.confidence = change.confidence
+        self._check_command(change.command)
+        # Known already, so a known name: only who says it, and why, may be new.
+        same = change.motion == state.motion
+        decision = None if same else self._push.decide(change.motion, state.task, state.sensors)
+        before = _motion_key(state)
+        if change.source == "monitor":
+            state.monitor_motion, state.monitor_confidence = change.motion, change.confidence
+        if change.command is None and _not_taken_yet(state, self.snapshot):
+            # The worker reports before it took the command forwarded to it: its monitor's
+            # context is kept, the commanded one holds until the worker has the command.
+            state.monitor_motion, state.monitor_confidence = change.motion, change.confidence
             return False
-        decision = self._push.decide(change.motion, state.task, state.sensors)
+        state.commanded = _still_held(state.commanded, change.command)
         state.motion, state.confidence = change.motion, change.confidence
-        state.motion_source = "worker"
+        state.motion_source = change.source
+        state.motion_note = change.note or default_note(change.source, change.command)
+        state.command = change.command
+        if _motion_key(state) == before:
+            return False
+        self._publish_motion(state)
+        if same:
+            # What the worker runs stays; the decision's explanation gets the new note.
+            state.decision = self._push.renote(state)
+            return False
         return self._push.apply(state, decision, origin=origin)
+
+    def _check_command(self, command: CommandInfo | None) -> None:
+        """A worker's command names a motion context the knowledge base has (it is stored
+        and shown)."""
+        if command is not None:
+            self.snapshot.check_names(motion=command.motion)
+
+    def _publish_motion(self, state: RobotRecord) -> None:
+        # Built from the checked fields (names of the knowledge base, bounded notes).
+        self._events.publish(
+            state.name,
+            "motion",
+            {
+                "motion": state.motion,
+                "confidence": state.confidence,
+                "source": state.motion_source,
+                "note": state.motion_note,
+                "command": state.command.model_dump() if state.command is not None else None,
+            },
+        )
 
     def on_sensors(
         self, session: WorkerSession, change: SensorsChange, *, origin: float | None = None
@@ -560,6 +698,48 @@ class Hub:
         for state in self._robots:
             if state.session is not None:
                 state.session.close(CLOSE_GOING_AWAY, "the service is shutting down")
+
+
+def _motion_key(state: RobotRecord) -> tuple[object, ...]:
+    """What a ``motion`` event says of a robot (one is published when it changes)."""
+    return (state.motion, state.motion_source, state.motion_note, state.command)
+
+
+def _not_taken_yet(state: RobotRecord, snapshot: Decider) -> bool:
+    """Whether the robot's context is a command the service announced and its worker has not
+    reported holding yet (its duration not run out)."""
+    commanded = state.commanded
+    return (
+        commanded is not None
+        and state.motion_source == "command"
+        and state.command is not None
+        and state.command == commanded.info()
+        and snapshot.kb.motion_arbitration.precedence == "command"
+        and commanded.remaining() > 0
+    )
+
+
+def _unheld(commanded: Commanded | None, held: CommandInfo | None) -> MotionCommandMessage | None:
+    """The message that forwards ``commanded`` to a worker that attaches holding ``held``:
+    None when there is none, it has run out, or the worker holds it already."""
+    if commanded is None or _same(commanded, held):
+        return None
+    return commanded.message()
+
+
+def _still_held(commanded: Commanded | None, held: CommandInfo | None) -> Commanded | None:
+    """The service's command once the worker reports ``held``: kept while the worker holds
+    it (to forward again to a worker that restarts), dropped once the worker holds another
+    or reports it ended; a run-out command is dropped."""
+    if commanded is None or commanded.remaining() <= 0:
+        return None
+    if held is None:
+        return commanded
+    return commanded if _same(commanded, held) and held.state != "ended" else None
+
+
+def _same(commanded: Commanded, held: CommandInfo | None) -> bool:
+    return held is not None and (held.motion, held.source) == (commanded.motion, commanded.source)
 
 
 def _names(source: ActiveState | Decision | None) -> set[str]:

@@ -15,6 +15,7 @@ from typing import Any
 from slipkb.ontology.model import Decider, Decision
 from slipkb.service.fleet.fanout import EventFeed, HubStats
 from slipkb.service.fleet.messages import DecisionMessages
+from slipkb.service.fleet.motion import noted
 from slipkb.service.fleet.robots import RobotRecord
 
 
@@ -67,7 +68,11 @@ class Pusher:
         origin: float | None,
         force: bool = False,
     ) -> bool:
-        """Make ``decision`` the robot's current one; push it if it changed (or ``force``)."""
+        """Make ``decision`` the robot's current one; push it if it changed (or ``force``).
+
+        The decision's summary (and so the push's ``reason``) gets the robot's motion note
+        in front (:func:`~.motion.noted`): set ``robot.motion_note`` before."""
+        decision = noted(decision, robot.motion_note)
         messages = self._messages
         if not force and messages.key(decision) == messages.key(robot.decision):
             robot.decision = decision
@@ -84,6 +89,11 @@ class Pusher:
             data: dict[str, Any] = {**message.model_dump(), "decision": decision.to_json()}
             self._events.publish(robot.name, "decision", data)
         return True
+
+    def renote(self, robot: RobotRecord) -> Decision | None:
+        """The robot's decision again, with its current motion note (what it runs is the
+        same, so nothing is pushed: only the explanation changes)."""
+        return noted(self.decide(robot.motion, robot.task, robot.sensors), robot.motion_note)
 
     def switch(self, robots: Iterable[RobotRecord], snapshot: Decider, strategy: str) -> list[str]:
         """Take ``snapshot`` and ``strategy`` for every robot; returns the robots pushed to.
@@ -106,7 +116,7 @@ class Pusher:
                 changed.append(robot.name)
             else:
                 # Same thing to run: record the new strategy and explanation, push nothing.
-                robot.decision = decision
+                robot.decision = noted(decision, robot.motion_note)
         return sorted(changed)
 
 

@@ -15,8 +15,9 @@ from typing import Any
 
 from slipkb.ontology.errors import ProtocolViolation, SlipkbError, UnknownNameError
 from slipkb.ontology.model import Decision
-from slipkb.ontology.protocol import ActiveState
+from slipkb.ontology.protocol import ActiveState, CommandInfo
 from slipkb.service.fleet.fanout import WorkerSession
+from slipkb.service.fleet.motion import Commanded
 
 
 class UnknownRobotError(UnknownNameError):
@@ -59,8 +60,14 @@ class RobotState:
     kb_revision: int | None = None
     #: Unix time of the robot's registration (None: a blank state, not registered).
     registered: float | None = None
-    #: Who said the motion context: ``worker`` (its motion monitor); None before any.
+    #: Who set the motion context: ``monitor`` (the worker's motion monitor) or ``command``
+    #: (a command announced to the service or taken by the worker); None before any.
     motion_source: str | None = None
+    #: Why, in one line (the arbitration's note; also in front of the decision's summary).
+    motion_note: str | None = None
+    #: The last command as its holder reports it (the worker's arbiter; the service's own
+    #: until the worker reports it, ``t`` then the service's Unix time); None: none.
+    command: CommandInfo | None = None
     #: The last slip event as published (detector, kind, value, t, received), or None.
     last_slip: Mapping[str, Any] | None = None
     #: Why each sensor its worker left out is not healthy (sensor -> reason); empty: none.
@@ -74,6 +81,8 @@ class RobotState:
             "motion": self.motion,
             "confidence": self.confidence,
             "motion_source": self.motion_source,
+            "motion_note": self.motion_note,
+            "command": self.command.model_dump() if self.command is not None else None,
             "sensors": list(self.sensors) if self.sensors is not None else None,
             "sensor_health": dict(self.sensor_health),
             "strategy": self.strategy,
@@ -103,6 +112,14 @@ class RobotRecord:
     acked: ActiveState | None = None
     session: WorkerSession | None = None
     motion_source: str | None = None
+    motion_note: str | None = None
+    command: CommandInfo | None = None
+    #: The command announced to the service, kept to forward to a worker that attaches while
+    #: its duration lasts (None: none, or cancelled).
+    commanded: Commanded | None = None
+    #: The motion context the worker's monitor last reported (what a cancel returns to).
+    monitor_motion: str | None = None
+    monitor_confidence: float | None = None
     last_slip: Mapping[str, Any] | None = None
     #: Sensor -> reason, as the worker last reported (sorted by sensor); empty: all healthy.
     sensor_health: dict[str, str] = field(default_factory=dict)
@@ -123,6 +140,8 @@ class RobotRecord:
             kb_revision=kb_revision,
             registered=self.registered,
             motion_source=self.motion_source,
+            motion_note=self.motion_note,
+            command=self.command,
             last_slip=self.last_slip,
             sensor_health=dict(self.sensor_health),
         )

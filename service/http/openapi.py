@@ -67,6 +67,7 @@ KB_FIELDS: dict[str, dict[str, str]] = {
     "DecideRequest": {"motion": "motion", "task": "task", "sensors": "sensor",
                       "strategy": "strategy"},
     "TaskRequest": {"task": "task"},
+    "MotionRequest": {"motion": "motion"},
     "StrategyRequest": {"strategy": "strategy"},
 }
 
@@ -76,6 +77,10 @@ LINKS: list[tuple[tuple[str, str], tuple[str, str], dict[str, str]]] = [
     (("put", "/v1/robots/{robot}/task"), ("get", "/v1/robots/{robot}"),
      {"robot": "$request.path.robot"}),
     (("put", "/v1/robots/{robot}/task"), ("get", "/v1/robots/{robot}/events"),
+     {"robot": "$request.path.robot"}),
+    (("put", "/v1/robots/{robot}/motion"), ("get", "/v1/robots/{robot}"),
+     {"robot": "$request.path.robot"}),
+    (("put", "/v1/robots/{robot}/motion"), ("delete", "/v1/robots/{robot}/motion"),
      {"robot": "$request.path.robot"}),
     (("get", "/v1/kb"), ("get", "/v1/kb/revisions/{number}"),
      {"number": "$response.body#/kb_revision"}),

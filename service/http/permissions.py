@@ -57,6 +57,8 @@ PERMISSIONS: Final[dict[tuple[str, str], str]] = {
     ("PUT", "/v1/robots/{robot}"): "plan",
     ("DELETE", "/v1/robots/{robot}"): "plan",
     ("PUT", "/v1/robots/{robot}/task"): "plan",
+    ("PUT", "/v1/robots/{robot}/motion"): "plan",
+    ("DELETE", "/v1/robots/{robot}/motion"): "plan",
     # The knowledge base's content.
     ("PUT", "/v1/kb/files/{path:path}"): "edit",
     ("DELETE", "/v1/kb/files/{path:path}"): "edit",

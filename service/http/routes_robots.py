@@ -1,5 +1,5 @@
-"""Robots: registered and removed, the planner sets the task, reads the state (the list in
-pages), and follows the events (SSE).
+"""Robots: registered and removed, the planner sets the task and announces motions, reads the
+state (the list in pages), and follows the events (SSE).
 
 Every answer to a change (registration, task, removal) is sent once the change is committed
 to the robot store (:meth:`~slipkb.service.fleet.hub.Hub.committed`). An unknown robot is a
@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import logging
 import sqlite3
+import time
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import StreamingResponse
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from slipkb.ontology.errors import UnknownNameError
-from slipkb.ontology.protocol import MAX_NAME_LENGTH, NAME_PATTERN
+from slipkb.ontology.protocol import MAX_COMMAND_SECONDS, MAX_NAME_LENGTH, NAME_PATTERN
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robots import FleetFullError
 from slipkb.service.http.deps import HubDep, RuntimeDep
@@ -67,13 +68,47 @@ class TaskRequest(BaseModel):
                       description="task context: pick, carry, ...")
 
 
+class MotionRequest(BaseModel):
+    """A motion announced for a robot: the fields of the ``command`` message its worker gets
+    (:class:`~slipkb.ontology.protocol.MotionCommandMessage`)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"motion": "move_base", "duration": 3.2, "source": "planner"}]
+        },
+    )
+
+    motion: str = Field(pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH,
+                        description="the motion context the robot is about to start")
+    duration: float = Field(gt=0.0, le=MAX_COMMAND_SECONDS, allow_inf_nan=False,
+                            description="seconds the motion is expected to last")
+    source: str = Field(default="planner", pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH,
+                        description="who commands it: planner, base_controller, ...")
+
+    @field_validator("source")
+    @classmethod
+    def _a_commander(cls, source: str) -> str:
+        # The words of a robot's motion_source, which this endpoint implies: who commands is
+        # asked here, and "command" would read as if it said nothing.
+        if source in ("monitor", "command"):
+            raise ValueError(
+                "source names who commands the motion (planner, base_controller, ...); that "
+                "the motion is a command is what this endpoint says"
+            )
+        return source
+
+
 _STATE_EXAMPLE = {
     "robot": "cob3",
     "registered": 1718000000.25,
     "task": "carry",
     "motion": "move_base",
     "confidence": 0.93,
-    "motion_source": "worker",
+    "motion_source": "command",
+    "motion_note": "move_base commanded by planner for 3.2 s; not yet confirmed by the monitor",
+    "command": {"motion": "move_base", "duration": 3.2, "source": "planner",
+                "t": 1718000012.5, "state": "pending"},
     "sensors": ["tactile_sensor"],
     "sensor_health": {
         "wrench_sensor": "wrench_sensor: every value is 0.0 in 25 messages in a row "
@@ -192,6 +227,51 @@ async def set_task(robot: RobotName, body: TaskRequest, hub: HubDep) -> dict[str
     return state.to_json()
 
 
+_MOTION_DESCRIPTION = (
+    "The motion takes effect at once when the knowledge base's `slip:MotionArbitration` gives "
+    "commands precedence (the robot's `motion_source` becomes `command` and its worker gets "
+    "the decision), and is forwarded to the worker, whose arbiter fuses it with the motion "
+    "monitor from then on; its later reports say what holds (docs/motion.md). Without a "
+    "worker the command is kept (not across a restart) and forwarded to one that connects "
+    "while its duration lasts."
+)
+
+
+@router.put(
+    "/{robot}/motion",
+    summary="Announce the motion the robot is about to start (a commanded motion context)",
+    description=_MOTION_DESCRIPTION,
+    responses={
+        200: {"content": {"application/json": {"example": _STATE_EXAMPLE}}},
+        **_UNKNOWN,
+    },
+)
+async def command_motion(robot: RobotName, body: MotionRequest, hub: HubDep) -> dict[str, Any]:
+    try:
+        state = hub.command_motion(robot, body.motion, body.duration, body.source,
+                                   origin=time.perf_counter())
+    except UnknownNameError as exc:
+        raise unknown_name(exc, status=404 if exc.kind == "robot" else 422) from exc
+    return state.to_json()
+
+
+@router.delete(
+    "/{robot}/motion",
+    summary="Cancel the announced motion: the context goes back to the motion monitor's",
+    description="Its worker is told; a robot without a command is answered as it is.",
+    responses={
+        200: {"content": {"application/json": {"example": _STATE_EXAMPLE}}},
+        **_UNKNOWN,
+    },
+)
+async def cancel_motion(robot: RobotName, hub: HubDep) -> dict[str, Any]:
+    try:
+        state = hub.cancel_motion(robot, origin=time.perf_counter())
+    except UnknownNameError as exc:
+        raise unknown_name(exc, status=404) from exc
+    return state.to_json()
+
+
 @router.get(
     "/{robot}",
     summary="Contexts, sensors, current decision with explanation, what the worker acknowledged",
@@ -210,7 +290,7 @@ async def robot(robot: RobotName, hub: HubDep) -> dict[str, Any]:
 @router.get(
     "/{robot}/events",
     summary="Server-sent events of one robot, also one not registered yet: state, registered, "
-    "decision, task, slip, action, signal, worker, removed, lost",
+    "decision, motion, task, slip, action, signal, worker, sensors, removed, lost",
     description="Opens for any valid robot name: a robot not registered yet starts "
     "with its blank `state` and streams its events once it is registered "
     "(subscribing does not register it). `signal` (the active detector's output, "
