@@ -2,6 +2,8 @@
 
 >>> client = PlannerClient("http://127.0.0.1:8000")
 >>> client.set_task("cob3", "carry")
+>>> client.announce_motion("cob3", "move_base", 3.2).motion_source  # before the base moves
+'command'
 >>> client.decide("move_base", "carry").detector
 'combined_slip_detector'
 >>> for event in client.events("cob3", limit=3):
@@ -114,8 +116,26 @@ class ActiveState:
 
 
 @dataclass(frozen=True)
+class CommandResult:
+    """A commanded motion as its holder reports it (the worker's arbiter, or the service's
+    own until the worker reports it): ``source`` is who commanded it, ``t`` the holder's
+    clock (the worker's stream time; the service's Unix time before), ``state`` one of
+    ``pending``, ``confirmed``, ``contradicted``, ``ended``."""
+
+    motion: str
+    duration: float
+    source: str
+    t: float
+    state: str
+
+
+@dataclass(frozen=True)
 class RobotState:
-    """A robot as the service holds it; ``raw`` is the JSON object."""
+    """A robot as the service holds it; ``raw`` is the JSON object.
+
+    ``motion_source`` says who set the motion context (``monitor`` or ``command``), and
+    ``motion_note`` why, in one line; ``command`` is the last command announced or taken.
+    """
 
     robot: str
     task: str | None
@@ -128,12 +148,16 @@ class RobotState:
     acknowledged: ActiveState | None
     worker_connected: bool
     raw: Mapping[str, Any] = field(repr=False, compare=False)
+    motion_source: str | None = None
+    motion_note: str | None = None
+    command: CommandResult | None = None
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> RobotState:
         try:
             ack = data.get("acknowledged")
             sensors = data.get("sensors")
+            command = data.get("command")
             return cls(
                 robot=data["robot"],
                 task=data.get("task"),
@@ -156,6 +180,17 @@ class RobotState:
                 else None,
                 worker_connected=bool(data.get("worker_connected")),
                 raw=data,
+                motion_source=data.get("motion_source"),
+                motion_note=data.get("motion_note"),
+                command=CommandResult(
+                    command["motion"],
+                    float(command["duration"]),
+                    command["source"],
+                    float(command["t"]),
+                    command["state"],
+                )
+                if command
+                else None,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise BadResponse(f"not a slipkb robot state: {exc!r} in {data!r:.200}") from exc
@@ -452,7 +487,7 @@ class EditOutcome:
 
 @dataclass(frozen=True)
 class Event:
-    """One server-sent event: ``type`` is state, decision, task, slip, action, worker or lost,
+    """One server-sent event: ``type`` is state, decision, motion, task, slip, action, worker or lost,
     or on the fleet stream also a fleet event such as ``revision``. ``data["robot"]`` names
     the robot (None for a fleet event and the fleet stream's ``state``)."""
 
@@ -524,6 +559,10 @@ def _decide_body(
     if strategy is not None:
         body["strategy"] = strategy
     return body
+
+
+def _motion_body(motion: str, duration: float, source: str) -> dict[str, Any]:
+    return {"motion": motion, "duration": duration, "source": source}
 
 
 def _unreachable(method: str, url: str, exc: Exception) -> ServiceUnavailable:
@@ -739,6 +778,20 @@ class PlannerClient:
         """Set the robot's task context; its worker gets the new decision pushed."""
         data = self._call("PUT", _robot_path(robot) + "/task", {"task": task})
         return RobotState.from_json(data)
+
+    def announce_motion(
+        self, robot: str, motion: str, duration: float, *, source: str = "planner"
+    ) -> RobotState:
+        """Announce the motion the robot is about to start (``move_base`` for ``duration`` s,
+        commanded by ``source``): its context at once, fused with the motion monitor by the
+        robot's worker from then on (docs/motion.md)."""
+        data = self._call("PUT", _robot_path(robot) + "/motion",
+                          _motion_body(motion, duration, source))
+        return RobotState.from_json(data)
+
+    def cancel_motion(self, robot: str) -> RobotState:
+        """Cancel the announced motion: the context goes back to the motion monitor's."""
+        return RobotState.from_json(self._call("DELETE", _robot_path(robot) + "/motion"))
 
     def robot(self, robot: str) -> RobotState:
         return RobotState.from_json(self._call("GET", _robot_path(robot)))
@@ -968,6 +1021,16 @@ class AsyncPlannerClient:
     async def set_task(self, robot: str, task: str) -> RobotState:
         data = await self._call("PUT", _robot_path(robot) + "/task", {"task": task})
         return RobotState.from_json(data)
+
+    async def announce_motion(
+        self, robot: str, motion: str, duration: float, *, source: str = "planner"
+    ) -> RobotState:
+        data = await self._call("PUT", _robot_path(robot) + "/motion",
+                                _motion_body(motion, duration, source))
+        return RobotState.from_json(data)
+
+    async def cancel_motion(self, robot: str) -> RobotState:
+        return RobotState.from_json(await self._call("DELETE", _robot_path(robot) + "/motion"))
 
     async def robot(self, robot: str) -> RobotState:
         return RobotState.from_json(await self._call("GET", _robot_path(robot)))

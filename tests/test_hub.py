@@ -126,14 +126,16 @@ def test_a_slow_subscriber_loses_the_oldest_events_and_never_blocks(snapshot: An
     sub = hub.subscribe("r")
     for i in range(10):  # nobody reads meanwhile
         hub.on_motion(session, MotionChange(motion=motions[(i + 1) % len(motions)], confidence=1))
+    # Each change is two events: the motion (with its source and note), then the decision.
     assert sub.queue.qsize() == 3
-    assert sub.dropped == hub.stats.events_dropped == 7
+    assert sub.dropped == hub.stats.events_dropped == 17
 
     async def read() -> list[Any]:
         return [await sub.get(timeout=1) for _ in range(3)]
 
     kept = asyncio.run(read())
-    assert [e.data["motion"] for e in kept] == [motions[(i + 1) % len(motions)] for i in (7, 8, 9)]
+    assert [e.type for e in kept] == ["decision", "motion", "decision"]
+    assert [e.data["motion"] for e in kept] == [motions[(i + 1) % len(motions)] for i in (8, 9, 9)]
     sub.close()
     assert hub.subscribers("r") == 0
 
@@ -322,7 +324,8 @@ def test_registration_removal_and_the_fleet_maximum(snapshot: Any) -> None:
     hub.remove("a")
     assert session.closed and session.outbox.get_nowait().close_code == CLOSE_REMOVED
     # The robot's stream ends (None) after its removal, its events delivered first.
-    assert [e and e.type for e in queued(own)] == ["registered", "worker", "removed", None]
+    assert [e and e.type for e in queued(own)] == [
+        "registered", "worker", "motion", "removed", None]
     assert own.closed and hub.subscribers("a") == 0
     assert [(e.type, e.robot) for e in queued(fleet) if e.type in {"registered", "removed"}] == [
         ("registered", "a"), ("registered", "b"), ("removed", "a")

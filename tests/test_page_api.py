@@ -218,7 +218,7 @@ def test_signal_goes_to_the_robots_stream_only_and_slips_become_last_slip(
     assert events[0].data["received"] > 1e9  # the service's clock, for the page's axis
     last = hub.robot("cob3").to_json()["last_slip"]
     assert last["kind"] == "slip_down" and last["t"] == 1.1 and last["received"] > 1e9
-    assert hub.robot("cob3").to_json()["motion_source"] == "worker"
+    assert hub.robot("cob3").to_json()["motion_source"] == "monitor"
 
 
 def _queued(sub: Any) -> list[Any]:

@@ -70,10 +70,11 @@ def test_the_fleet_stream_has_every_robots_events_each_naming_its_robot(
     async def scenario() -> list[Event]:
         async with AsyncPlannerClient(service.url) as client:
             await client.set_task("fleet-a", "pick")  # known before the stream opens
-            fleet = follow(client, None, limit=5)
+            fleet = follow(client, None, limit=6)
             await streams_become(service, 1)
             await client.set_task("fleet-b", "carry")  # registers it, then its task
-            ws = await worker(service, "fleet-a", "hold")  # worker, then decision of fleet-a
+            # worker, its motion, then the decision of fleet-a
+            ws = await worker(service, "fleet-a", "hold")
             await client.set_task("fleet-b", "pick")
             try:
                 return await asyncio.wait_for(fleet, timeout=10)
@@ -88,12 +89,14 @@ def test_the_fleet_stream_has_every_robots_events_each_naming_its_robot(
         ("registered", "fleet-b"),
         ("task", "fleet-b"),
         ("worker", "fleet-a"),
+        ("motion", "fleet-a"),
         ("decision", "fleet-a"),
         ("task", "fleet-b"),
     ]
     assert rest[0].data["via"] == "task"
-    assert rest[1].data["task"] == "carry" and rest[4].data["task"] == "pick"
-    assert rest[3].data["decision"]["motion"] == "hold"
+    assert rest[1].data["task"] == "carry" and rest[5].data["task"] == "pick"
+    assert rest[3].data["source"] == "monitor"
+    assert rest[4].data["decision"]["motion"] == "hold"
     ids = [e.id for e in rest]
     assert None not in ids and ids == sorted(ids) and len(set(ids)) == len(ids)
 
@@ -127,7 +130,7 @@ def test_a_robot_stream_opened_before_the_robot_exists_gets_its_events(
 ) -> None:
     async def scenario() -> tuple[list[Event], list[str], int]:
         async with AsyncPlannerClient(service.url) as client, httpx.AsyncClient() as http:
-            stream = follow(client, "early-bird", limit=4)
+            stream = follow(client, "early-bird", limit=5)
             await streams_become(service, 1, "early-bird")
             # Subscribing created nothing: the robot is not listed and has no state of its own.
             listed = [r.robot for r in await client.robots()]
@@ -151,9 +154,10 @@ def test_a_robot_stream_opened_before_the_robot_exists_gets_its_events(
         ("registered", "early-bird"),
         ("task", "early-bird"),
         ("worker", "early-bird"),
+        ("motion", "early-bird"),
         ("decision", "early-bird"),
     ]
-    assert events[4].data["decision"]["task"] == "pick"
+    assert events[5].data["decision"]["task"] == "pick"
     # Once the stream ended, the hub keeps nothing of the subscription.
     assert on_hub(service, lambda hub: hub.subscribers("early-bird")) == 0
 

@@ -89,7 +89,9 @@ def test_hello_gets_the_full_current_decision(client: TestClient, snapshot: Any)
     assert message["deactivate"] == []
     assert message["strategy"] == "ranked"
     assert message["kb_hash"] == snapshot.kb_hash
-    assert message["reason"] == expected.explanation.summary
+    # Where the motion context came from leads the reason (docs/api-contract.md).
+    assert message["reason"] == (
+        f"motion move_base from the motion monitor; {expected.explanation.summary}")
 
 
 def test_no_decision_before_a_task_then_the_task_is_pushed(

@@ -64,6 +64,7 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command("serve", "service", "run the decision service (HTTP + worker push channel)"),
     Command("task", "service", "set a robot's task context"),
+    Command("motion", "service", "announce the motion a robot is about to start, or cancel it"),
     Command("robot", "service", "show, register or remove one robot"),
     Command("robots", "service", "list the robots the service knows"),
     Command("events", "service", "follow a robot's events (decisions, slips, actions)"),

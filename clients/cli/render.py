@@ -222,6 +222,11 @@ def describe_robot(state: RobotState) -> list[str]:
         f"motion {state.motion or '(not reported)'}{conf}",
         f"  sensors:  {sensors}",
     ]
+    if state.motion_source is not None:
+        lines.append(f"  set by:   {state.motion_source}: {state.motion_note or '(no note)'}")
+    c = state.command
+    if c is not None:
+        lines.append(f"  command:  {c.motion} for {c.duration:g} s by {c.source}, {c.state}")
     d = state.decision
     if d is None:
         lines.append("  decision: none yet (needs a task and a motion context)")
@@ -276,6 +281,10 @@ def event_line(event: Event) -> str:
         return (
             f"decision  #{data.get('decision_seq')}: {data.get('motion')}/{data.get('task')} -> "
             f"{det} + {ctl} [{data.get('strategy')}] {data.get('reason', '')}"
+        )
+    if kind == "motion":
+        return (
+            f"motion    {data.get('motion')} set by {data.get('source')}: {data.get('note')}"
         )
     if kind == "slip":
         return f"slip      {data.get('kind')} value {data.get('value')} from {data.get('detector')}"

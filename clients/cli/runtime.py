@@ -7,8 +7,10 @@
   uvicorn server, in a thread of this process, on a free loopback port), one simulated robot
   with its worker (a real WebSocket over loopback) and a scripted task planner (the real HTTP
   client): pick -> carry while the base drives (the object slips down, the grip tightens) ->
-  hand over (a simulated person pulls the object up, the hand lets go). Exit 0 only if the
-  object was handed over and nothing was dropped.
+  hand over (a simulated person pulls the object up, the hand lets go). Before the task that
+  starts a motion (the grasp, the drive) the planner announces it (``PUT
+  /v1/robots/{robot}/motion``). Exit 0 only if the object was handed over and nothing was
+  dropped.
 """
 
 from __future__ import annotations
@@ -176,10 +178,55 @@ class _Printer:
             print(timeline_row(stamp, who, text), flush=True)
 
 
-def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, Any]) -> None:
-    """The scripted task planner: only the public HTTP client, reacting to the robot's events."""
+#: The motion context a world's planned joint motion is (the motions a planner commands: the
+#: hand's grasp, the base's drive; the arm's lift follows the grasp without a task of its own).
+_COMMANDED = {"grasp": "grasp", "move_base_forward": "move_base", "move_base_backward": "move_base"}
+
+
+def _plan(world: Any) -> dict[str, tuple[str, float]]:
+    """What the planner commands with each task of the world's script: the motion context
+    that task's first phase starts, and how long the plan runs it (the phases of that
+    context in a row), as the planner that wrote the plan knows it."""
+    plan: dict[str, tuple[str, float]] = {}
+    phases = list(world.phases)
+    for i, phase in enumerate(phases):
+        motion = _COMMANDED.get(phase.motion)
+        if phase.gate is None or motion is None:
+            continue
+        duration = 0.0
+        for later in phases[i:]:
+            if _COMMANDED.get(later.motion) != motion or (later is not phase and later.gate):
+                break
+            duration += later.duration
+        plan[phase.gate] = (motion, duration)
+    return plan
+
+
+def _planner(
+    url: str,
+    say: _Printer,
+    done: threading.Event,
+    result: dict[str, Any],
+    plan: dict[str, tuple[str, float]],
+) -> None:
+    """The scripted task planner: only the public HTTP client, reacting to the robot's events.
+
+    Before it sets a task that starts a motion (``plan``) it announces that motion, the way a
+    planner that commands the robot would: the service has the context before the joints
+    move."""
     from slipkb.clients.errors import ClientError
     from slipkb.clients.planner import PlannerClient
+
+    def start(client: PlannerClient, task: str, why: str) -> None:
+        if task in plan:
+            motion, duration = plan[task]
+            state = client.announce_motion(ROBOT, motion, duration)
+            say("planner", f"announces {motion} for {duration:g} s (service: motion "
+                f"{state.motion}, set by {state.motion_source})")
+            result["commands"].append(f"{motion} {duration:g} s")
+        say("planner", f"{why}task -> {task}")
+        client.set_task(ROBOT, task)
+        result["tasks"].append(task)
 
     steps = [
         ("pick", ("move_arm", "hold"), "robot still after the lift: the pick is done"),
@@ -188,9 +235,8 @@ def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, A
     ]
     try:
         with PlannerClient(url, timeout=10.0) as client:
-            client.set_task(ROBOT, steps[0][0])
-            say("planner", f"task -> {steps[0][0]}")
-            result["tasks"].append(steps[0][0])
+            client.register(ROBOT)  # a motion is announced for a registered robot
+            start(client, steps[0][0], "")
             index, seen = 0, list[str]()
             for event in client.events(ROBOT):
                 if done.is_set():
@@ -211,10 +257,7 @@ def _planner(url: str, say: _Printer, done: threading.Event, result: dict[str, A
                     seen.append(motion)
                 if len(seen) == 2:
                     index, seen = index + 1, []
-                    task = steps[index][0]
-                    say("planner", f"{steps[index - 1][2]}; task -> {task}")
-                    client.set_task(ROBOT, task)
-                    result["tasks"].append(task)
+                    start(client, steps[index][0], f"{steps[index - 1][2]}; ")
     except ClientError as exc:
         if not done.is_set():
             say("planner", f"error: {exc}")
@@ -283,8 +326,10 @@ def _demo(args: argparse.Namespace) -> int:
     )
     print(TIMELINE_HEADER, flush=True)
     done = threading.Event()
-    result: dict[str, Any] = {"tasks": [], "planner_slips": [], "planner_saw_release": False}
-    planner = threading.Thread(target=_planner, args=(service.url, say, done, result), daemon=True)
+    result: dict[str, Any] = {"tasks": [], "commands": [], "planner_slips": [],
+                              "planner_saw_release": False}
+    planner = threading.Thread(target=_planner, args=(service.url, say, done, result,
+                                                      _plan(world)), daemon=True)
 
     async def main() -> None:
         stop = asyncio.Event()
@@ -341,6 +386,7 @@ def _summary(
     print("\nsummary (simulated world):")
     print(f"  object:      {outcome}; dropped: {'yes' if state.outcome == 'dropped' else 'no'}")
     print(f"  tasks set by the planner: {' -> '.join(result['tasks']) or '(none)'}")
+    print(f"  motions it announced:     {', '.join(result['commands']) or '(none)'}")
     print(
         f"  decisions:   {len(decisions)} pushed and applied; detector activations "
         + ", ".join(f"{k} x{v}" for k, v in sorted(worker.activations.items()))

@@ -1,5 +1,5 @@
-"""``slipkb serve`` and the planner's verbs: ``task set``, ``robot show|add|remove``, ``robots``,
-``events``, ``strategy set`` (and ``decide --url``, through :func:`remote_decide`)."""
+"""``slipkb serve`` and the planner's verbs: ``task set``, ``motion``, ``robot show|add|remove``,
+``robots``, ``events``, ``strategy set`` (and ``decide --url``, through :func:`remote_decide`)."""
 
 from __future__ import annotations
 
@@ -136,6 +136,25 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     task_set.add_argument("--json", action="store_true", help="print the robot state as JSON")
     add_url(task_set)
     task_set.set_defaults(func=_task_set)
+
+    motion = add_command(
+        sub,
+        "motion",
+        description="Announce the motion a robot is about to start (its context at once, "
+        "checked by the motion monitor on the robot; docs/motion.md), or --cancel it.",
+    )
+    motion.add_argument("robot", help="robot id")
+    motion.add_argument("motion", nargs="?", default=None, metavar="CONTEXT",
+                        help="the motion context: move_base, move_arm, grasp, ...")
+    motion.add_argument("--duration", type=positive_seconds, default=None, metavar="S",
+                        help="seconds the motion is expected to last")
+    motion.add_argument("--source", default="planner", metavar="NAME",
+                        help="who commands it (default: planner)")
+    motion.add_argument("--cancel", action="store_true",
+                        help="cancel the announced motion (back to the monitor's context)")
+    motion.add_argument("--json", action="store_true", help="print the robot state as JSON")
+    add_url(motion)
+    motion.set_defaults(func=_motion)
 
     robot = add_command(sub, "robot")
     robot_sub = robot.add_subparsers(dest="robot_command", metavar="ACTION", required=True)
@@ -316,6 +335,26 @@ def _print_robot(args: argparse.Namespace, state: Any) -> int:
 def _task_set(args: argparse.Namespace) -> int:
     with _client(args) as client:
         return _print_robot(args, client.set_task(args.robot, args.task))
+
+
+def _motion(args: argparse.Namespace) -> int:
+    from slipkb.ontology.errors import SlipkbError
+
+    if args.cancel:
+        if args.motion is not None or args.duration is not None:
+            raise SlipkbError("slipkb motion ROBOT --cancel takes no CONTEXT and no --duration")
+        with _client(args) as client:
+            return _print_robot(args, client.cancel_motion(args.robot))
+    if args.motion is None or args.duration is None:
+        raise SlipkbError(
+            "slipkb motion needs a CONTEXT and --duration S (slipkb motion cob3 move_base "
+            "--duration 3.2), or --cancel"
+        )
+    with _client(args) as client:
+        return _print_robot(
+            args, client.announce_motion(args.robot, args.motion, args.duration,
+                                         source=args.source)
+        )
 
 
 def _robot_show(args: argparse.Namespace) -> int:

@@ -114,6 +114,7 @@ export function mountRobot(root, name, signal) {
     contexts.task.textContent = s.task ?? DASH;
     const extra = [s.motion_source, typeof s.confidence === "number" ? s.confidence.toFixed(2) : null].filter(Boolean).join(" ");
     contexts.motion.textContent = (s.motion ?? DASH) + (extra ? ` · ${extra}` : "");
+    contexts.motion.title = s.motion_note ?? "";
     contexts.worker.textContent = s.worker_connected ? "connected" : "offline";
     contexts.worker.dataset.state = s.worker_connected ? "ok" : "bad";
     const sick = Object.values(s.sensor_health || {});
@@ -215,9 +216,10 @@ export function mountRobot(root, name, signal) {
         state.motion = data.motion ?? state.motion;
         if ("confidence" in data) state.confidence = data.confidence;
         if ("source" in data) state.motion_source = data.source;
+        if ("note" in data) state.motion_note = data.note;
         renderContexts();
         timeline.set("motion", state.motion, serviceT);
-        addEvent("motion", serviceT, `motion ${data.motion}${data.source ? ` (${data.source}${typeof data.confidence === "number" ? ` ${data.confidence.toFixed(2)}` : ""})` : ""}`);
+        addEvent("motion", serviceT, `motion ${data.motion}${data.source ? ` (${data.source}${typeof data.confidence === "number" ? ` ${data.confidence.toFixed(2)}` : ""})` : ""}${data.note ? `: ${data.note}` : ""}`);
         break;
       case "worker":
         state.worker_connected = !!data.connected;
