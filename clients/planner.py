@@ -487,8 +487,8 @@ class EditOutcome:
 
 @dataclass(frozen=True)
 class Event:
-    """One server-sent event: ``type`` is state, decision, motion, task, slip, action, worker or lost,
-    or on the fleet stream also a fleet event such as ``revision``. ``data["robot"]`` names
+    """One server-sent event: ``type`` is state, decision, motion, task, slip, action, worker
+    or lost, or on the fleet stream also a fleet event such as ``revision``. ``data["robot"]`` names
     the robot (None for a fleet event and the fleet stream's ``state``)."""
 
     type: str

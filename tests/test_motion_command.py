@@ -131,20 +131,24 @@ def test_the_workers_reports_take_over_and_a_contradiction_falls_back(snapshot: 
     assert state["command"]["state"] == "contradicted"
 
 
-def test_a_report_before_the_worker_took_the_command_does_not_undo_it(snapshot: Any) -> None:
+def test_a_report_without_the_command_is_authoritative_too(snapshot: Any) -> None:
+    # The worker's reports say what holds, also one that crossed the command on the wire (or
+    # a worker that takes no commands): the service runs no arbitration clock of its own.
     hub = Hub(snapshot)
     session = connected(hub)
     hub.command_motion("cob3", "move_base", 3.2)
     outbox(session)
-    # Sent before the forwarded command reached the worker's arbiter: no command in it.
-    assert not hub.on_motion(session, MotionChange(motion="move_arm", confidence=0.6))
-    assert outbox(session) == []
-    assert hub.robot("cob3").motion == "move_base"
-    # The cancel returns to what the monitor said meanwhile.
-    hub.cancel_motion("cob3")
-    decision, cancel = outbox(session)
+    assert hub.on_motion(session, MotionChange(motion="move_arm", confidence=0.6))
+    (decision,) = outbox(session)
     assert isinstance(decision, DecisionMessage) and decision.motion == "move_arm"
-    assert cancel == MotionCommandMessage(motion=None, duration=None)
+    state = hub.robot("cob3")
+    assert (state.motion, state.motion_source, state.command) == ("move_arm", "monitor", None)
+    # The service still holds the command for a worker that attaches later; a cancel tells
+    # this one and returns to what its monitor said.
+    state = hub.cancel_motion("cob3")
+    assert outbox(session) == [MotionCommandMessage(motion=None, duration=None)]
+    assert state.motion == "move_arm" and state.command is not None
+    assert state.command.state == "ended"
 
 
 def test_cancel_returns_to_the_monitor_and_tells_the_worker(snapshot: Any) -> None:

@@ -197,3 +197,43 @@ def test_async_client_and_event_subscription(app: FastAPI, snapshot: Any) -> Non
     assert events[0].data["worker_connected"] is True
     assert events[1].data["kind"] == "slip_down"
     assert events[2].data["grip"] == pytest.approx(0.7)
+
+
+def test_announce_and_cancel_a_motion(client: PlannerClient, snapshot: Any) -> None:
+    client.set_task("cob3", "carry")
+    state = client.announce_motion("cob3", "move_base", 3.2, source="base_controller")
+    assert (state.motion, state.motion_source) == ("move_base", "command")
+    assert state.motion_note == (
+        "move_base commanded by base_controller for 3.2 s; not yet confirmed by the monitor")
+    assert state.command is not None
+    assert (state.command.motion, state.command.duration, state.command.source,
+            state.command.state) == ("move_base", 3.2, "base_controller", "pending")
+    assert state.decision is not None and state.decision.motion == "move_base"
+    assert state.decision.summary.startswith("motion move_base commanded by base_controller")
+    assert client.robot("cob3") == state
+    cancelled = client.cancel_motion("cob3")
+    assert cancelled.command is not None and cancelled.command.state == "ended"
+    assert cancelled.motion is None  # no monitor has reported a context yet
+    with pytest.raises(ProblemError) as caught:
+        client.announce_motion("cob3", "fly", 1.0)
+    assert caught.value.status == 422
+    assert caught.value.fields["motion"] == sorted(m.name for m in snapshot.kb.motion_contexts)
+    with pytest.raises(ProblemError) as caught:
+        client.announce_motion("nobody", "move_base", 1.0)
+    assert caught.value.status == 404
+
+
+def test_async_announce_and_cancel(app: FastAPI) -> None:
+    async def scenario() -> tuple[Any, Any]:
+        async with app.router.lifespan_context(app):
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport) as http:
+                client = AsyncPlannerClient(BASE, http=http)
+                await client.set_task("cob3", "pick")
+                announced = await client.announce_motion("cob3", "grasp", 0.8)
+                return announced, await client.cancel_motion("cob3")
+
+    announced, cancelled = asyncio.run(scenario())
+    assert (announced.motion, announced.motion_source) == ("grasp", "command")
+    assert announced.command is not None and announced.command.source == "planner"
+    assert cancelled.command is not None and cancelled.command.state == "ended"

@@ -224,9 +224,10 @@ def describe_robot(state: RobotState) -> list[str]:
     ]
     if state.motion_source is not None:
         lines.append(f"  set by:   {state.motion_source}: {state.motion_note or '(no note)'}")
-    c = state.command
-    if c is not None:
-        lines.append(f"  command:  {c.motion} for {c.duration:g} s by {c.source}, {c.state}")
+    command = state.command
+    if command is not None:
+        lines.append(f"  command:  {command.motion} for {command.duration:g} s by "
+                     f"{command.source}, {command.state}")
     d = state.decision
     if d is None:
         lines.append("  decision: none yet (needs a task and a motion context)")

@@ -412,7 +412,8 @@ class Hub:
         # A command announced to the service that the worker does not hold yet (it attached
         # after the announcement, or restarted) takes effect now and is forwarded below.
         forward = _unheld(state.commanded, hello.command)
-        motion, confidence, command = hello.motion, hello.confidence, hello.command
+        motion, command = hello.motion, hello.command
+        confidence: float | None = hello.confidence
         source: MotionSource = hello.source
         note = hello.note or default_note(hello.source, hello.command)
         if forward is not None:
@@ -481,11 +482,6 @@ class Hub:
         before = _motion_key(state)
         if change.source == "monitor":
             state.monitor_motion, state.monitor_confidence = change.motion, change.confidence
-        if change.command is None and _not_taken_yet(state, self.snapshot):
-            # The worker reports before it took the command forwarded to it: its monitor's
-            # context is kept, the commanded one holds until the worker has the command.
-            state.monitor_motion, state.monitor_confidence = change.motion, change.confidence
-            return False
         state.commanded = _still_held(state.commanded, change.command)
         state.motion, state.confidence = change.motion, change.confidence
         state.motion_source = change.source
@@ -703,20 +699,6 @@ class Hub:
 def _motion_key(state: RobotRecord) -> tuple[object, ...]:
     """What a ``motion`` event says of a robot (one is published when it changes)."""
     return (state.motion, state.motion_source, state.motion_note, state.command)
-
-
-def _not_taken_yet(state: RobotRecord, snapshot: Decider) -> bool:
-    """Whether the robot's context is a command the service announced and its worker has not
-    reported holding yet (its duration not run out)."""
-    commanded = state.commanded
-    return (
-        commanded is not None
-        and state.motion_source == "command"
-        and state.command is not None
-        and state.command == commanded.info()
-        and snapshot.kb.motion_arbitration.precedence == "command"
-        and commanded.remaining() > 0
-    )
 
 
 def _unheld(commanded: Commanded | None, held: CommandInfo | None) -> MotionCommandMessage | None:
