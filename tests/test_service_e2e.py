@@ -84,7 +84,7 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(
             await ws.send(ack(m1))
 
             async def follow() -> list[Any]:
-                return [e async for e in events_client.events("cob3", limit=2)]
+                return [e async for e in events_client.events("cob3", limit=3)]
 
             follower = asyncio.create_task(follow())
             assert await subscribers_become(service, 1)  # the stream is open
@@ -95,9 +95,10 @@ def test_planner_and_worker_over_real_sockets_and_a_restart(
             assert m2["decision_seq"] == m1["decision_seq"] + 1
             assert m2["motion"] == "hold"
             events = await asyncio.wait_for(follower, timeout=10)
-            assert [e.type for e in events] == ["state", "slip", "decision"]
+            assert [e.type for e in events] == ["state", "slip", "motion", "decision"]
             assert events[1].data["kind"] == "slip_down"
-            assert events[2].data["decision_seq"] == m2["decision_seq"]
+            assert (events[2].data["motion"], events[2].data["source"]) == ("hold", "monitor")
+            assert events[3].data["decision_seq"] == m2["decision_seq"]
             await ws.send(ack(m2))
             # The event stream ended with its limit: the service dropped the subscription.
             assert "slipkb_event_subscribers 0.0" in httpx.get(f"{service.url}/metrics").text

@@ -149,7 +149,7 @@ def test_nan_and_infinity_are_refused_and_never_reach_the_stream(
     async def scenario() -> tuple[tuple[int, str], list[str]]:
         async with (
             httpx.AsyncClient(base_url=service.url, timeout=10) as http,
-            http.stream("GET", f"/v1/robots/{robot}/events?limit=5") as stream,
+            http.stream("GET", f"/v1/robots/{robot}/events?limit=6") as stream,
         ):
             lines = stream.aiter_lines()
             ws = await connected(service, robot)
@@ -163,7 +163,8 @@ def test_nan_and_infinity_are_refused_and_never_reach_the_stream(
     assert code == 1008
     assert "slip.value" in reason and "finite" in reason
     events = [json.loads(line[len("data: "):]) for line in data]  # strict: NaN would not parse
-    # task, worker connected, decision, the fine slip, worker gone: the bad slip is not there.
+    # task, worker connected, its motion, decision, the fine slip, worker gone: the bad slip is
+    # not there.
     slips = [e for e in events if e.get("kind") == "slip_down"]
     assert [e["value"] for e in slips] == [-2.5]
     for line in data:

@@ -12,14 +12,19 @@ from __future__ import annotations
 import logging
 import sqlite3
 import time
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from slipkb.ontology.errors import UnknownNameError
-from slipkb.ontology.protocol import MAX_COMMAND_SECONDS, MAX_NAME_LENGTH, NAME_PATTERN
+from slipkb.ontology.protocol import (
+    MAX_COMMAND_SECONDS,
+    MAX_NAME_LENGTH,
+    NAME_PATTERN,
+    MotionSource,
+)
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robots import FleetFullError
 from slipkb.service.http.deps import HubDep, RuntimeDep
@@ -68,6 +73,11 @@ class TaskRequest(BaseModel):
                       description="task context: pick, carry, ...")
 
 
+#: What a robot's ``motion_source`` says (:data:`~slipkb.ontology.protocol.MotionSource`): not
+#: who commands a motion.
+MOTION_SOURCES: tuple[str, ...] = get_args(MotionSource)
+
+
 class MotionRequest(BaseModel):
     """A motion announced for a robot: the fields of the ``command`` message its worker gets
     (:class:`~slipkb.ontology.protocol.MotionCommandMessage`)."""
@@ -84,14 +94,15 @@ class MotionRequest(BaseModel):
     duration: float = Field(gt=0.0, le=MAX_COMMAND_SECONDS, allow_inf_nan=False,
                             description="seconds the motion is expected to last")
     source: str = Field(default="planner", pattern=NAME_PATTERN, max_length=MAX_NAME_LENGTH,
-                        description="who commands it: planner, base_controller, ...")
+                        description="who commands it: planner, base_controller, ...",
+                        json_schema_extra={"not": {"enum": list(MOTION_SOURCES)}})
 
     @field_validator("source")
     @classmethod
     def _a_commander(cls, source: str) -> str:
         # The words of a robot's motion_source, which this endpoint implies: who commands is
         # asked here, and "command" would read as if it said nothing.
-        if source in ("monitor", "command"):
+        if source in MOTION_SOURCES:
             raise ValueError(
                 "source names who commands the motion (planner, base_controller, ...); that "
                 "the motion is a command is what this endpoint says"
