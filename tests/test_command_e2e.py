@@ -162,3 +162,55 @@ def test_a_contradicted_command_falls_back_to_the_monitor_and_so_does_the_decisi
         lambda text: "[hold/carry]" in text.split("from base_controller contradicted", 1)[-1],
     )
     worker.stop()
+
+
+def test_a_planner_s_announced_motion_is_pushed_at_once_and_contradicted_by_a_still_base(
+    service: Service, tmp_path: Path, snapshot: Any
+) -> None:
+    """The planner's path: PUT /v1/robots/R/motion on a robot whose worker holds still
+    (``sim:hold``): the move_base decision is pushed at once, the worker's arbiter takes the
+    command, and when the monitor has not seen the base move within ``confirm_within`` the
+    context falls back to hold, with the note saying so."""
+    events = follow(service.url)
+    worker = SlipkbProcess(
+        ["worker", "--robot", ROBOT, "--source", "sim:hold", "--service", service.url],
+        tmp_path / "worker.log",
+    )
+    worker.start()
+    with PlannerClient(service.url, timeout=5.0) as planner:
+        wait_for("the worker to connect", lambda: planner.robot(ROBOT).worker_connected)
+        planner.set_task(ROBOT, "carry")
+        # The world grasps and lifts first (its hand's and arm's own commands); then it holds.
+        worker.wait_for_output(
+            "the lift to end and the robot to hold",
+            lambda text: "[hold/carry]" in text.split("command move_arm from arm_controller", 1)[-1]
+            and "command move_arm" in text,
+        )
+        state = planner.announce_motion(ROBOT, "move_base", 20.0)
+        assert (state.motion, state.motion_source) == ("move_base", "command")
+        assert state.command is not None and state.command.source == "planner"
+        log = worker.wait_for_output(
+            "the worker to run the move_base decision",
+            lambda text: "[move_base/carry]" in text,
+        )
+        assert "command move_base from planner" in log
+        log = worker.wait_for_output(
+            "the monitor to contradict the command",
+            lambda text: "command move_base from planner contradicted" in text,
+        )
+        wait_for("the service to follow the monitor's hold", lambda: (
+            (robot := planner.robot(ROBOT)).motion == "hold" and robot.motion_source == "monitor"))
+        robot = planner.robot(ROBOT)
+        assert robot.motion_note is not None and "contradicted" in robot.motion_note
+        assert robot.command is not None and robot.command.state == "contradicted"
+    decisions = [e.data for e in list(events) if e.type == "decision"]
+    motions = [d["motion"] for d in decisions]
+    first = motions.index("move_base")
+    assert "hold" in motions[first:], motions
+    assert "commanded by planner" in decisions[first]["reason"]
+    confirm_within = snapshot.kb.motion_arbitration.confirm_within
+    entries = rows(log)
+    t_cmd = next(t for t, _, text in entries if "command move_base from planner" in text)
+    t_back = next(t for t, _, text in entries if "from planner contradicted" in text)
+    assert confirm_within <= t_back - t_cmd <= confirm_within + 0.2, log
+    worker.stop()
