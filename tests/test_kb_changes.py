@@ -24,6 +24,7 @@ from slipkb.service.engine.snapshot import Snapshot, load_snapshot
 from slipkb.service.kb.changes import DEFAULT_SOURCE, ChangeList, apply_changes
 
 ABOX = "ontology/care_o_bot3.ttl"
+RANKINGS = "ontology/detector_rankings.ttl"  # the detector rankings per motion context
 SPACE = "ontology/motion_space.ttl"
 CASES = "rules/cases.toml"
 
@@ -81,7 +82,7 @@ def test_swapping_move_base_ranks_makes_hand_over_run_tactile_and_tighten(kb: Pa
         rank("tactile_slip_detector", "move_base", 1),
         rank("combined_slip_detector", "move_base", 2),
     )
-    assert list(out) == [ABOX]
+    assert list(out) == [RANKINGS]
     snapshot = load_snapshot(kb, cache=False)
     after = snapshot.decide("move_base", "hand_over")
     # tactile's unsigned signal cannot feed the hand-over controller (it needs the direction),
@@ -143,8 +144,8 @@ def test_a_new_ranking_goes_beside_the_detectors_others_with_the_default_source(
         {"op": "remove_detector_rank", "detector": "force_slip_detector", "motion": "move_arm"},
         rank("force_slip_detector", "move_arm", 3, false_positives=2, negative_trials=40),
     )
-    assert list(out) == [ABOX]
-    assert b"cob:ranking_force_slip_detector_move_arm a slip:ContextRanking" in out[ABOX]
+    assert list(out) == [RANKINGS]
+    assert b"cob:ranking_force_slip_detector_move_arm a slip:ContextRanking" in out[RANKINGS]
     ranking = next(
         r
         for r in load_snapshot(kb, cache=False).kb.detector_rankings
@@ -339,7 +340,7 @@ def test_the_same_edits_give_the_same_bytes(kb: Path) -> None:
         {"op": "add_motion_prototype", "motion": "hold", "name": "hold_still", "values": {}},
     ).changes
     first, second = apply_changes(kb, edits), apply_changes(kb, edits)
-    assert first == second and set(first) == {ABOX, SPACE}
+    assert first == second and set(first) == {ABOX, RANKINGS, SPACE}
     # Written, read back and edited again the same way: nothing new (the text is canonical).
     for key, content in first.items():
         assert content is not None
@@ -393,17 +394,20 @@ def diff(kb: Path, *items: dict[str, Any], key: str = ABOX) -> tuple[list[str], 
     out = applied(kb, *items)
     assert key in out
     new = (kb / key).read_text(encoding="utf-8").splitlines()
-    lines = list(difflib.ndiff(old, new))
-    return [x[2:] for x in lines if x.startswith("- ")], [
-        x[2:] for x in lines if x.startswith("+ ")
+    # Without autojunk: in a file of over 200 lines difflib takes a line that recurs often for
+    # junk, and the rankings file repeats its source lines block after block, so the diff it
+    # finds would not be the smallest one.
+    opcodes = difflib.SequenceMatcher(None, old, new, autojunk=False).get_opcodes()
+    return [x for tag, i, j, _, _ in opcodes if tag in ("replace", "delete") for x in old[i:j]], [
+        x for tag, _, _, i, j in opcodes if tag in ("replace", "insert") for x in new[i:j]
     ]
 
 
 def test_a_rank_change_changes_one_line_and_keeps_the_comments(kb: Path) -> None:
-    comments = [x for x in (kb / ABOX).read_text().splitlines() if x.startswith("#")]
-    removed, added = diff(kb, rank("tactile_slip_detector", "move_base", 4))
+    comments = [x for x in (kb / RANKINGS).read_text().splitlines() if x.startswith("#")]
+    removed, added = diff(kb, rank("tactile_slip_detector", "move_base", 4), key=RANKINGS)
     assert (removed, added) == (["    slip:rank 2 ;"], ["    slip:rank 4 ;"])
-    assert [x for x in (kb / ABOX).read_text().splitlines() if x.startswith("#")] == comments
+    assert [x for x in (kb / RANKINGS).read_text().splitlines() if x.startswith("#")] == comments
     tactile = next(
         r
         for r in load_snapshot(kb, cache=False).kb.detector_rankings
@@ -455,6 +459,7 @@ def test_a_new_source_and_counts_change_only_the_ranking_s_lines(kb: Path) -> No
             positive_trials=9,
             source="bench",
         ),
+        key=RANKINGS,
     )
     assert removed == [
         '    dcterms:source "assumed (no measurement in Sanchez et al., Tables 1-2)" ;',
@@ -505,10 +510,12 @@ def test_a_new_ranking_is_a_new_block_after_the_component_s_others(kb: Path) -> 
 
 
 def test_a_removed_ranking_takes_only_its_block_s_lines(kb: Path) -> None:
-    old = (kb / ABOX).read_text().splitlines()
+    old = (kb / RANKINGS).read_text().splitlines()
     start = old.index("cob:ranking_force_slip_detector_release a slip:ContextRanking ;")
     removed, added = diff(
-        kb, {"op": "remove_detector_rank", "detector": "force_slip_detector", "motion": "release"}
+        kb,
+        {"op": "remove_detector_rank", "detector": "force_slip_detector", "motion": "release"},
+        key=RANKINGS,
     )
     assert added == []
     assert removed == old[start : start + 13]
@@ -595,7 +602,7 @@ def test_a_removed_prototype_takes_its_lines(kb: Path) -> None:
 def test_what_cannot_be_patched_is_written_whole_and_still_right(kb: Path) -> None:
     # Two statements on one line: cutting one of them out is not done by guessing.
     edit(
-        kb / ABOX,
+        kb / RANKINGS,
         'arm motion in the paper" .\n\ncob:ranking_tactile_slip_detector_move_arm',
         'arm motion in the paper" . cob:ranking_tactile_slip_detector_move_arm',
     )
@@ -603,7 +610,8 @@ def test_what_cannot_be_patched_is_written_whole_and_still_right(kb: Path) -> No
         kb,
         {"op": "remove_detector_rank", "detector": "combined_slip_detector", "motion": "move_arm"},
     )
-    assert b"# " not in out[ABOX]  # the fallback: rdflib's serializer, without the comments
+    assert list(out) == [RANKINGS]
+    assert b"# " not in out[RANKINGS]  # the fallback: rdflib's serializer, without the comments
     rankings = {(r.subject, r.context) for r in load_snapshot(kb, cache=False).kb.detector_rankings}
     assert ("combined_slip_detector", "move_arm") not in rankings
     assert ("tactile_slip_detector", "move_arm") in rankings
