@@ -84,7 +84,7 @@ def test_the_knowledge_base_lists_its_files_and_serves_each(client: TestClient,
 
 def test_a_dry_run_shows_the_impact_and_changes_nothing(client: TestClient,
                                                         kb_dir: Path) -> None:
-    before = (kb_dir / "ontology/care_o_bot3.ttl").read_bytes()
+    before = (kb_dir / "ontology/detector_rankings.ttl").read_bytes()  # what SWAP edits
     rejected = change(client, SWAP, dry_run="true")
     assert rejected.status_code == 422
     problem = rejected.json()
@@ -100,7 +100,7 @@ def test_a_dry_run_shows_the_impact_and_changes_nothing(client: TestClient,
     assert dry.status_code == 200, dry.text
     assert dry.json()["applied"] is False and dry.json()["kb_revision"] == 1
     assert dry.json()["impact"]["cases"]["failed"] == []
-    assert (kb_dir / "ontology/care_o_bot3.ttl").read_bytes() == before
+    assert (kb_dir / "ontology/detector_rankings.ttl").read_bytes() == before
     assert detector(client, "move_base", "hand_over") == "combined_slip_detector"
 
 
@@ -112,7 +112,7 @@ def test_a_change_goes_live_as_a_revision_and_a_rollback_brings_the_old_answers_
     body = applied.json()
     assert body["applied"] and body["kb_revision"] == 2
     assert applied.headers["etag"] == etag(client)
-    assert body["impact"]["files"] == ["ontology/care_o_bot3.ttl", "rules/cases.toml"]
+    assert body["impact"]["files"] == ["ontology/detector_rankings.ttl", "rules/cases.toml"]
     answer = client.post("/v1/decide", json={"motion": "move_base", "task": "hand_over"}).json()
     assert (answer["detector"], answer["kb_revision"]) == ("tactile_slip_detector", 2)
 
@@ -120,7 +120,7 @@ def test_a_change_goes_live_as_a_revision_and_a_rollback_brings_the_old_answers_
     assert [(r["kb_revision"], r["author"]) for r in history] == [(2, "ana"), (1, "slipkb")]
     assert history[0]["message"] == "tactile first while the base moves"
     shown = client.get("/v1/kb/revisions/2").json()
-    assert {f["path"] for f in shown["diff"]["files"]} == {"ontology/care_o_bot3.ttl",
+    assert {f["path"] for f in shown["diff"]["files"]} == {"ontology/detector_rankings.ttl",
                                                            "rules/cases.toml"}
     assert any(c["task"] == "hand_over" for c in shown["diff"]["decisions"]["changed"])
 

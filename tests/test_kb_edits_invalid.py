@@ -23,6 +23,7 @@ QUESTIONS = [
     {"motion": "hold", "task": "carry", "sensors": ["wrench_sensor"]},
     {"motion": "grasp", "task": "pick", "strategy": "expected_cost"},
 ]
+RANKINGS = "ontology/detector_rankings.ttl"  # the detector rankings per motion context
 LP_FILES = ["admissible", "consistency", "coverage", "expected_cost", "fixed", "interface",
             "ranked"]
 
@@ -82,8 +83,9 @@ def insert_line(text: bytes, line: int, what: bytes) -> bytes:
 
 def bad_changes(files: dict[str, bytes]) -> list[Bad]:
     out: list[Bad] = []
-    # Broken Turtle: a line that is no statement, at many places of three files.
-    for name, every in (("care_o_bot3", 25), ("slipkb", 40), ("motion_space", 20)):
+    # Broken Turtle: a line that is no statement, at many places of four files.
+    for name, every in (("care_o_bot3", 25), ("detector_rankings", 25), ("slipkb", 40),
+                        ("motion_space", 20)):
         path = f"ontology/{name}.ttl"
         lines = files[path].count(b"\n")
         for at in range(0, lines, every):
@@ -91,22 +93,22 @@ def bad_changes(files: dict[str, bytes]) -> list[Bad]:
                            f"{path}:", content=insert_line(files[path], at,
                                                            b"this is not turtle")))
     for path, old, new in (
-        ("ontology/care_o_bot3.ttl", b"slip:rank 1 ;", b"slip:rank 1 ; slip:rank ;"),
-        ("ontology/care_o_bot3.ttl", b"cob:ranking_", b"cob:ranking_ <"),
+        (RANKINGS, b"slip:rank 1 ;", b"slip:rank 1 ; slip:rank ;"),
+        (RANKINGS, b"cob:ranking_", b"cob:ranking_ <"),
         ("ontology/slipkb.ttl", b"@prefix", b"@prefix broken"),
     ):
         out.append(Bad(f"turtle edit {old!r}", "PUT", f"/v1/kb/files/{path}", 422, path,
                        content=files[path].replace(old, new, 1)))
     # Violated shapes: a rank that is no integer, a ranking without its component.
-    out.append(Bad("shape: rank is a string", "PUT", "/v1/kb/files/ontology/care_o_bot3.ttl",
-                   422, "", content=files["ontology/care_o_bot3.ttl"].replace(
+    out.append(Bad("shape: rank is a string", "PUT", f"/v1/kb/files/{RANKINGS}",
+                   422, "", content=files[RANKINGS].replace(
                        b"slip:rank 1 ;", b'slip:rank "first" ;', 1)))
     out.append(Bad("shape: ranking without component", "PUT",
-                   "/v1/kb/files/ontology/care_o_bot3.ttl", 422, "",
-                   content=files["ontology/care_o_bot3.ttl"].replace(
+                   f"/v1/kb/files/{RANKINGS}", 422, "",
+                   content=files[RANKINGS].replace(
                        b"    slip:rankedComponent cob:combined_slip_detector ;\n", b"", 1)))
-    out.append(Bad("shape: a negative rank", "PUT", "/v1/kb/files/ontology/care_o_bot3.ttl",
-                   422, "", content=files["ontology/care_o_bot3.ttl"].replace(
+    out.append(Bad("shape: a negative rank", "PUT", f"/v1/kb/files/{RANKINGS}",
+                   422, "", content=files[RANKINGS].replace(
                        b"slip:rank 2 ;", b"slip:rank -2 ;", 1)))
     # Broken ASP: a syntax error and an unsafe rule in every rules file.
     for name in LP_FILES:

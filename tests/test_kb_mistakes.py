@@ -11,7 +11,8 @@ To add a mistake, append a :class:`Mistake` to :data:`MISTAKES`:
 
 * ``file``: the file to edit, relative to the knowledge base (``ontology/care_o_bot3.ttl``);
 * ``old``/``new``: ``old`` must occur in it and is replaced once by ``new``; ``old`` as a pair
-  ``(start, end)`` replaces the text from ``start`` up to (not including) the next ``end``;
+  ``(start, end)`` replaces the text from ``start`` up to (not including) the next ``end``,
+  or up to the end of the file when ``end`` is empty;
   with ``old`` empty, ``new`` is appended (to a new file when ``file`` does not exist);
 * ``expect_file``: where the problem must be reported (default: ``file``);
 * ``expect_line_marker``: text on the expected line, looked up in the edited ``expect_file``
@@ -32,6 +33,7 @@ from slipkb.service.engine.limits import EngineLimits
 from slipkb.service.engine.validate import check_kb
 
 ABOX = "ontology/care_o_bot3.ttl"
+RANKINGS = "ontology/detector_rankings.ttl"  # the detector rankings per motion context
 SPACE = "ontology/motion_space.ttl"
 
 
@@ -124,9 +126,10 @@ MISTAKES: tuple[Mistake, ...] = (
     ),
     Mistake(
         id="every_ranking_of_a_motion_removed",
-        file=ABOX,
-        old=("cob:ranking_combined_slip_detector_move_arm a", "# --- controller rankings"),
+        file=RANKINGS,
+        old=("cob:ranking_combined_slip_detector_move_arm a", ""),  # move_arm's come last
         new="",
+        expect_file=ABOX,
         expect_line_marker="cob:move_arm a slip:MotionContext",
         expect_fragment="no detector is ranked for motion context move_arm",
         category="coverage",
@@ -150,7 +153,7 @@ MISTAKES: tuple[Mistake, ...] = (
     ),
     Mistake(
         id="ranking_names_an_unknown_detector",
-        file=ABOX,
+        file=RANKINGS,
         old="slip:rankedComponent cob:force_slip_detector ;\n    slip:forContext cob:move_arm ;",
         new="slip:rankedComponent cob:vibration_slip_detector ;\n"
         "    slip:forContext cob:move_arm ;",
@@ -184,7 +187,7 @@ cob:ranking_vibration_wipe_table a slip:ContextRanking ;
     ),
     Mistake(
         id="duplicate_rank",
-        file=ABOX,
+        file=RANKINGS,
         old="slip:forContext cob:grasp ;\n    slip:rank 2 ;",
         new="slip:forContext cob:grasp ;\n    slip:rank 1 ;",
         expect_line_marker="cob:ranking_force_slip_detector_grasp a",
@@ -193,7 +196,7 @@ cob:ranking_vibration_wipe_table a slip:ContextRanking ;
     ),
     Mistake(
         id="ranking_for_an_unknown_context",
-        file=ABOX, old="slip:forContext cob:move_arm ;", new="slip:forContext cob:juggle ;",
+        file=RANKINGS, old="slip:forContext cob:move_arm ;", new="slip:forContext cob:juggle ;",
         expect_line_marker="cob:ranking_combined_slip_detector_move_arm a",
         expect_fragment="juggle",
         category="unknown_context",
@@ -350,7 +353,7 @@ def apply(kb: Path, mistake: Mistake) -> None:
     if isinstance(mistake.old, tuple):
         first, last = mistake.old
         start = text.find(first)
-        end = text.find(last, start)
+        end = text.find(last, start) if last else len(text)
         assert start >= 0 and end >= 0, f"{mistake.id}: {mistake.old!r} not in {mistake.file}"
         path.write_text(text[:start] + mistake.new + text[end:], encoding="utf-8")
         return
