@@ -181,13 +181,15 @@ def with_fine_detector(tmp_path: Path) -> Path:
     every detector for ``hold`` (no Python)."""
     root = copy_kb(tmp_path)
     cob = root / "ontology" / "care_o_bot3.ttl"
+    rankings = root / "ontology" / "detector_rankings.ttl"
+    cob.write_text(cob.read_text(encoding="utf-8") + SENSITIVE, encoding="utf-8")
     # the paper's detectors move one rank down for hold
     text = re.sub(
         r"(slip:forContext cob:hold ;\s*slip:rank )(\d)",
         lambda m: m.group(1) + str(int(m.group(2)) + 1),
-        cob.read_text(encoding="utf-8"),
+        rankings.read_text(encoding="utf-8"),
     )
-    cob.write_text(text + SENSITIVE + textwrap.dedent("""
+    rankings.write_text(text + textwrap.dedent("""
         cob:ranking_fine_tactile_slip_detector_hold a slip:ContextRanking ;
             slip:rankedComponent cob:fine_tactile_slip_detector ;
             slip:forContext cob:hold ;

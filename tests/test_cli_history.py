@@ -26,6 +26,7 @@ from slipkb.service.kb.paths import kb_paths
 pytestmark = pytest.mark.e2e
 
 COB3 = "ontology/care_o_bot3.ttl"
+RANKINGS = "ontology/detector_rankings.ttl"  # the detector rankings per motion context
 
 
 def _ranking(detector: str, motion: str, rank: int) -> str:
@@ -82,18 +83,18 @@ def test_set_rank_dry_run_prints_the_impact_and_changes_nothing(
     served: tuple[Service, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     service, kb = served
-    head, before = _head(service.url), (kb / COB3).read_bytes()
+    head, before = _head(service.url), (kb / RANKINGS).read_bytes()
     run = slipkb(capsys, "kb", "set-rank", "combined_slip_detector", "move_arm", "9",
                  "--dry-run", "--url", service.url)
     assert run.returncode == 0, run.stderr
     assert f"dry run, nothing changed: the knowledge base stays at revision {head}" in run.stdout
-    assert f"files:      {COB3}" in run.stdout
+    assert f"files:      {RANKINGS}" in run.stdout
     assert "decisions:  2 change; 80 compared (whole table), strategy ranked" in run.stdout
     assert re.search(r"move_arm\s+hand_over\s+tactile_sensor,wrench_sensor\s+"
                      r"combined_slip_detector \+ hand_over_controller -> ", run.stdout)
     assert "cases:      22 passed, 0 failed" in run.stdout
     assert f'ETag:       "kb-{head}-' in run.stdout
-    assert _head(service.url) == head and (kb / COB3).read_bytes() == before
+    assert _head(service.url) == head and (kb / RANKINGS).read_bytes() == before
 
 
 def test_set_param_applies_and_the_log_shows_author_and_message(
@@ -133,11 +134,11 @@ def test_show_prints_the_file_and_the_decision_diff(
         assert show.returncode == 0, show.stderr
         assert show.stdout.startswith(f"revision {number} (")
         assert "by bob" in show.stdout.splitlines()[0]
-        assert f"  modified  {COB3}" in show.stdout
+        assert f"  modified  {RANKINGS}" in show.stdout
         assert re.search(r"hold\s+hand_over\s+tactile_sensor,wrench_sensor\s+combined_slip_detector"
                          r" \+ hand_over_controller -> force_slip_detector \+ hand_over_controller",
                          show.stdout), show.stdout
-        assert f"--- a/{COB3}" in show.stdout and "+    slip:rank 9 ;" in show.stdout
+        assert f"--- a/{RANKINGS}" in show.stdout and "+    slip:rank 9 ;" in show.stdout
 
 
 def test_rollback_makes_a_new_revision_with_the_old_content(
@@ -169,11 +170,11 @@ def test_diff_of_two_directories_offline(
     a, b = tmp_path / "a", tmp_path / "b"
     for target in (a, b):
         assert slipkb(capsys, "kb", "init", str(target)).returncode == 0
-    edit(b / COB3, _ranking("combined_slip_detector", "hold", 1),
+    edit(b / RANKINGS, _ranking("combined_slip_detector", "hold", 1),
          _ranking("combined_slip_detector", "hold", 9))
     run = slipkb(capsys, "kb", "diff", "--kb", str(a), "--kb", str(b))
     assert run.returncode == 0, run.stderr
-    assert run.stdout.startswith(f"from {a} to {b}\nfiles:      1 differ\n  modified  {COB3}")
+    assert run.stdout.startswith(f"from {a} to {b}\nfiles:      1 differ\n  modified  {RANKINGS}")
     assert "decisions:  2 change; 80 compared (whole table), strategy ranked" in run.stdout
     assert "-    slip:rank 1 ;" in run.stdout and "+    slip:rank 9 ;" in run.stdout
 
@@ -185,15 +186,15 @@ def test_a_rejected_change_prints_every_located_problem_and_exits_2(
     served: tuple[Service, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     service, kb = served
-    head, before = _head(service.url), (kb / COB3).read_bytes()
+    head, before = _head(service.url), (kb / RANKINGS).read_bytes()
     # The swap: every rank differs, but the decision case pinning combined fails.
-    swapped = tmp_path / "care_o_bot3.ttl"
-    swapped.write_bytes((kb_paths(None).ontology_dir / "care_o_bot3.ttl").read_bytes())
+    swapped = tmp_path / "detector_rankings.ttl"
+    swapped.write_bytes((kb_paths(None).ontology_dir / "detector_rankings.ttl").read_bytes())
     edit(swapped, _ranking("combined_slip_detector", "move_base", 1),
          _ranking("combined_slip_detector", "move_base", 2))
     edit(swapped, _ranking("tactile_slip_detector", "move_base", 2),
          _ranking("tactile_slip_detector", "move_base", 1))
-    run = slipkb(capsys, "kb", "put", COB3, str(swapped), "--url", service.url)
+    run = slipkb(capsys, "kb", "put", RANKINGS, str(swapped), "--url", service.url)
     assert run.returncode == 2
     assert "422 Change rejected" in run.stderr and "Traceback" not in run.stderr
     assert re.search(r"^  rules/cases\.toml:\d+: \[case\] case move_base_hand_over_picks_combined",
@@ -207,11 +208,11 @@ def test_a_rejected_change_prints_every_located_problem_and_exits_2(
     half = slipkb(capsys, "kb", "set-rank", "tactile_slip_detector", "move_base", "1", "--url",
                   service.url)
     assert half.returncode == 2
-    assert re.search(rf"^  {COB3}:\d+: \[duplicate_rank\] combined_slip_detector and "
+    assert re.search(rf"^  {RANKINGS}:\d+: \[duplicate_rank\] combined_slip_detector and "
                      "tactile_slip_detector both have rank 1 for move_base", half.stderr, re.M)
     unknown = slipkb(capsys, "kb", "set-rank", "nope", "hold", "1", "--url", service.url)
     assert unknown.returncode == 2 and "valid: combined_slip_detector" in unknown.stderr
-    assert _head(service.url) == head and (kb / COB3).read_bytes() == before
+    assert _head(service.url) == head and (kb / RANKINGS).read_bytes() == before
 
 
 def test_json_output_parses(
@@ -237,7 +238,7 @@ def test_json_output_parses(
                       "--json", "--url", service.url)
     assert rejected.returncode == 2
     problem = json.loads(rejected.stdout)
-    assert problem["status"] == 422 and problem["errors"][0]["field"].startswith(f"{COB3}:")
+    assert problem["status"] == 422 and problem["errors"][0]["field"].startswith(f"{RANKINGS}:")
 
 
 def test_the_client_surfaces_a_stale_etag_and_a_rejection(served: tuple[Service, Path]) -> None:

@@ -11,7 +11,7 @@ from slipkb.service.engine import disk_cache
 from slipkb.service.engine.snapshot import load_snapshot
 from slipkb.service.kb.paths import content_hash, kb_paths
 
-ABOX = "care_o_bot3.ttl"
+RANKINGS = "detector_rankings.ttl"  # the detector rankings per motion context
 
 
 @pytest.fixture
@@ -44,11 +44,11 @@ def test_a_changed_file_is_read_and_checked_again(tmp_path: Path, cache: Path) -
     before = load_snapshot(kb)
     assert before.decide("move_base", "hand_over").detector == "combined_slip_detector"
     # The tactile detector's rank for move_base changes from 2 to 9.
-    abox = kb / "ontology" / ABOX
+    rankings = kb / "ontology" / RANKINGS
     ranking = (
         "slip:rankedComponent cob:tactile_slip_detector ;\n    slip:forContext cob:move_base ;"
     )
-    edit(abox, f"{ranking}\n    slip:rank 2 ;", f"{ranking}\n    slip:rank 9 ;")
+    edit(rankings, f"{ranking}\n    slip:rank 2 ;", f"{ranking}\n    slip:rank 9 ;")
     after = load_snapshot(kb)
     assert "load" in after.timings  # a miss: the whole gate ran
     assert after.kb_hash != before.kb_hash

@@ -38,7 +38,13 @@ def _line_of(path: Path, text: str) -> int:
 def test_shipped_kb_loads_with_sources_and_separate_shapes(shipped: Path) -> None:
     loaded = load_graph(shipped)
     names = [Path(s.path).name for s in loaded.sources]
-    assert names == ["care_o_bot3.ttl", "motion_space.ttl", "shapes.ttl", "slipkb.ttl"]
+    assert names == [
+        "care_o_bot3.ttl",
+        "detector_rankings.ttl",
+        "motion_space.ttl",
+        "shapes.ttl",
+        "slipkb.ttl",
+    ]
     for source in loaded.sources:
         assert source.sha256 == hashlib.sha256(Path(source.path).read_bytes()).hexdigest()
     # Shapes are checked against the data, never part of it.
@@ -54,6 +60,11 @@ def test_locate_gives_the_line_where_a_subject_is_defined(shipped: Path) -> None
         _line_of(cob, "cob:force_slip_detector a slip:SlipDetector"),
     )
     assert loaded.locate(COB + "care_o_bot_3") == (str(cob), _line_of(cob, "cob:care_o_bot_3 a"))
+    rankings = shipped / "detector_rankings.ttl"
+    assert loaded.locate("ranking_force_slip_detector_grasp") == (
+        str(rankings),
+        _line_of(rankings, "cob:ranking_force_slip_detector_grasp a"),
+    )
     assert loaded.locate("no_such_thing") is None
     # A blank node (a connection) is located at the detector that owns it.
     edge = loaded.graph.value(URIRef(COB + "tactile_slip_detector"), SLIP.hasConnection)

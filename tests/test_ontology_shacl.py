@@ -12,6 +12,7 @@ from slipkb.service.kb.paths import kb_paths
 from slipkb.service.kb.shacl import validate_shapes
 
 COB = "https://slipkb.org/cob3#"
+RANKINGS = "detector_rankings.ttl"  # the detector rankings per motion context
 
 
 def _line_of(path: Path, text: str) -> int:
@@ -36,12 +37,12 @@ def test_rank_zero_is_reported_with_subject_path_and_line(tmp_path: Path) -> Non
     ontology, problems = _violations(
         tmp_path,
         (
-            "care_o_bot3.ttl",
+            RANKINGS,
             "    slip:forContext cob:grasp ;\n    slip:rank 1 ;",
             "    slip:forContext cob:grasp ;\n    slip:rank 0 ;",
         ),
     )
-    cob = ontology / "care_o_bot3.ttl"
+    rankings = ontology / RANKINGS
     assert len(problems) == 1
     problem = problems[0]
     assert problem.check == "shacl"
@@ -49,8 +50,8 @@ def test_rank_zero_is_reported_with_subject_path_and_line(tmp_path: Path) -> Non
     assert "slip:rank" in problem.message and "integer >= 1" in problem.message
     assert "found '0'" in problem.message
     assert (problem.file, problem.line) == (
-        str(cob),
-        _line_of(cob, "cob:ranking_combined_slip_detector_grasp a"),
+        str(rankings),
+        _line_of(rankings, "cob:ranking_combined_slip_detector_grasp a"),
     )
 
 
@@ -83,9 +84,9 @@ def test_port_without_type_and_port_without_direction(tmp_path: Path) -> None:
 def test_counts_above_trials_and_missing_trials(tmp_path: Path) -> None:
     _, problems = _violations(
         tmp_path,
-        ("care_o_bot3.ttl", "slip:falsePositives 51 ;", "slip:falsePositives 70 ;"),
+        (RANKINGS, "slip:falsePositives 51 ;", "slip:falsePositives 70 ;"),
         (
-            "care_o_bot3.ttl",
+            RANKINGS,
             "    slip:falsePositives 89 ;\n    slip:negativeTrials 120 ;",
             "    slip:falsePositives 89 ;",
         ),

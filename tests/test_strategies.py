@@ -268,9 +268,9 @@ def test_controller_first_differs_from_ranked_where_the_best_controller_wants_an
     # move_base with tactile ranked first: ranked runs tactile (its unsigned signal feeds only
     # tighten_on_slip, rank 2 for hand_over); controller_first takes hand_over_controller
     # (rank 1) and then the best detector that feeds it, combined.
-    abox = kb / "ontology" / "care_o_bot3.ttl"
+    rankings = kb / "ontology" / "detector_rankings.ttl"
     for detector, old, new in (("combined", 1, 2), ("tactile", 2, 1)):
-        edit(abox, f"cob:ranking_{detector}_slip_detector_move_base a slip:ContextRanking ;\n"
+        edit(rankings, f"cob:ranking_{detector}_slip_detector_move_base a slip:ContextRanking ;\n"
              f"    slip:rankedComponent cob:{detector}_slip_detector ;\n"
              f"    slip:forContext cob:move_base ;\n    slip:rank {old} ;",
              f"cob:ranking_{detector}_slip_detector_move_base a slip:ContextRanking ;\n"

@@ -14,6 +14,7 @@ from slipkb.service.engine.validate import check_kb, validate
 from slipkb.service.kb.paths import content_hash, kb_paths
 
 ABOX = "care_o_bot3.ttl"
+RANKINGS = "detector_rankings.ttl"  # the detector rankings per motion context
 
 
 def line_of(path: Path, text: str) -> int:
@@ -63,42 +64,44 @@ def test_wrench_port_feeding_pressure_matrix_port(kb: Path) -> None:
 
 
 def test_ranking_for_unknown_context(kb: Path) -> None:
-    abox = kb / "ontology" / ABOX
-    edit(abox, "slip:forContext cob:move_arm ;", "slip:forContext cob:juggle ;")
+    rankings = kb / "ontology" / RANKINGS
+    edit(rankings, "slip:forContext cob:move_arm ;", "slip:forContext cob:juggle ;")
     found = problems_of(kb, "unknown_context")
     assert len(found) == 1
     assert "juggle" in found[0].message
     assert "valid: grasp, hold, move_arm, move_base, release" in found[0].message
     assert (found[0].file, found[0].line) == (
-        str(abox), line_of(abox, "cob:ranking_combined_slip_detector_move_arm a"))
+        str(rankings), line_of(rankings, "cob:ranking_combined_slip_detector_move_arm a"))
 
 
 def test_a_motion_nothing_is_ranked_for_is_one_located_root_cause(kb: Path) -> None:
     """Every move_arm ranking removed: one message at move_arm's line, not one per strategy
     and (move_arm, task) pair."""
-    abox = kb / "ontology" / ABOX
-    text = abox.read_text(encoding="utf-8")
-    start = text.index("cob:ranking_combined_slip_detector_move_arm a")
-    end = text.index("# --- controller rankings")
-    abox.write_text(text[:start] + text[end:], encoding="utf-8")
+    abox, rankings = kb / "ontology" / ABOX, kb / "ontology" / RANKINGS
+    text = rankings.read_text(encoding="utf-8")
+    # move_arm's rankings come last in the file.
+    rankings.write_text(text[: text.index("cob:ranking_combined_slip_detector_move_arm a")],
+                        encoding="utf-8")
     found = problems_of(kb, "coverage")
     assert [p.message for p in found] == [
         "no detector is ranked for motion context move_arm, so no strategy can select a "
         "detector for it in any task context; rank a detector for it (a slip:ContextRanking "
         "with slip:forContext move_arm)"
     ]
-    assert found[0].line == line_of(abox, "cob:move_arm a slip:MotionContext")
+    assert (found[0].file, found[0].line) == (
+        str(abox), line_of(abox, "cob:move_arm a slip:MotionContext"))
 
 
 def test_duplicate_ranks(kb: Path) -> None:
-    abox = kb / "ontology" / ABOX
-    edit(abox, "slip:forContext cob:grasp ;\n    slip:rank 2 ;",
+    rankings = kb / "ontology" / RANKINGS
+    edit(rankings, "slip:forContext cob:grasp ;\n    slip:rank 2 ;",
          "slip:forContext cob:grasp ;\n    slip:rank 1 ;")
     found = problems_of(kb, "duplicate_rank")
     assert len(found) == 1
     assert "combined_slip_detector and force_slip_detector both have rank 1 for grasp" in (
         found[0].message)
-    assert found[0].line == line_of(abox, "cob:ranking_force_slip_detector_grasp a")
+    assert (found[0].file, found[0].line) == (
+        str(rankings), line_of(rankings, "cob:ranking_force_slip_detector_grasp a"))
 
 
 def test_cycle_in_a_graph(kb: Path) -> None:

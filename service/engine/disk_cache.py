@@ -55,6 +55,7 @@ _CLASSES: Mapping[str, type] = MappingProxyType(
             model.Detector,
             model.Controller,
             model.MotionContext,
+            model.MotionArbitration,
             model.TaskContext,
             model.Domain,
             model.Prototype,
