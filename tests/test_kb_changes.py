@@ -155,6 +155,22 @@ def test_a_new_ranking_goes_beside_the_detectors_others_with_the_default_source(
     assert ranking.source == DEFAULT_SOURCE
 
 
+def test_a_ranking_of_a_detector_ranked_nowhere_goes_where_the_detector_rankings_are(
+    kb: Path,
+) -> None:
+    """Not beside the detector's definition: the rankings file is the one a robot's measured
+    rankings replace, so every detector ranking is in it."""
+    motions = ("grasp", "hold", "move_arm", "move_base", "release")
+    applied(kb, *[{"op": "remove_detector_rank", "detector": "force_slip_detector",
+                   "motion": motion} for motion in motions])
+    out = applied(kb, rank("force_slip_detector", "hold", 4, source="bench"))
+    assert list(out) == [RANKINGS]
+    assert b"cob:ranking_force_slip_detector_hold a slip:ContextRanking" in out[RANKINGS]
+    assert ("force_slip_detector", "hold", 4) in {
+        (r.subject, r.context, r.rank) for r in load_snapshot(kb, cache=False).kb.detector_rankings
+    }
+
+
 def test_swapping_pick_controller_ranks_makes_grasp_pick_minimise_force(kb: Path) -> None:
     snapshot = reloaded(
         kb,

@@ -1,11 +1,13 @@
 """What each edit does to the files: one function per kind of edit, on the shared Editor.
 
 New triples go where the same kind of thing already is: a ranking beside that component's
-other rankings (else beside its definition), a prototype beside that motion's (else any)
-prototypes, a task context beside the other task contexts.
+other rankings (else beside the rankings of its kind, else beside its definition), a prototype
+beside that motion's (else any) prototypes, a task context beside the other task contexts.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 from rdflib import Graph
 from rdflib.namespace import DCTERMS, RDF, RDFS
@@ -106,8 +108,11 @@ def rank(
         for _, extra in existing[1:]:
             ed.files.remove(extra)
     else:
-        # Beside the component's other rankings, else beside its definition.
-        key = rankings[0][0] if rankings else ed.files.home(subject)
+        # Beside the component's other rankings, else beside the rankings of its kind (the
+        # detector rankings have a file of their own, one a robot's measured ones replace),
+        # else beside its definition.
+        key = (rankings[0][0] if rankings
+               else ranked_in(ed, names[kind]) or ed.files.home(subject))
         node = ed.fresh(namespace(subject), f"ranking_{name}_{context}")
     graph = ed.files.edit(key)
     if not existing:
@@ -126,6 +131,15 @@ def rank(
         for prop in _ORIGIN:
             graph.remove((node, prop, None))
         graph.add((node, DCTERMS.source, Literal(change.source or DEFAULT_SOURCE)))
+
+
+def ranked_in(ed: Editor, components: Mapping[str, URIRef]) -> str | None:
+    """The file of the first ranking of any of ``components`` (those of one kind), or None."""
+    members = set(components.values())
+    for key, (_, _, component) in ed.files.triples((None, SLIP.rankedComponent, None)):
+        if component in members:
+            return key
+    return None
 
 
 def rankings_of(ed: Editor, subject: URIRef) -> list[tuple[str, URIRef, Node]]:
