@@ -77,7 +77,7 @@ PAPER_FP = {
 }
 #: Table 2 of the paper: true positives out of 120 slip trials.
 PAPER_TP = {"tactile_slip_detector": 103, "force_slip_detector": 120, "combined_slip_detector": 96}
-#: The detector rankings per motion context, best first (as ``ontology/care_o_bot3.ttl``).
+#: The detector rankings per motion context, best first (as ``ontology/detector_rankings.ttl``).
 PAPER_RANKS = {
     "grasp": ["combined_slip_detector", "force_slip_detector", "tactile_slip_detector"],
     "move_base": ["combined_slip_detector", "tactile_slip_detector", "force_slip_detector"],
