@@ -240,7 +240,9 @@ def test_a_reconnect_activates_nothing_the_worker_acknowledged_running(snapshot:
     hub.set_task("r1", "carry")
     worker = make(snapshot)
     link = Link(hub, worker)
-    link.run(1.0)
+    # Past the grasp and the lift (their commands and the monitor's reports): the robot holds,
+    # so the 0.2 s after the reconnect bring no motion change of their own.
+    link.run(3.2)
     first, last = link.pushed[0], link.pushed[-1]
     assert first.activate  # a fresh worker: everything decided is activated
     state = hub.robot("r1")

@@ -140,7 +140,7 @@ def test_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None
         (["strategy", "set", "--help"],
          "usage: slipkb strategy set [-h] [--url URL] [--token SECRET] name"),
         (["prototypes", "learn", "--help"],
-         "usage: slipkb prototypes learn [-h] (--bag BAG | --csv CSV)"),
+         "usage: slipkb prototypes learn [-h] (--bag BAG | --csv CSV | --simulate)"),
     ],
 )
 def test_grouped_verbs_have_their_own_help(
