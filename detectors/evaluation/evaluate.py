@@ -40,7 +40,7 @@ adaptive column decided on (commands and monitor, fused).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -178,7 +178,7 @@ class TrialInfo:
     seed: int | None = None
 
     @property
-    def key(self) -> tuple[object, ...]:
+    def key(self) -> tuple[Hashable, ...]:
         """What makes two trials the same trial: the simulated draw, or the file."""
         if self.seed is not None:
             return ("simulated", self.seed, self.action, self.object, self.grasp, self.trial)
