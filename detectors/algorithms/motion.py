@@ -177,14 +177,19 @@ class _WindowState:
         self.longest = self.windows[-1] if self.windows else 0.0
         self.times: deque[float] = deque()
         self.rows: deque[FloatArray] = deque()
+        # Each dimension's joint column, once: the streaming path runs per sample (µs count).
+        self.columns = np.array([self.joints[f.joint] for f in space.features], dtype=np.intp)
+        self.identity = not self.windows and bool(
+            np.array_equal(self.columns, np.arange(len(space.joints)))
+        )
 
     def reset(self) -> None:
         self.times.clear()
         self.rows.clear()
 
     def features(self, t: float, x: FloatArray) -> FloatArray:
-        if not self.windows:
-            return x[[self.joints[f.joint] for f in self.space.features]]
+        if not self.windows:  # velocities only: the paper's space
+            return x if self.identity else x[self.columns]
         if self.times and t < self.times[-1]:
             self.reset()  # time went back (a new recording): its history is not this one's
         self.times.append(t)
@@ -403,7 +408,9 @@ class MotionMonitor:
                 f"joint state sample {self._samples}: shape {x.shape}, expected "
                 f"({len(self.space.joints)},) in the order {list(self.space.joints)}"
             )
-        if not np.all(np.isfinite(x)):
+        # A window keeps a non-finite sample for its length: refuse it before it goes in (a
+        # space of velocities only finds it in the distances below, for free).
+        if self._window.windows and not np.all(np.isfinite(x)):
             order = list(self.space.joints)
             bad = [order[j] for j in np.flatnonzero(~np.isfinite(x))]
             raise SignalError(

@@ -80,6 +80,20 @@ SDH2_PADS: tuple[tuple[str, int, int], ...] = (
     ("finger2_distal", 13, 6),
 )
 
+#: The Care-O-bot 3's arm (KUKA LWR4) and hand (SDH-2) joints as its JointState names them (the
+#: simulator's streams and the controllers' command topics; the knuckle only spreads the
+#: fingers, the others flex them, 0 rad = open).
+ARM_JOINTS: tuple[str, ...] = tuple(f"arm_{i}_joint" for i in range(1, 8))
+HAND_JOINTS: tuple[str, ...] = (
+    "sdh_knuckle_joint",
+    "sdh_thumb_2_joint",
+    "sdh_thumb_3_joint",
+    "sdh_finger_12_joint",
+    "sdh_finger_13_joint",
+    "sdh_finger_22_joint",
+    "sdh_finger_23_joint",
+)
+
 
 @dataclass(frozen=True)
 class PadLayout:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from rosbags.typesys.store import Typestore
 from slipkb.detectors.algorithms.arbiter import MotionCommand
+from slipkb.detectors.algorithms.params import ARM_JOINTS, HAND_JOINTS
 from slipkb.ontology.errors import RecordingError
 
 BASE_COMMAND_TOPIC = "/base_controller/command"
@@ -64,18 +65,8 @@ VELOCITY_TIMEOUT = 0.5
 VELOCITY_RATE = 10.0
 #: The forward speed the writer commands (m/s; the simulated base drives at about this).
 BASE_SPEED = 0.2
-#: The SDH-2's joints; all but the knuckle flex the fingers (0 rad: open).
-HAND_JOINTS = (
-    "sdh_knuckle_joint",
-    "sdh_thumb_2_joint",
-    "sdh_thumb_3_joint",
-    "sdh_finger_12_joint",
-    "sdh_finger_13_joint",
-    "sdh_finger_22_joint",
-    "sdh_finger_23_joint",
-)
+#: The SDH-2's joints that flex the fingers (all but the knuckle; 0 rad: open).
 FLEXION_JOINTS = HAND_JOINTS[1:]
-ARM_JOINTS = tuple(f"arm_{i}_joint" for i in range(1, 8))
 #: Mean finger flexion (rad) above which a one-point hand goal closes the hand.
 HAND_CLOSING = 0.2
 #: The flexion the writer's grasp goal closes to (rad).

@@ -76,7 +76,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import lfilter
 from slipkb.detectors.algorithms.arbiter import MotionCommand
-from slipkb.detectors.algorithms.params import SDH2_PADS
+from slipkb.detectors.algorithms.params import ARM_JOINTS, HAND_JOINTS, SDH2_PADS
 from slipkb.detectors.algorithms.streams import (
     FloatArray,
     JointStream,
@@ -103,17 +103,7 @@ HOLD = "hold"
 #: Every label a simulated recording carries (``known_actions`` for the bag reader).
 LABELS: tuple[str, ...] = (HOLD, *ACTIONS)
 
-ARM_JOINTS = tuple(f"arm_{i}_joint" for i in range(1, 8))
 BASE_JOINTS = ("base_x", "base_y", "base_theta")
-HAND_JOINTS = (
-    "sdh_knuckle_joint",
-    "sdh_thumb_2_joint",
-    "sdh_thumb_3_joint",
-    "sdh_finger_12_joint",
-    "sdh_finger_13_joint",
-    "sdh_finger_22_joint",
-    "sdh_finger_23_joint",
-)
 JOINT_NAMES: tuple[str, ...] = ARM_JOINTS + BASE_JOINTS + HAND_JOINTS
 
 #: The SDH-2 pads (names and rows x cols in stream order), as the detectors' default layout.
