@@ -103,10 +103,30 @@ def expected_active(
     }
 
 
+#: parameters_key of the mappings seen last, by identity: every push compares the same few
+#: mappings (the snapshot's selected parameters, the last ack's) and a key costs a JSON dump.
+#: Each entry keeps its mapping alive, so an id is never another mapping's while it is here.
+_KEYS: dict[int, tuple[Mapping[str, Any], str]] = {}
+_MAX_KEYS = 4096
+
+
 def parameters_key(parameters: Mapping[str, Any]) -> str:
     """A comparable form of parameter values, equal for the knowledge base's values and the
-    same values back from a worker's JSON (tuples come back as lists, 2.0 may come back as 2)."""
+    same values back from a worker's JSON (tuples come back as lists, 2.0 may come back as 2).
 
+    The mappings compared are never changed once made (a snapshot's, a parsed ack's), so the
+    key of one is computed once."""
+    hit = _KEYS.get(id(parameters))
+    if hit is not None and hit[0] is parameters:
+        return hit[1]
+    key = _parameters_key(parameters)
+    if len(_KEYS) >= _MAX_KEYS:
+        _KEYS.clear()
+    _KEYS[id(parameters)] = (parameters, key)
+    return key
+
+
+def _parameters_key(parameters: Mapping[str, Any]) -> str:
     def plain(value: Any) -> Any:
         if isinstance(value, list | tuple):
             return [plain(v) for v in value]
