@@ -128,6 +128,18 @@ class Ranking:
     positive_trials: int | None = None
     source: str = ""
 
+    def to_json(self) -> dict[str, object]:
+        """The ranking of one component: its context, rank, counts and source."""
+        return {
+            "context": self.context,
+            "rank": self.rank,
+            "false_positives": self.false_positives,
+            "negative_trials": self.negative_trials,
+            "true_positives": self.true_positives,
+            "positive_trials": self.positive_trials,
+            "source": self.source,
+        }
+
     @property
     def fp_permille(self) -> int | None:
         if self.false_positives is None or not self.negative_trials:

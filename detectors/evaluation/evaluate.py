@@ -512,21 +512,21 @@ class Harness:
             joints = _need(recording.joints, "joint", recording)
             motion = self.monitor.classify(joints)
             monitored = motion.names()
-            fused = self._fused(recording, motion.t, monitored)
+            confusion = self._confusion(recording, motion.t, monitored)
             activated: dict[str, tuple[str, ...]] = {}
             fused_confusion = None
-            runs: dict[tuple[tuple[str | None, ...]], tuple[np.ndarray, tuple[str, ...]]] = {}
+            if self.adaptive:  # a training set's measurement needs neither
+                fused = self._fused(recording, motion.t, monitored)
+                fused_confusion = self._confusion(recording, motion.t, fused)
+            runs: dict[tuple[str | None, ...], tuple[np.ndarray, tuple[str, ...]]] = {}
             for column in self.adaptive:
                 contexts = fused if column.commands else monitored
                 chosen = tuple(column.selected.get(c) for c in contexts)
-                if (chosen,) not in runs:  # two columns that choose alike run once
-                    runs[(chosen,)] = self._adaptive(recording, motion.t, chosen, start, end)
-                states, used = runs[(chosen,)]
+                if chosen not in runs:  # two columns that choose alike run once
+                    runs[chosen] = self._adaptive(recording, motion.t, chosen, start, end)
+                states, used = runs[chosen]
                 fired[column.column], direction[column.column] = _outcome(states)
                 activated[column.column] = used
-            confusion = self._confusion(recording, motion.t, monitored)
-            if self.adaptive:
-                fused_confusion = self._confusion(recording, motion.t, fused)
         except SlipkbError as exc:
             if where in str(exc):
                 raise

@@ -281,16 +281,7 @@ def rankings_json(kb: KnowledgeBase, measured: KnowledgeBase | None) -> dict[str
 
     def plain(source: KnowledgeBase) -> list[dict[str, object]]:
         return [
-            {
-                "detector": r.subject,
-                "context": r.context,
-                "rank": r.rank,
-                "false_positives": r.false_positives,
-                "negative_trials": r.negative_trials,
-                "true_positives": r.true_positives,
-                "positive_trials": r.positive_trials,
-                "source": r.source,
-            }
+            {"detector": r.subject, **r.to_json()}
             for r in sorted(source.detector_rankings, key=lambda r: (r.context, r.rank))
         ]
 

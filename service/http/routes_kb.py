@@ -102,15 +102,7 @@ _DECISION_EXAMPLE = {
 
 def _rankings(rankings: tuple[Ranking, ...], subject: str) -> list[dict[str, Any]]:
     return [
-        {
-            "context": r.context,
-            "rank": r.rank,
-            "false_positives": r.false_positives,
-            "negative_trials": r.negative_trials,
-            "true_positives": r.true_positives,
-            "positive_trials": r.positive_trials,
-            "source": r.source,
-        }
+        r.to_json()
         for r in sorted(rankings, key=lambda r: (r.context, r.rank))
         if r.subject == subject
     ]
