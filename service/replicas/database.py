@@ -1,0 +1,92 @@
+"""Connections to the shared PostgreSQL database, and each store's part of its schema.
+
+Every store here owns a few tables and declares them as numbered steps
+(:func:`ensure_schema`); the table ``slipkb_schema`` counts the steps each part has applied,
+and a transaction-scoped advisory lock keeps two replicas starting at once from applying the
+same step twice.
+
+An unreachable server is :class:`StoreUnavailable` everywhere (a clear 503 over HTTP), never
+a driver's traceback; the URL in a message never shows a password.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+
+import psycopg
+from slipkb.ontology.errors import SlipkbError
+
+#: Seconds to wait for the server when connecting (a gone server must not hang a request).
+CONNECT_TIMEOUT = 3
+#: The advisory lock every schema change is made under (any fixed number of ours).
+_SCHEMA_LOCK = 0x511B_0001
+_SCHEME = re.compile(r"postgres(?:ql)?://")
+_PASSWORD = re.compile(r"(://[^:/@]*:)[^@]*@")
+
+
+class StoreUnavailable(SlipkbError):
+    """The shared store cannot be reached (or answered with an error): nothing was changed."""
+
+
+def is_store_url(value: str) -> bool:
+    """Whether ``value`` names a PostgreSQL database (``postgresql://`` or ``postgres://``)."""
+    return bool(_SCHEME.match(value))
+
+
+def redacted(url: str) -> str:
+    """``url`` without its password, for logs and messages."""
+    return _PASSWORD.sub(r"\1***@", url)
+
+
+def connect(url: str, *, autocommit: bool = False) -> psycopg.Connection:
+    """A new connection to ``url``.
+
+    Raises:
+        StoreUnavailable: the server is not there or refuses (says which and why).
+    """
+    try:
+        return psycopg.connect(url, autocommit=autocommit, connect_timeout=CONNECT_TIMEOUT,
+                               application_name="slipkb")
+    except psycopg.Error as exc:
+        raise StoreUnavailable(f"the shared store {redacted(url)} is unreachable: "
+                               f"{_first_line(exc)}") from exc
+
+
+def unavailable(url: str, exc: psycopg.Error) -> StoreUnavailable:
+    """The :class:`StoreUnavailable` that says why a statement on ``url`` failed."""
+    return StoreUnavailable(f"the shared store {redacted(url)} failed: {_first_line(exc)}")
+
+
+def ensure_schema(conn: psycopg.Connection, part: str, steps: Sequence[str]) -> None:
+    """Apply the steps of ``part``'s schema that ``conn``'s database lacks, in one transaction.
+
+    Raises:
+        StoreUnavailable: the database's ``part`` is newer than these ``steps`` know.
+        psycopg.Error: a step failed (nothing of it was kept).
+    """
+    with conn.transaction():
+        conn.execute("SELECT pg_advisory_xact_lock(%s)", (_SCHEMA_LOCK,))
+        conn.execute("CREATE TABLE IF NOT EXISTS slipkb_schema "
+                     "(part text PRIMARY KEY, version integer NOT NULL)")
+        row = conn.execute("SELECT version FROM slipkb_schema WHERE part = %s",
+                           (part,)).fetchone()
+        version = 0 if row is None else int(row[0])
+        if version > len(steps):
+            raise StoreUnavailable(
+                f"the shared store's {part} schema is at version {version}, newer than this "
+                f"slipkb knows ({len(steps)}): upgrade slipkb"
+            )
+        for step in steps[version:]:
+            conn.execute(step)
+        if version < len(steps):
+            conn.execute(
+                "INSERT INTO slipkb_schema (part, version) VALUES (%s, %s) "
+                "ON CONFLICT (part) DO UPDATE SET version = EXCLUDED.version",
+                (part, len(steps)),
+            )
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
