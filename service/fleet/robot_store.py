@@ -1,8 +1,10 @@
 """Where the registered robots are kept, behind one small interface (:class:`RobotStore`).
 
-Only the planner's part of a robot is kept: that it is registered (since when) and its task
-context. Motion, sensors and what is active come back from each worker's ``hello``, so after a
-restart every robot converges to the right decision without the planner saying its tasks again.
+Only the planner's part of a robot is kept: that it is registered (since when), its task
+context and the motion commanded for it (while it lasts), and which replica holds its worker
+(where several share the store). Motion, sensors and what is active come back from each
+worker's ``hello``, so after a restart every robot converges to the right decision without the
+planner saying its tasks again.
 
 A store is told the changes in the order the hub made them (:meth:`RobotStore.apply`, a batch
 applied as a whole) and hands every robot back at start-up (:meth:`RobotStore.load`). That is
@@ -18,6 +20,7 @@ which the SQLite store imports once.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,6 +33,17 @@ FORMAT = "slipkb-robot-tasks/1"
 
 
 @dataclass(frozen=True)
+class StoredCommand:
+    """A motion commanded for a robot, as a store keeps it (the hub's ``Commanded``)."""
+
+    motion: str
+    duration: float  # s
+    source: str
+    #: Unix time it was issued (a replica that learns it later computes what is left).
+    issued: float
+
+
+@dataclass(frozen=True)
 class StoredRobot:
     """One registered robot as a store keeps it."""
 
@@ -37,6 +51,9 @@ class StoredRobot:
     #: Unix time of its registration.
     registered: float
     task: str | None = None
+    command: StoredCommand | None = None
+    #: The replica whose worker channel the robot's worker is on (None: none, or one process).
+    worker: str | None = None
 
 
 @dataclass(frozen=True)
@@ -63,7 +80,24 @@ class Removed:
     robot: str
 
 
-Change = Registered | TaskSet | Removed
+@dataclass(frozen=True)
+class MotionCommanded:
+    """A motion was commanded for a registered robot (``command``), or its command cancelled
+    (None)."""
+
+    robot: str
+    command: StoredCommand | None
+
+
+@dataclass(frozen=True)
+class WorkerMoved:
+    """A registered robot's worker attached to ``replica``, or left it (None)."""
+
+    robot: str
+    replica: str | None
+
+
+Change = Registered | TaskSet | Removed | MotionCommanded | WorkerMoved
 
 
 class RobotStore(Protocol):
@@ -103,9 +137,19 @@ class MemoryRobotStore:
             elif isinstance(change, TaskSet):
                 old = self._robots.get(change.robot)
                 registered = old.registered if old is not None else change.registered
-                self._robots[change.robot] = StoredRobot(change.robot, registered, change.task)
-            else:
+                self._robots[change.robot] = (
+                    StoredRobot(change.robot, registered, change.task) if old is None
+                    else dataclasses.replace(old, task=change.task)
+                )
+            elif isinstance(change, Removed):
                 self._robots.pop(change.robot, None)
+            elif change.robot in self._robots:  # a command or a worker of a registered robot
+                old = self._robots[change.robot]
+                self._robots[change.robot] = (
+                    dataclasses.replace(old, command=change.command)
+                    if isinstance(change, MotionCommanded)
+                    else dataclasses.replace(old, worker=change.replica)
+                )
 
     def close(self) -> None:
         pass
