@@ -11,6 +11,7 @@ a driver's traceback; the URL in a message never shows a password.
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Sequence
 
@@ -90,3 +91,24 @@ def ensure_schema(conn: psycopg.Connection, part: str, steps: Sequence[str]) -> 
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+#: The one ``LISTEN/NOTIFY`` channel replicas tell each other what changed on.
+CHANNEL = "slipkb"
+#: PostgreSQL refuses a NOTIFY payload of 8000 bytes or more; news larger says "all".
+_MAX_PAYLOAD = 7900
+
+
+def notify(conn: psycopg.Connection, replica: str, kind: str, **data: object) -> None:
+    """Tell every replica ``kind`` changed (in ``conn``'s transaction: sent on its commit only,
+    so no replica hears of a change that is not committed).
+
+    The payload is ``{"replica": replica, "kind": kind, **data}``; when it would be too large
+    for PostgreSQL it is ``{"replica": ..., "kind": ..., "all": true}`` instead, and the
+    listener re-reads everything of that kind.
+    """
+    payload = json.dumps({"replica": replica, "kind": kind, **data}, separators=(",", ":"))
+    if len(payload.encode()) > _MAX_PAYLOAD:
+        payload = json.dumps({"replica": replica, "kind": kind, "all": True},
+                             separators=(",", ":"))
+    conn.execute("SELECT pg_notify(%s, %s)", (CHANNEL, payload))
