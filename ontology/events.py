@@ -55,12 +55,12 @@ class EventData(BaseModel):
 
 
 #: How a robot came to be registered.
-RegisteredVia = Literal["register", "task", "worker"]
+RegisteredVia = Literal["register", "task", "worker", "replica"]
 
 
 class RegisteredEvent(EventData):
-    """The robot was registered (by ``PUT /v1/robots/{robot}``, its first task, or its
-    worker's hello)."""
+    """The robot was registered (by ``PUT /v1/robots/{robot}``, its first task, its worker's
+    hello, or through another replica sharing the store)."""
 
     event = "registered"
     via: RegisteredVia

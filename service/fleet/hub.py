@@ -88,10 +88,13 @@ from slipkb.service.fleet.motion import (
 from slipkb.service.fleet.push import Pusher
 from slipkb.service.fleet.robot_store import (
     MemoryRobotStore,
+    MotionCommanded,
     Registered,
     Removed,
+    StoredCommand,
     StoredRobot,
     TaskSet,
+    WorkerMoved,
 )
 from slipkb.service.fleet.robots import (
     FleetFullError,
@@ -121,6 +124,8 @@ class Hub:
         max_subscribers: event subscriptions (robots' and fleet-wide) open at once.
         journal: where registrations, tasks and removals are kept (default: in memory).
         max_robots: robots registered at once; one more is refused (:class:`FleetFullError`).
+        replica: this process's name among replicas sharing one store (None: no replicas);
+            the store then learns which replica holds each robot's worker.
     """
 
     def __init__(
@@ -132,6 +137,7 @@ class Hub:
         max_subscribers: int = MAX_SUBSCRIBERS,
         journal: Journal | None = None,
         max_robots: int = MAX_ROBOTS,
+        replica: str | None = None,
     ) -> None:
         self.stats = HubStats()
         self._events = EventFeed(self.stats, event_queue_size, max_subscribers)
@@ -141,6 +147,7 @@ class Hub:
         self._closed = False
         self._journal = journal or Journal(MemoryRobotStore(), thread=False)
         self.max_robots = max_robots
+        self.replica = replica
         #: The snapshot whose detector and controller names were last collected, and those.
         self._parts: tuple[Decider, frozenset[str], frozenset[str]] | None = None
 
@@ -244,13 +251,16 @@ class Hub:
     def remove(self, robot: str) -> None:
         """Forget ``robot`` and its task: its worker is closed (4010), its event streams end
         after a ``removed`` event. Raises :class:`UnknownRobotError` for one not registered."""
+        self._forget(robot)
+        self._journal.write(Removed(robot))
+
+    def _forget(self, robot: str) -> None:
         record = self._robots.remove(robot)
         if record.session is not None:
             record.session.close(CLOSE_REMOVED, f"robot {robot!r} was removed from the fleet")
             record.session = None
         self._events.publish(robot, "removed", RemovedEvent().payload())
         self._events.end(robot)
-        self._journal.write(Removed(robot))
 
     def set_task(self, robot: str, task: str) -> RobotState:
         """Set a robot's task context (registers a new robot, up to ``max_robots``); pushes if
@@ -291,6 +301,13 @@ class Hub:
         state = self._robots.get(robot)
         self.snapshot.check_names(motion=motion)
         command = Commanded.now(motion, duration, source)
+        self._command(state, command, origin)
+        self._journal.write(MotionCommanded(robot, StoredCommand(
+            motion, duration, source, command.issued_unix)))
+        return state.view(self.strategy, self.snapshot.kb_revision)
+
+    def _command(self, state: RobotRecord, command: Commanded, origin: float | None) -> None:
+        motion = command.motion
         who, note = command_note(command, self.snapshot.kb.motion_arbitration)
         commanded = who == "command"
         decision = self._push.decide(motion if commanded else state.motion, state.task,
@@ -307,9 +324,8 @@ class Hub:
             state.decision = self._push.renote(state)
         if state.session is not None:
             message = command.message(now=command.issued)  # just issued: all of it is left
-            assert message is not None
-            state.session.send_command(message)
-        return state.view(self.strategy, self.snapshot.kb_revision)
+            if message is not None:  # one from another replica may have run out on its way
+                state.session.send_command(message)
 
     def cancel_motion(self, robot: str, *, origin: float | None = None) -> RobotState:
         """Cancel the command announced for ``robot`` (``DELETE /v1/robots/{robot}/motion``):
@@ -320,9 +336,14 @@ class Hub:
             UnknownRobotError: ``robot`` is not registered.
         """
         state = self._robots.get(robot)
+        if state.commanded is not None:
+            self._cancel(state, origin)
+            self._journal.write(MotionCommanded(robot, None))
+        return state.view(self.strategy, self.snapshot.kb_revision)
+
+    def _cancel(self, state: RobotRecord, origin: float | None) -> None:
         command = state.commanded
-        if command is None:
-            return state.view(self.strategy, self.snapshot.kb_revision)
+        assert command is not None
         state.commanded = None
         state.command = command.info("ended")
         motion = state.monitor_motion
@@ -334,7 +355,6 @@ class Hub:
         self._push.apply(state, decision, origin=origin)
         if state.session is not None:
             state.session.send_command(CANCEL)
-        return state.view(self.strategy, self.snapshot.kb_revision)
 
     def restore(self, robots: Iterable[StoredRobot]) -> list[str]:
         """Register the robots a previous run kept, with their tasks; returns the robots whose
@@ -354,6 +374,69 @@ class Hub:
                     skipped.append(stored.robot)
             self._robots.add(record)
         return skipped
+
+    def apply_stored(self, name: str, stored: StoredRobot | None) -> None:
+        """What another replica committed of robot ``name`` (None: it was removed there),
+        applied here as if it had been said here -- decisions pushed to this process's
+        workers, events published -- but not written back: the store has it already.
+
+        The stored row is the robot's whole shared state, read after the news of its change
+        (level-triggered), so news that arrive late or twice apply the same end state.
+        """
+        record = self._robots.find(name)
+        if stored is None:
+            if record is not None:
+                self._forget(name)
+            return
+        if record is None:
+            record = self._robots.add(RobotRecord(name, registered=stored.registered))
+            self._events.publish(name, "registered", RegisteredEvent(via="replica").payload())
+        if stored.task is not None and stored.task != record.task:
+            try:
+                decision = self._push.decide(record.motion, stored.task, record.sensors)
+            except UnknownNameError:
+                log.warning("robot %s: task %r from another replica is not in this knowledge "
+                            "base (yet); kept without it", name, stored.task)
+            else:
+                record.task = stored.task
+                self._events.publish(name, "task", TaskEvent(task=stored.task).payload())
+                self._push.apply(record, decision, origin=None)
+        self._apply_stored_command(record, stored.command)
+        self._apply_stored_worker(record, stored.worker)
+
+    def _apply_stored_command(self, record: RobotRecord, stored: StoredCommand | None) -> None:
+        held = record.commanded
+        if stored is None:
+            if held is not None:
+                self._cancel(record, None)
+            return
+        if held is not None and (held.motion, held.source, held.issued_unix) == (
+                stored.motion, stored.source, stored.issued):
+            return
+        try:
+            self.snapshot.check_names(motion=stored.motion)
+        except UnknownNameError:
+            log.warning("robot %s: commanded motion %r from another replica is unknown here",
+                        record.name, stored.motion)
+            return
+        # Its age by this replica's clocks: the Unix times of two machines agree to NTP's.
+        age = max(0.0, time.time() - stored.issued)
+        command = Commanded(stored.motion, stored.duration, stored.source,
+                            time.monotonic() - age, stored.issued)
+        if command.remaining() > 0:
+            self._command(record, command, None)
+
+    def _apply_stored_worker(self, record: RobotRecord, replica: str | None) -> None:
+        if replica == record.worker_replica:
+            return
+        if record.session is not None and replica is not None and replica != self.replica:
+            # The worker said hello to another replica: this connection is a stale one.
+            record.session.close(
+                CLOSE_REPLACED, f"replaced by a newer worker connection for robot "
+                f"{record.name!r} on replica {replica}")
+            self.detach_worker(record.session)
+        if record.session is None:
+            record.worker_replica = replica
 
     def set_strategy(self, strategy: str) -> list[str]:
         """Swap the selection strategy for every robot; returns the robots whose decision changed.
@@ -446,6 +529,9 @@ class Hub:
             old.close(CLOSE_REPLACED, f"replaced by a newer worker connection for robot {robot!r}")
         session = WorkerSession(robot, next(self._session_ids), holder)
         state.session = session
+        if self.replica is not None:
+            state.worker_replica = self.replica
+            self._journal.write(WorkerMoved(robot, self.replica, attached=True))
         before = _motion_key(state)
         if hello.source == "monitor":
             state.monitor_motion, state.monitor_confidence = hello.motion, hello.confidence
@@ -482,6 +568,9 @@ class Hub:
         state = self._robots.find(session.robot)
         if state is not None and state.session is session:
             state.session = None
+            if self.replica is not None and state.worker_replica == self.replica:
+                state.worker_replica = None
+                self._journal.write(WorkerMoved(state.name, self.replica, attached=False))
             self._events.publish(
                 state.name, "worker", WorkerEvent(connected=False, session=session.id).payload()
             )

@@ -91,10 +91,16 @@ class MotionCommanded:
 
 @dataclass(frozen=True)
 class WorkerMoved:
-    """A registered robot's worker attached to ``replica``, or left it (None)."""
+    """A registered robot's worker attached to ``replica``, or left it.
+
+    A worker that left ``replica`` clears the robot's replica only while it is still
+    ``replica``: a worker that moved on says hello to the next replica before the first one
+    notices the old connection is gone, and that later hello must stand.
+    """
 
     robot: str
-    replica: str | None
+    replica: str
+    attached: bool
 
 
 Change = Registered | TaskSet | Removed | MotionCommanded | WorkerMoved
@@ -145,11 +151,12 @@ class MemoryRobotStore:
                 self._robots.pop(change.robot, None)
             elif change.robot in self._robots:  # a command or a worker of a registered robot
                 old = self._robots[change.robot]
-                self._robots[change.robot] = (
-                    dataclasses.replace(old, command=change.command)
-                    if isinstance(change, MotionCommanded)
-                    else dataclasses.replace(old, worker=change.replica)
-                )
+                if isinstance(change, MotionCommanded):
+                    self._robots[change.robot] = dataclasses.replace(old, command=change.command)
+                elif change.attached:
+                    self._robots[change.robot] = dataclasses.replace(old, worker=change.replica)
+                elif old.worker == change.replica:
+                    self._robots[change.robot] = dataclasses.replace(old, worker=None)
 
     def close(self) -> None:
         pass

@@ -72,6 +72,9 @@ class RobotState:
     last_slip: Mapping[str, Any] | None = None
     #: Why each sensor its worker left out is not healthy (sensor -> reason); empty: none.
     sensor_health: Mapping[str, str] = field(default_factory=dict)
+    #: The replica whose worker channel holds the robot's worker (None: no worker, or one
+    #: service without replicas).
+    worker_replica: str | None = None
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -91,6 +94,7 @@ class RobotState:
             "decision": self.decision.to_json() if self.decision else None,
             "acknowledged": self.acknowledged.model_dump() if self.acknowledged else None,
             "worker_connected": self.worker_connected,
+            "worker_replica": self.worker_replica,
             "last_slip": dict(self.last_slip) if self.last_slip is not None else None,
         }
 
@@ -123,6 +127,8 @@ class RobotRecord:
     last_slip: Mapping[str, Any] | None = None
     #: Sensor -> reason, as the worker last reported (sorted by sensor); empty: all healthy.
     sensor_health: dict[str, str] = field(default_factory=dict)
+    #: Which replica holds the robot's worker, as the shared store says (None: none).
+    worker_replica: str | None = None
 
     def view(self, strategy: str, kb_revision: int | None = None) -> RobotState:
         """This robot as it is now, decided with ``strategy``."""
@@ -135,7 +141,7 @@ class RobotRecord:
             decision=self.decision,
             decision_seq=self.decision_seq,
             acknowledged=self.acked,
-            worker_connected=self.session is not None,
+            worker_connected=self.session is not None or self.worker_replica is not None,
             strategy=strategy,
             kb_revision=kb_revision,
             registered=self.registered,
@@ -144,6 +150,7 @@ class RobotRecord:
             command=self.command,
             last_slip=self.last_slip,
             sensor_health=dict(self.sensor_health),
+            worker_replica=self.worker_replica,
         )
 
 
@@ -211,4 +218,5 @@ class Robots:
         return {n: r.task for n, r in sorted(self._by_name.items()) if r.task is not None}
 
     def connected_workers(self) -> int:
+        """Workers connected to this process (not those another replica holds)."""
         return sum(1 for r in self._by_name.values() if r.session is not None)

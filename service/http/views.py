@@ -234,6 +234,10 @@ class RobotState(View):
     decision: Decision | None
     acknowledged: ActiveState | None
     worker_connected: bool
+    worker_replica: str | None = Field(
+        default=None,
+        description="which replica (slipkb serve --store ... --replica NAME) holds the robot's "
+        "worker; null: no worker, or a service without replicas")
     last_slip: SlipEvent | None
 
 
