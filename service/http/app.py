@@ -47,7 +47,10 @@ from slipkb.service.http import (
 )
 from slipkb.service.http.deps import Runtime
 from slipkb.service.http.settings import Settings
+from slipkb.service.http.shared import StoreGuard
 from slipkb.service.kb.files import FileLimits
+from slipkb.service.replicas.replica import Replica
+from slipkb.service.replicas.stores import SharedStores, default_name, open_shared
 
 log = logging.getLogger(__name__)
 
@@ -144,7 +147,16 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = None
         snapshot: Decider
-        if history is not None:
+        shared: SharedStores | None = None
+        if settings.store is not None:
+            # Replicas: the robots, the revisions and the strategy are the shared store's.
+            shared = await asyncio.to_thread(
+                open_shared, settings.store, settings.replica or default_name(settings.port),
+                settings.kb_dir, default_gate(settings, isolated=False),
+                _limits(settings),
+            )
+            store, snapshot = shared.revisions, shared.snapshot
+        elif history is not None:
             store, snapshot = history
         elif settings.kb_dir is not None and settings.kb_history and loader is None:
             # At start-up nothing is served yet: the check runs here, no child needed.
@@ -155,17 +167,25 @@ def create_app(
             snapshot = load(settings.kb_dir)
         state_file = settings.state_file
         robot_store: RobotStore = (
-            MemoryRobotStore() if state_file is None else open_robot_store(state_file)
+            shared.robots if shared is not None
+            else MemoryRobotStore() if state_file is None else open_robot_store(state_file)
         )
         # On disk, a commit waits for fsync: in a writer thread, never on the event loop.
-        journal = Journal(robot_store, thread=state_file is not None)
+        journal = Journal(robot_store, thread=shared is not None or state_file is not None)
+        strategy = settings.strategy
+        if shared is not None:
+            # The fleet has one strategy: the first replica's, or what one swapped it to.
+            strategy = await asyncio.to_thread(
+                shared.strategy.set, strategy or snapshot.default_strategy, only_if_unset=True)
+            runtime.shared_strategy = shared.strategy
         runtime.hub = Hub(
             snapshot,
-            strategy=settings.strategy,
+            strategy=strategy,
             event_queue_size=settings.event_queue_size,
             max_subscribers=settings.max_event_streams,
             journal=journal,
             max_robots=settings.max_robots,
+            replica=shared.replica if shared is not None else None,
         )
         skipped = runtime.hub.restore(robot_store.load())
         if skipped:
@@ -182,6 +202,14 @@ def create_app(
             if isinstance(gate, ProcessGate):
                 gate.sandbox.start()  # warm before the first reload comes
                 runtime.reloader = gate
+        if shared is not None:
+            runtime.replica = Replica(
+                shared.replica, shared.url, runtime.hub, asyncio.get_running_loop(),
+                robots=shared.robots, revisions=shared.revisions,
+                load_revision=shared.load_revision, strategy=shared.strategy,
+                tokens=runtime.tokens,
+            )
+            runtime.replica.start()
         if store is not None:
             gate = default_gate(settings)
             if isinstance(gate, ProcessGate):
@@ -209,6 +237,8 @@ def create_app(
                 watching.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await watching
+            if runtime.replica is not None:
+                runtime.replica.close()
             runtime.hub.close()
             journal.close()  # what was acknowledged is committed already; this stops the writer
             if isinstance(gate, ProcessGate):
@@ -260,6 +290,9 @@ def create_app(
                 while True:
                     await websocket.send_text(await websocket.receive_text())
 
+    # Writes wait for the shared store; while it is away they get a 503 before anything moves.
+    app.add_middleware(StoreGuard, available=lambda: (
+        runtime.replica.available if runtime.replica is not None else None))
     # Last, so that it sees every route (and refuses to build if one has no rule); in front
     # of the body limit, so a stranger's body is never read.
     auth.install(app, tokens=runtime.tokens, limiter=RateLimiter(settings.rate_limit,

@@ -16,6 +16,8 @@ from slipkb.service.fleet.hub import Hub
 from slipkb.service.http.metrics import Metrics
 from slipkb.service.http.problems import ProblemError
 from slipkb.service.http.settings import Settings
+from slipkb.service.replicas.replica import Replica
+from slipkb.service.replicas.strategy import SharedStrategy
 from starlette.requests import HTTPConnection
 
 #: Prebuilt ``POST /v1/decide`` answers; bounded because sensor lists come from clients.
@@ -39,6 +41,10 @@ class Runtime:
     decide_cache: dict[tuple[object, ...], bytes] = field(default_factory=dict)
     #: The tokens in force (None: no tokens configured, every caller is the local principal).
     tokens: TokenRegistry | None = None
+    #: This process as one of several replicas sharing a store (None: one process).
+    replica: Replica | None = None
+    #: The fleet's strategy in the shared store (None: one process).
+    shared_strategy: SharedStrategy | None = None
 
 
 async def get_runtime(conn: HTTPConnection) -> Runtime:

@@ -76,6 +76,18 @@ class Settings(BaseSettings):
         "restart remembers them (a name ending in .json: the JSON task file of earlier "
         "versions, imported once into the same name ending in .sqlite3); None = in memory",
     )
+    store: str | None = Field(
+        default=None,
+        description="a PostgreSQL database (postgresql://user@host:port/db) that keeps the "
+        "robots, the knowledge base's revisions and the strategy, shared by every replica "
+        "started with the same store; None = the embedded stores of one process (state_file, "
+        "kb_dir/.git)",
+    )
+    replica: str | None = Field(
+        default=None, pattern=r"^[A-Za-z0-9_.:-]{1,64}$",
+        description="this replica's name among those sharing the store (shown with each "
+        "robot whose worker it holds); None = HOST-PORT",
+    )
     max_robots: int = Field(
         default=10_000,
         ge=1,
@@ -150,6 +162,16 @@ class Settings(BaseSettings):
         default=False,
         description="mount POST /bench/trivial and WS /bench/echo, the benchmarks' baselines",
     )
+
+    @field_validator("store")
+    @classmethod
+    def _store(cls, store: str | None) -> str | None:
+        if store is not None and not store.startswith(("postgresql://", "postgres://")):
+            raise ValueError(
+                "the shared store must be a PostgreSQL URL (postgresql://user@host:port/db); "
+                "without --store the service keeps its state in embedded stores"
+            )
+        return store
 
     @field_validator("allowed_origins")
     @classmethod
