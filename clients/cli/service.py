@@ -24,6 +24,22 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     serve.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
     serve.add_argument("--strategy", default=None, help="selection strategy (default: ranked)")
     serve.add_argument(
+        "--store", default=None, metavar="URL",
+        help="keep the robots, the knowledge base's revisions and the strategy in this "
+        "PostgreSQL database (postgresql://user@host:port/db), shared by every replica started "
+        "with it (default: $SLIPKB_STORE, or embedded stores of this process)",
+    )
+    serve.add_argument(
+        "--replica", default=None, metavar="NAME",
+        help="with --store: this replica's name, shown with the robots whose worker it holds "
+        "(default: HOST-PORT)",
+    )
+    serve.add_argument(
+        "--workers", type=int, default=1, metavar="N",
+        help="with --store: run N replicas on this port, one process each (the kernel spreads "
+        "the connections; a replica that dies is started again)",
+    )
+    serve.add_argument(
         "--state",
         type=Path,
         default=None,
@@ -213,6 +229,8 @@ def _serve(args: argparse.Namespace) -> int:
         "kb_dir": args.kb,
         "strategy": args.strategy,
         "state_file": args.state,
+        "store": args.store,
+        "replica": args.replica,
         "max_robots": args.max_robots,
         "rules_timeout": args.rules_timeout,
         "watch": args.watch,
@@ -237,6 +255,11 @@ def _serve(args: argparse.Namespace) -> int:
         from slipkb.service.access import read_tokens
 
         read_tokens(settings.tokens_file)  # missing or malformed: said before the slow load
+    if settings.store is not None:
+        _check_shared(settings, args.workers)
+    elif args.workers != 1:
+        raise SlipkbError("--workers N needs a shared store (--store postgresql://...): "
+                          "replicas of one port share their robots and revisions through it")
     if settings.watch and (settings.kb_dir is None or not settings.kb_history):
         raise SlipkbError(
             "--watch needs a knowledge-base directory with a history (--kb DIR, "
@@ -246,14 +269,18 @@ def _serve(args: argparse.Namespace) -> int:
     # service holds or an unknown strategy is reported as a clear message (exit 2) instead of
     # a start-up traceback; the app then takes what was opened here.
     history = None
-    if settings.kb_dir is not None and settings.kb_history:
+    snapshot: Decider | None = None
+    if settings.store is not None:
+        pass  # the app opens the shared store (and on an empty one imports --kb) at start-up
+    elif settings.kb_dir is not None and settings.kb_history:
         # The directory's history (made on first use; repaired after a crash) and its newest
         # revision; the app holds its lock from here on and gates every edit.
         history = open_history(settings.kb_dir, default_gate(settings, isolated=False))
-        snapshot: Decider = history[1]
+        snapshot = history[1]
     else:
         snapshot = default_loader(settings)(settings.kb_dir)
-    Hub(snapshot, strategy=settings.strategy)
+    if snapshot is not None:
+        Hub(snapshot, strategy=settings.strategy)
     if settings.state_file is not None:
         # A broken or busy state file: a clear message, not a traceback; a JSON task file of
         # an earlier version is imported here, before the service answers anyone.
@@ -265,6 +292,11 @@ def _serve(args: argparse.Namespace) -> int:
         revision = getattr(hub.snapshot, "kb_revision", None)
         history = f"revision {revision}, " if revision is not None else ""
         watching = "; watching for hand edits" if settings.watch else ""
+        if settings.store is not None:
+            from slipkb.service.replicas.database import redacted
+
+            replica = getattr(hub, "replica", None)
+            watching += f"; replica {replica} of {redacted(settings.store)}"
         scheme = "https" if args.ssl_certfile else "http"
         print(
             f"slipkb service listening on {scheme}://{host}:{port} "
@@ -284,12 +316,40 @@ def _serve(args: argparse.Namespace) -> int:
     options = ServerOptions(http=args.http, loop=args.loop, ws=args.ws, log_level=args.log_level,
                             ssl_certfile=args.ssl_certfile, ssl_keyfile=args.ssl_keyfile,
                             forwarded_allow_ips=args.forwarded_allow_ips)
+    if args.workers > 1:
+        from slipkb.clients.cli.replicas import serve_workers
+
+        return serve_workers(
+            settings, args.workers,
+            lambda replica_settings, sockets: Server(
+                replica_settings, options=options, on_ready=listening).run(sockets=sockets),
+        )
     server = Server(settings, snapshot=None if history else snapshot, history=history,
                     options=options, on_ready=listening)
     server.run()
     why = f" ({server.received[0].name})" if server.received else ""
     print(f"slipkb serve: stopped{why}", flush=True)
     return 0 if server.started else 1
+
+
+def _check_shared(settings: Any, workers: int) -> None:
+    """With ``--store``: the options that go with it, and the store reachable, before the
+    slow start (a clear message, not a start-up traceback)."""
+    from slipkb.ontology.errors import SlipkbError
+    from slipkb.service.replicas.database import connect
+
+    if settings.state_file is not None:
+        raise SlipkbError("--state and --store both keep the robots: give one (the shared "
+                          "store keeps them for every replica)")
+    if settings.watch:
+        raise SlipkbError("--watch edits a directory's history; with --store the history is "
+                          "the shared store's: edit over HTTP, or export it (slipkb kb export)")
+    if not settings.kb_history:
+        raise SlipkbError("with --store the revisions are the shared store's; "
+                          "SLIPKB_KB_HISTORY=false does not go with it")
+    if not 1 <= workers <= 64:
+        raise SlipkbError(f"--workers {workers}: give 1 to 64 replicas")
+    connect(settings.store).close()
 
 
 def _settings(settings_class: Any, given: dict[str, Any]) -> Any:

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from starlette.types import ASGIApp, Receive, Scope, Send
-
 from slipkb.service.http.problems import problem_response
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 #: Methods that change nothing; and the one POST that only reads (a what-if decision).
 _READS = frozenset({"GET", "HEAD", "OPTIONS"})
