@@ -53,6 +53,7 @@ PERMISSIONS: Final[dict[tuple[str, str], str]] = {
     ("GET", "/v1/robots/{robot}"): "read",
     ("GET", "/v1/robots/{robot}/events"): "read",
     ("GET", "/v1/events"): "read",
+    ("GET", "/v1/replicas"): "read",
     ("GET", "/metrics"): "read",
     # What a robot does.
     ("PUT", "/v1/robots/{robot}"): "plan",

@@ -21,6 +21,7 @@ from slipkb.ontology.errors import (
     UnknownNameError,
     UnknownNamesError,
 )
+from slipkb.service.replicas.database import StoreUnavailable
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -172,6 +173,15 @@ async def _capacity_handler(request: Request, exc: Exception) -> Response:
     )
 
 
+async def _store_handler(request: Request, exc: Exception) -> Response:
+    # The shared store failed during a write: nothing of it was committed there.
+    return problem_response(
+        request.url.path, 503, "store-unavailable", "Shared store unavailable",
+        f"{exc}; nothing was committed: retry once the store is back",
+        headers={"Retry-After": str(RETRY_AFTER_SECONDS)},
+    )
+
+
 async def _kb_handler(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, KnowledgeBaseError)
     items = [field_error(p.location(), f"[{p.check}] {p.message}") for p in exc.problems]
@@ -212,6 +222,7 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(UnknownNameError, _unknown_name_handler)
     app.add_exception_handler(KnowledgeBaseError, _kb_handler)
     app.add_exception_handler(CapacityError, _capacity_handler)
+    app.add_exception_handler(StoreUnavailable, _store_handler)
     app.add_exception_handler(StarletteHTTPException, _http_handler)
 
 

@@ -328,7 +328,7 @@ async def reload_kb(hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
     operation_id="setStrategy",
     response_model=StrategySet,
 )
-async def set_strategy(body: StrategyRequest, hub: HubDep) -> dict[str, Any]:
+async def set_strategy(body: StrategyRequest, hub: HubDep, runtime: RuntimeDep) -> dict[str, Any]:
     previous = hub.strategy
     try:
         # A strategy not used before is checked (and the robots' scenarios answered) off the
@@ -337,4 +337,7 @@ async def set_strategy(body: StrategyRequest, hub: HubDep) -> dict[str, Any]:
         changed = hub.set_strategy(body.strategy)
     except UnknownNameError as exc:
         raise unknown_name(exc, field="strategy") from exc
+    if runtime.shared_strategy is not None:
+        # Committed for the fleet (the other replicas swap on its news) before it is answered.
+        await asyncio.to_thread(runtime.shared_strategy.set, hub.strategy)
     return {"strategy": hub.strategy, "previous": previous, "changed": changed}

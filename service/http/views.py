@@ -54,6 +54,26 @@ class Readiness(View):
     strategy: str = Field(description="the current selection strategy")
     strategies: list[str]
     robots: int = Field(description="registered robots")
+    replica: str | None = Field(
+        default=None, description="this replica's name (null: one service, no shared store)")
+    store: Literal["ok", "unavailable"] | None = Field(
+        default=None, description="whether the shared store answers (null: no shared store); "
+        "while it is unavailable writes get 503, reads and pushes go on")
+
+
+class ReplicaInfo(View):
+    replica: str
+    url: str | None
+    pid: int
+    started: float = Field(description="Unix time it started")
+    seen_seconds_ago: float
+    alive: bool = Field(description="seen within the last 5 s")
+    workers: int = Field(description="robots whose worker it holds, as the shared store says")
+
+
+class ReplicaList(View):
+    replica: str | None = Field(description="the replica that answered (null: no replicas)")
+    replicas: list[ReplicaInfo]
 
 
 # --- the knowledge base -----------------------------------------------------------------------
