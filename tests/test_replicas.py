@@ -1,0 +1,208 @@
+"""Replicas on one PostgreSQL store: what one is told reaches the workers of the others.
+
+Real ``slipkb serve --store postgresql://...`` processes on real sockets, a real throwaway
+PostgreSQL (``tests/postgres.py``), workers over real WebSockets.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from postgres import postgres_server, postgres_url  # noqa: F401 -- fixtures
+from processes import Service
+from slipkb.ontology.protocol import Hello
+from websockets.asyncio.client import ClientConnection, connect
+
+pytestmark = pytest.mark.e2e
+
+SENSORS = ["tactile_sensor", "wrench_sensor"]
+# Tactile first for hold moves hold/carry from the force detector to the tactile one.
+HOLD_TACTILE = [
+    {"op": "set_detector_rank", "detector": "tactile_slip_detector", "motion": "hold",
+     "rank": 1},
+    {"op": "set_detector_rank", "detector": "combined_slip_detector", "motion": "hold",
+     "rank": 3},
+]
+
+
+def replica(tmp_path: Path, url: str, name: str, *more: str) -> Service:
+    return Service(tmp_path / f"{name}.log", "--store", url, "--replica", name, *more)
+
+
+@pytest.fixture
+def two(tmp_path: Path, postgres_url: str) -> Iterator[tuple[Service, Service]]:  # noqa: F811
+    a, b = replica(tmp_path, postgres_url, "a"), replica(tmp_path, postgres_url, "b")
+    with a, b:
+        a.start()  # the first imports the packaged knowledge base as revision 1
+        b.start()
+        yield a, b
+
+
+async def next_decision(ws: ClientConnection, timeout: float = 10.0) -> dict[str, Any]:
+    """The next decision pushed on ``ws`` (other messages, such as commands, are skipped)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError(f"no decision within {timeout:g} s")
+        message = json.loads(await asyncio.wait_for(ws.recv(), timeout=left))
+        if message["type"] == "decision":
+            return dict(message)
+
+
+def test_a_task_set_on_one_replica_reaches_the_worker_on_the_other(
+    two: tuple[Service, Service],
+) -> None:
+    a, b = two
+
+    async def run() -> dict[str, Any]:
+        async with connect(f"{b.ws_url}/v1/robots/cob3/worker") as ws:
+            await ws.send(Hello(motion="hold", confidence=0.9, sensors=SENSORS).model_dump_json())
+            # The hello registered the robot on B; A has it once B's row is committed.
+            deadline = time.monotonic() + 10
+            while httpx.get(f"{a.url}/v1/robots/cob3").status_code != 200:
+                assert time.monotonic() < deadline, "A never saw the robot B registered"
+                await asyncio.sleep(0.05)
+            said = httpx.put(f"{a.url}/v1/robots/cob3/task", json={"task": "carry"})
+            assert said.status_code == 200, said.text
+            return await next_decision(ws)
+
+    pushed = asyncio.run(run())
+    assert (pushed["motion"], pushed["task"]) == ("hold", "carry")
+    assert pushed["detector"]["name"] == httpx.post(
+        f"{a.url}/v1/decide", json={"motion": "hold", "task": "carry", "sensors": SENSORS}
+    ).json()["detector"]
+    # Reads on either replica show the robot, with the replica that holds its worker.
+    for service in (a, b):
+        shown = httpx.get(f"{service.url}/v1/robots/cob3").json()
+        assert (shown["task"], shown["worker_connected"], shown["worker_replica"]) == (
+            "carry", True, "b"), (service.url, shown)
+
+
+def test_a_knowledge_base_change_on_one_replica_is_served_by_the_other(
+    two: tuple[Service, Service],
+) -> None:
+    a, b = two
+    assert httpx.put(f"{b.url}/v1/robots/cob3/task", json={"task": "carry"}).status_code == 200
+
+    async def run() -> tuple[dict[str, Any], dict[str, Any]]:
+        async with connect(f"{a.ws_url}/v1/robots/cob3/worker") as ws:
+            await ws.send(Hello(motion="hold", confidence=0.9, sensors=SENSORS).model_dump_json())
+            first = await next_decision(ws)
+            etag = httpx.get(f"{b.url}/v1/kb").headers["etag"]
+            changed = httpx.post(f"{b.url}/v1/kb/changes", json={"changes": HOLD_TACTILE},
+                                 headers={"If-Match": etag, "X-Slipkb-Author": "ana"},
+                                 timeout=120)
+            assert changed.status_code == 200, changed.text
+            return first, await next_decision(ws, timeout=60)
+
+    first, second = asyncio.run(run())
+    assert (first["detector"]["name"], first["kb_revision"]) != ("tactile_slip_detector", 2)
+    assert (second["detector"]["name"], second["kb_revision"]) == ("tactile_slip_detector", 2)
+    ready_a, ready_b = (httpx.get(f"{s.url}/v1/ready").json() for s in (a, b))
+    assert ready_a["kb_revision"] == ready_b["kb_revision"] == 2
+    assert ready_a["kb_hash"] == ready_b["kb_hash"]
+    assert [r["author"] for r in httpx.get(f"{a.url}/v1/kb/revisions").json()["revisions"]] == [
+        "ana", "slipkb"]
+
+
+def test_two_editors_on_two_replicas_cannot_both_win(two: tuple[Service, Service]) -> None:
+    a, b = two
+    etag = httpx.get(f"{a.url}/v1/kb").headers["etag"]
+    assert httpx.get(f"{b.url}/v1/kb").headers["etag"] == etag
+
+    async def edit(service: Service, rank: int) -> httpx.Response:
+        async with httpx.AsyncClient(timeout=120) as client:
+            return await client.post(
+                f"{service.url}/v1/kb/changes",
+                json={"changes": [{"op": "set_detector_rank",
+                                   "detector": "tactile_slip_detector", "motion": "hold",
+                                   "rank": rank}]},
+                headers={"If-Match": etag, "X-Slipkb-Author": service.args[-1]})
+
+    async def race() -> list[httpx.Response]:
+        return list(await asyncio.gather(edit(a, 1), edit(b, 2)))
+
+    answers = asyncio.run(race())
+    assert sorted(r.status_code for r in answers) == [200, 412], [r.text for r in answers]
+    winner = next(r for r in answers if r.status_code == 200).json()
+    revisions = httpx.get(f"{b.url}/v1/kb/revisions").json()["revisions"]
+    assert [r["kb_revision"] for r in revisions] == [2, 1]
+    assert revisions[0]["kb_hash"] == winner["kb_hash"]
+
+
+def test_a_strategy_swap_on_one_replica_is_the_fleets(two: tuple[Service, Service]) -> None:
+    a, b = two
+    strategies = httpx.get(f"{a.url}/v1/strategies").json()["strategies"]
+    current = httpx.get(f"{a.url}/v1/ready").json()["strategy"]
+    other = next(s["name"] if isinstance(s, dict) else s for s in strategies
+                 if (s["name"] if isinstance(s, dict) else s) != current)
+    assert httpx.put(f"{a.url}/v1/strategy", json={"strategy": other}).status_code == 200
+    deadline = time.monotonic() + 10
+    while httpx.get(f"{b.url}/v1/ready").json()["strategy"] != other:
+        assert time.monotonic() < deadline, "B kept its strategy"
+        time.sleep(0.05)
+
+
+def test_a_postgresql_restart_leaves_decisions_served_and_writes_refused_until_it_is_back(
+    tmp_path: Path,
+) -> None:
+    import tempfile
+
+    from postgres import binaries, cluster, fresh_database
+    from slipkb.ontology.protocol import MotionChange
+
+    if binaries() is None:
+        from interop import missing
+
+        missing("PostgreSQL", "sudo apt-get install postgresql")
+    # A server of this test's own: it is stopped and started again.
+    with cluster(Path(tempfile.mkdtemp(prefix="slipkb-postgres-restart-"))) as server:
+        url = fresh_database(server.url)
+        with replica(tmp_path, url, "a") as a:
+            a.start()
+            assert httpx.put(f"{a.url}/v1/robots/cob3/task",
+                             json={"task": "carry"}).status_code == 200
+
+            async def run() -> None:
+                async with connect(f"{a.ws_url}/v1/robots/cob3/worker") as ws:
+                    await ws.send(Hello(motion="hold", confidence=0.9,
+                                        sensors=SENSORS).model_dump_json())
+                    await next_decision(ws)
+                    server.stop("fast")
+                    deadline = time.monotonic() + 10
+                    while httpx.get(f"{a.url}/v1/ready").json()["store"] != "unavailable":
+                        assert time.monotonic() < deadline, "the replica never noticed"
+                        await asyncio.sleep(0.05)
+                    # Reads and pushes go on.
+                    assert httpx.get(f"{a.url}/v1/robots/cob3").json()["task"] == "carry"
+                    await ws.send(MotionChange(motion="move_base", confidence=0.8,
+                                               t=1.0).model_dump_json())
+                    pushed = await next_decision(ws)
+                    assert (pushed["motion"], pushed["task"]) == ("move_base", "carry")
+                    # Writes are refused, saying why, and change nothing.
+                    refused = httpx.put(f"{a.url}/v1/robots/cob3/task",
+                                        json={"task": "hand_over"})
+                    assert refused.status_code == 503, refused.text
+                    assert refused.json()["type"].endswith("/store-unavailable")
+                    assert "Retry-After" in refused.headers
+                    assert httpx.get(f"{a.url}/v1/robots/cob3").json()["task"] == "carry"
+
+                    server.start()
+                    deadline = time.monotonic() + 20
+                    while httpx.get(f"{a.url}/v1/ready").json()["store"] != "ok":
+                        assert time.monotonic() < deadline, "the replica never caught up"
+                        await asyncio.sleep(0.1)
+                    again = httpx.put(f"{a.url}/v1/robots/cob3/task", json={"task": "hand_over"})
+                    assert again.status_code == 200, again.text
+                    after = await next_decision(ws)
+                    assert (after["motion"], after["task"]) == ("move_base", "hand_over")
+
+            asyncio.run(run())
