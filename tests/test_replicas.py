@@ -206,3 +206,21 @@ def test_a_postgresql_restart_leaves_decisions_served_and_writes_refused_until_i
                     assert (after["motion"], after["task"]) == ("move_base", "hand_over")
 
             asyncio.run(run())
+
+
+def test_workers_n_runs_n_replicas_on_one_port(tmp_path: Path,
+                                               postgres_url: str) -> None:  # noqa: F811
+    with Service(tmp_path / "serve.log", "--store", postgres_url, "--replica", "edge",
+                 "--workers", "2") as service:
+        service.start()
+        deadline = time.monotonic() + 30
+        while True:
+            listed = httpx.get(f"{service.url}/v1/replicas").json()
+            alive = sorted(r["replica"] for r in listed["replicas"] if r["alive"])
+            if alive == ["edge-1", "edge-2"]:
+                break
+            assert time.monotonic() < deadline, listed
+            time.sleep(0.1)
+        assert listed["replica"] in alive  # whichever the kernel gave this connection
+        assert service.stop() == 0
+    assert "2 replicas (edge-1 .. edge-2)" in service.output()
