@@ -438,6 +438,13 @@ class Hub:
         if record.session is None:
             record.worker_replica = replica
 
+    def forget_workers_of(self, replicas: frozenset[str]) -> None:
+        """Robots whose worker another replica held, which is gone (killed, or cut off), show
+        no worker until it says hello somewhere again."""
+        for record in self._robots:
+            if record.session is None and record.worker_replica in replicas:
+                record.worker_replica = None
+
     def set_strategy(self, strategy: str) -> list[str]:
         """Swap the selection strategy for every robot; returns the robots whose decision changed.
 

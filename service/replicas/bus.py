@@ -70,6 +70,8 @@ class Bus:
         deliver: called in the listener thread with each news item of another replica.
         on_state: called in the listener thread with True once listening (at start and after
             every reconnect: the moment to re-read everything) and False when the store is lost.
+        on_gone: called in the listener thread, after each heartbeat, with the replicas not
+            seen for :data:`GONE_SECONDS` (killed, or cut off from the store).
         public_url: where this replica answers, kept in its row for the others to show.
     """
 
@@ -80,10 +82,11 @@ class Bus:
         *,
         deliver: Callable[[News], None],
         on_state: Callable[[bool], None],
+        on_gone: Callable[[frozenset[str]], None] | None = None,
         public_url: str | None = None,
     ) -> None:
         self.url, self.replica, self.public_url = url, replica, public_url
-        self._deliver, self._on_state = deliver, on_state
+        self._deliver, self._on_state, self._on_gone = deliver, on_state, on_gone
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._started = time.time()
@@ -140,6 +143,12 @@ class Bus:
             "started = EXCLUDED.started, seen = now()",
             (self.replica, self.public_url, os.getpid(), self._started),
         )
+        if self._on_gone is not None:
+            rows = conn.execute(
+                "SELECT name FROM replicas WHERE seen < now() - make_interval(secs => %s)",
+                (GONE_SECONDS,),
+            ).fetchall()
+            self._on_gone(frozenset(str(name) for (name,) in rows))
 
     def _hear(self, payload: str) -> None:
         try:

@@ -94,7 +94,8 @@ class Replica:
         self._load_revision = load_revision
         self._strategy, self._tokens = strategy, tokens
         self.bus = Bus(url, name, deliver=self._news, on_state=self._state,
-                       public_url=public_url)
+                       on_gone=self._gone, public_url=public_url)
+        self._gone_seen: frozenset[str] = frozenset()
         #: Revisions this replica could not serve (a robot here is in a context it lacks).
         self.refused: dict[int, str] = {}
 
@@ -114,6 +115,14 @@ class Replica:
     def _state(self, up: bool) -> None:
         if up:
             self.catch_up()
+
+    def _gone(self, replicas: frozenset[str]) -> None:
+        if replicas != self._gone_seen:
+            self._gone_seen = replicas
+            if replicas:
+                log.warning("replicas not seen for a while (their workers shown as gone): %s",
+                            ", ".join(sorted(replicas)))
+                self._on_loop(self._hub.forget_workers_of, replicas)
 
     def _news(self, news: News) -> None:
         kind = news.get("kind")
