@@ -4,6 +4,7 @@
 * ``kb log``, ``kb show N``, ``kb diff`` the history: from a service (``--url``), or offline
   from a directory's own (``--kb DIR``, read beside a service that serves it); ``kb diff
   --kb A --kb B`` compares two directories
+* ``kb export --store URL DIR``       a shared store's history as a git repository in DIR
 * ``kb set-rank``, ``kb set-param``, ``kb put``, ``kb rollback``  edits through the service,
   each a new revision once it passes the gate, with ``--dry-run`` to see the impact only
 
@@ -68,6 +69,18 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                       help="two revision numbers (0: the empty knowledge base)")
     _read_options(diff, strategy=True, dirs=True)
     diff.set_defaults(func=_diff)
+
+    export = verbs.add_parser(
+        "export", help="write a shared store's history into a git repository (one commit each)",
+        description="kb export --store URL DIR: every revision of the shared store as a commit "
+        "of DIR's main branch (git -C DIR log reads it); run again to add the new ones",
+    )
+    export.add_argument("--store", required=True, metavar="URL",
+                        help="the shared store, postgresql://USER@HOST/DB")
+    export.add_argument("dir", type=Path, metavar="DIR",
+                        help="a new or empty folder, or one an earlier export made")
+    export.add_argument("--json", action="store_true", help="print the revisions added as JSON")
+    export.set_defaults(func=_export)
 
     rollback = verbs.add_parser("rollback", help="a new revision with the content of revision N")
     rollback.add_argument("revision", type=_positive_int, metavar="N")
@@ -199,6 +212,28 @@ def _init(args: argparse.Namespace) -> int:
         f"`slipkb serve --kb {target}` (that makes it revision 1 of its history), then edit it "
         "with `slipkb kb set-rank`, `set-param` or `put`"
     )
+    return 0
+
+
+# --- export ---------------------------------------------------------------------------------
+
+
+def _export(args: argparse.Namespace) -> int:
+    from slipkb.ontology.errors import SlipkbError
+    from slipkb.service.replicas.database import is_store_url
+    from slipkb.service.replicas.export import export
+
+    if not is_store_url(args.store):
+        raise SlipkbError(f"--store {args.store!r} is not a PostgreSQL URL; expected "
+                          "postgresql://USER@HOST[:PORT]/DATABASE")
+    added = export(args.store, args.dir)
+    if args.json:
+        _dump({"dir": str(args.dir), "added": [r.to_json() for r in added]})
+    elif added:
+        print(f"{args.dir}: revisions {added[0].number} to {added[-1].number} exported "
+              f"({len(added)} commits); read them with `git -C {args.dir} log`")
+    else:
+        print(f"{args.dir}: up to date, nothing to export")
     return 0
 
 

@@ -54,8 +54,10 @@ Gate = Callable[[Path], GateResult]
 
 DISK_AUTHOR = "disk"
 
-#: A served directory's history, opened, and the snapshot of its newest revision.
-History = tuple[GitRevisionStore, Snapshot]
+#: A knowledge base's history, opened, and the snapshot of its newest revision (a served
+#: directory's, :func:`open_history`, or a shared store's,
+#: :func:`slipkb.service.replicas.history.open_shared_history`).
+History = tuple[RevisionStore, Snapshot]
 
 
 @dataclass(frozen=True)

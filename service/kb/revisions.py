@@ -31,19 +31,20 @@ import os
 import re
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Protocol
 
 from dulwich.index import commit_tree
-from dulwich.object_store import iter_tree_contents
+from dulwich.object_store import BaseObjectStore, MemoryObjectStore, iter_tree_contents
 from dulwich.objects import Blob, Commit, ObjectID
 from dulwich.refs import Ref
 from dulwich.repo import Repo
 from slipkb.ontology.errors import KnowledgeBaseError, Problem, SlipkbError
 from slipkb.service.kb.files import DEFAULT_LIMITS, FileLimits, list_kb_files, read_kb_file
+from slipkb.service.kb.paths import kb_paths
 
 #: What a knowledge base's files may be called: ``ontology/NAME.ttl``, ``rules/NAME.lp``,
 #: ``rules/SUB/NAME.lp`` and ``rules/NAME.toml`` (the decision cases).
@@ -92,11 +93,16 @@ class StoreLocked(RevisionError):
 
 @dataclass(frozen=True)
 class PendingRevision:
-    """A commit prepared but not yet the branch's (see :meth:`GitRevisionStore.prepare`)."""
+    """A commit prepared but not yet the branch's (see :meth:`GitRevisionStore.prepare`).
+
+    ``files`` is the revision's whole content, for a store that writes it only at its commit
+    point (the shared one); the git store has written its objects already and leaves it None.
+    """
 
     revision: Revision
     commit: ObjectID
     parent: ObjectID | None
+    files: Mapping[str, bytes] | None = None
 
 
 @dataclass(frozen=True)
@@ -131,26 +137,31 @@ def check_path(path: str) -> str:
     return path
 
 
-def kb_files(root: Path, limits: FileLimits = DEFAULT_LIMITS) -> dict[str, bytes]:
+def kb_files(root: Path | None, limits: FileLimits = DEFAULT_LIMITS) -> dict[str, bytes]:
     """The knowledge-base files under ``root`` (those :func:`check_path` accepts), by path,
-    read through :mod:`slipkb.service.kb.files` (regular files inside ``root``, bounded).
+    read through :mod:`slipkb.service.kb.files` (regular files inside ``root``, bounded);
+    ``root`` None: the knowledge base packaged with slipkb.
 
     Raises:
         KnowledgeBaseError: every file that is refused (a pipe, a link out, too large), or
             too many files.
     """
+    if root is None:
+        packaged = kb_paths(None)
+        folders = [("ontology", packaged.ontology_dir), ("rules", packaged.rules_dir)]
+    else:
+        folders = [(name, root / name) for name in ("ontology", "rules")]
     out: dict[str, bytes] = {}
     problems: list[Problem] = []
-    for folder in ("ontology", "rules"):
-        found = list_kb_files(
-            root / folder,
-            lambda p: bool(_FILE.match(p.relative_to(root).as_posix())),
-            recursive=True, limits=limits,
-        )
-        for path in found:
-            rel = path.relative_to(root).as_posix()
+    for name, folder in folders:
+
+        def wanted(p: Path, name: str = name, folder: Path = folder) -> bool:
+            return bool(_FILE.match(f"{name}/{p.relative_to(folder).as_posix()}"))
+
+        for path in list_kb_files(folder, wanted, recursive=True, limits=limits):
+            rel = f"{name}/{path.relative_to(folder).as_posix()}"
             try:
-                out[rel] = read_kb_file(path, root, limits)
+                out[rel] = read_kb_file(path, root if root is not None else folder, limits)
             except KnowledgeBaseError as exc:
                 # Named as the API names files (ontology/x.ttl), not by the folder's path.
                 problems.extend(
@@ -281,6 +292,79 @@ class GitRevisionStore:
             raise
         return store
 
+    @classmethod
+    def mirror(cls, root: Path) -> GitRevisionStore:
+        """Open (and lock) ``root`` to mirror another store's history into (``slipkb kb
+        export``): a missing or empty folder becomes a repository without commits, which
+        :meth:`replay` then fills; one that mirrors already is opened as it is.
+
+        Raises:
+            StoreLocked: another process has the directory open.
+            RevisionError: ``root`` holds files but no history (not a mirror).
+        """
+        root = Path(root).resolve()
+        git_dir = root / ".git"
+        if not git_dir.exists():
+            if root.exists() and any(root.iterdir()):
+                raise RevisionError(
+                    f"{root} is neither empty nor a mirror (no .git folder): export into a new "
+                    "folder, or one an earlier export made"
+                )
+            root.mkdir(parents=True, exist_ok=True)
+            repo = Repo.init(str(root), default_branch=b"main")
+        else:
+            repo = Repo(str(root))
+        lock = _lock(git_dir / _LOCK, root)
+        try:
+            _clear_stale_locks(root, git_dir)
+            if _BRANCH in repo.refs:
+                _recover(root, repo)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(os.path.join(repo.controldir(), _JOURNAL))
+            return cls(root, repo, lock)
+        except BaseException:
+            os.close(lock)
+            raise
+
+    def replay(self, revision: Revision, files: Mapping[str, bytes]) -> Revision:
+        """Append ``revision``, made by another store, as the next commit: ``files`` is its
+        whole content; author, time, message and trailers are its own, so the commit is the
+        one :func:`commit_id` names (``revision.commit``), and the mirror maps one to one.
+
+        Raises:
+            RevisionError: ``revision`` is not the next number, or its commit id is not the
+                one these files, this parent and its fields make (not the same history).
+        """
+        number = len(self._commits) + 1
+        if revision.number != number:
+            raise RevisionError(
+                f"{self.root} holds revisions 1 to {number - 1}: the next is {number}, "
+                f"not {revision.number}"
+            )
+        for path in files:
+            check_path(path)
+        before = self.files(number - 1) if number > 1 else {}
+        touched = sorted(p for p in before.keys() | files.keys() if before.get(p) != files.get(p))
+        pending = self._prepare(
+            files, touched, revision.kb_hash, revision.author, revision.message,
+            self._commits[-1] if self._commits else None, when=epoch_seconds(revision.time),
+        )
+        if pending.commit.decode() != revision.commit:
+            self.abandon(pending)
+            raise RevisionError(
+                f"revision {number} is commit {revision.commit} in the store, but its files "
+                f"and fields make commit {pending.commit.decode()} here: {self.root} does not "
+                "mirror that history"
+            )
+        self.publish(pending)
+        self.finish(pending)
+        return pending.revision
+
+    def count(self) -> int:
+        """How many revisions there are (the newest one's number; 0 in an empty mirror)."""
+        return len(self._commits)
+
     def close(self) -> None:
         if self._lock >= 0:
             os.close(self._lock)  # releases the flock
@@ -397,6 +481,7 @@ class GitRevisionStore:
         author: str,
         message: str,
         parent: ObjectID | None,
+        when: int | None = None,
     ) -> PendingRevision:
         number = len(self._commits) + 1
         store = self._repo.object_store
@@ -405,19 +490,8 @@ class GitRevisionStore:
         # warn about the old name dulwich reads).
         if hasattr(store, "fsync_object_files"):
             store.fsync_object_files = True
-        blobs = []
-        for path, content in sorted(files.items()):
-            blob = Blob.from_string(content)
-            store.add_object(blob)
-            blobs.append((path.encode(), blob.id, 0o100644))
-        commit = Commit()
-        commit.tree = commit_tree(store, blobs)
-        commit.parents = [parent] if parent is not None else []
-        commit.author = commit.committer = _person(author)
-        commit.author_time = commit.commit_time = int(time.time())
-        commit.author_timezone = commit.commit_timezone = 0
-        commit.encoding = b"UTF-8"
-        commit.message = _message(message, number, kb_hash, author)
+        commit = _commit(store, files, parent, number=number, kb_hash=kb_hash, author=author,
+                         message=message, when=int(time.time()) if when is None else when)
         store.add_object(commit)
         # The journal first: from here a crash is repaired by _recover, one way or the other.
         _write_atomic(self._repo.controldir(), _JOURNAL, json.dumps(
@@ -498,6 +572,56 @@ def _tree_files(repo: Repo, commit_id: ObjectID) -> dict[str, bytes]:
         assert isinstance(blob, Blob)
         out[entry.path.decode()] = blob.data
     return out
+
+
+def _commit(
+    store: BaseObjectStore,
+    files: Mapping[str, bytes],
+    parent: ObjectID | None,
+    *,
+    number: int,
+    kb_hash: str,
+    author: str,
+    message: str,
+    when: int,
+) -> Commit:
+    """The commit of revision ``number`` (its blobs and trees added to ``store``, the commit
+    itself not): every field is fixed by the arguments, so the same revision is the same
+    commit id wherever it is made."""
+    blobs = []
+    for path, content in sorted(files.items()):
+        blob = Blob.from_string(content)
+        store.add_object(blob)
+        blobs.append((path.encode(), blob.id, 0o100644))
+    commit = Commit()
+    commit.tree = commit_tree(store, blobs)
+    commit.parents = [parent] if parent is not None else []
+    commit.author = commit.committer = _person(author)
+    commit.author_time = commit.commit_time = when
+    commit.author_timezone = commit.commit_timezone = 0
+    commit.encoding = b"UTF-8"
+    commit.message = _message(message, number, kb_hash, author)
+    return commit
+
+
+def commit_id(
+    files: Mapping[str, bytes],
+    parent: str | None,
+    *,
+    number: int,
+    kb_hash: str,
+    author: str,
+    message: str,
+    when: int,
+) -> str:
+    """The git commit id revision ``number`` has in a :class:`GitRevisionStore` that holds
+    it (``parent`` is the previous revision's id; ``when`` seconds since the epoch): what a
+    store without git gives as :attr:`Revision.commit`, so that its mirror
+    (:meth:`GitRevisionStore.replay`) has the very same ids."""
+    commit = _commit(MemoryObjectStore(), files,
+                     ObjectID(parent.encode()) if parent is not None else None,
+                     number=number, kb_hash=kb_hash, author=author, message=message, when=when)
+    return commit.id.decode()
 
 
 def _clear_stale_locks(root: Path, git_dir: Path) -> None:
@@ -589,6 +713,37 @@ def _person(author: str) -> bytes:
 
 def _iso(seconds: int) -> str:
     return datetime.fromtimestamp(seconds, UTC).isoformat().replace("+00:00", "Z")
+
+
+def iso_time(seconds: int) -> str:
+    """``seconds`` since the epoch as a revision's time (ISO 8601, UTC, ``Z``)."""
+    return _iso(seconds)
+
+
+def epoch_seconds(iso: str) -> int:
+    """A revision's time (:func:`iso_time`) as seconds since the epoch."""
+    return int(datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp())
+
+
+def new_revision(
+    files: Mapping[str, bytes],
+    touched: Sequence[str],
+    parent: str | None,
+    *,
+    number: int,
+    kb_hash: str,
+    author: str,
+    message: str,
+    when: int,
+) -> Revision:
+    """Revision ``number`` as a :class:`GitRevisionStore` records it (author, message and
+    time as it writes them, the commit id of :func:`commit_id`), for a store without git."""
+    return Revision(
+        number=number, kb_hash=kb_hash, time=_iso(when), author=_author(author),
+        message=message.strip() or f"revision {number}", files=tuple(sorted(touched)),
+        commit=commit_id(files, parent, number=number, kb_hash=kb_hash, author=author,
+                         message=message, when=when),
+    )
 
 
 def _author(author: str) -> str:
