@@ -229,6 +229,20 @@ def test_replicas_starting_on_an_empty_store_import_the_knowledge_base_once(
         store.close()
 
 
+def test_an_empty_store_given_no_folder_imports_the_packaged_knowledge_base(db: str) -> None:
+    store, snapshot = open_shared_history(db, "a", None, gate)
+    try:
+        head = store.head()
+        assert head.number == 1 and "the packaged knowledge base" in head.message
+        assert store.files(1) == kb_files(None)
+        assert {"ontology/care_o_bot3.ttl", "ontology/catalog-v001.xml",
+                "rules/cases.toml"} <= set(head.files)
+        assert not any("__init__" in p or p.endswith(".py") for p in head.files)
+        assert snapshot.kb_hash == head.kb_hash and snapshot.kb_revision == 1
+    finally:
+        store.close()
+
+
 def _waiting_on_a_lock(url: str) -> bool:
     with psycopg.connect(url) as conn:
         row = conn.execute("SELECT count(*) FROM pg_stat_activity WHERE wait_event_type = "
@@ -311,8 +325,8 @@ def test_the_export_is_a_git_repository_of_the_same_revisions_added_to_increment
     store = shared_store(db, copy_kb(tmp_path))
     mirror = tmp_path / "mirror"
     try:
-        store.commit({"rules/note.lp": b"% 2\n"}, expect=1, kb_hash="h2", author="ana lopez",
-                     message="a note")
+        store.commit({"rules/note.lp": b"% 2\n"}, expect=1, kb_hash="h2", author=" ana  lopez",
+                     message="a note\n\nwith a body\n")
         store.commit({"rules/cases.toml": None}, expect=2, kb_hash="h3", author="bo",
                      message="no cases")
         run = slipkb(capsys, "kb", "export", "--store", db, str(mirror))
@@ -352,5 +366,9 @@ def test_the_export_is_a_git_repository_of_the_same_revisions_added_to_increment
     other.close()
     run = slipkb(capsys, "kb", "export", "--store", db, str(other.root))
     assert run.returncode == 2 and "mirrors another history" in run.stderr
+    (tmp_path / "full" / "x").mkdir(parents=True)
+    run = slipkb(capsys, "kb", "export", "--store", db, str(tmp_path / "full"))
+    assert run.returncode == 2 and "is neither empty nor a mirror" in run.stderr
+    assert not (tmp_path / "full" / ".git").exists()
     run = slipkb(capsys, "kb", "export", "--store", "http://x", str(tmp_path / "n"))
     assert run.returncode == 2 and "not a PostgreSQL URL" in run.stderr

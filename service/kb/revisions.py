@@ -663,8 +663,9 @@ def _recover(root: Path, repo: Repo) -> None:
 
 
 def _undo(root: Path, repo: Repo, touched: list[str]) -> None:
-    """Make the ``touched`` files of the working tree those of the branch's commit."""
-    files = _tree_files(repo, repo.refs[_BRANCH])
+    """Make the ``touched`` files of the working tree those of the branch's commit (none yet:
+    a mirror's first replay undone)."""
+    files = _tree_files(repo, repo.refs[_BRANCH]) if _BRANCH in repo.refs else {}
     for path in touched:
         target = root / path
         if path in files:
@@ -741,8 +742,9 @@ def new_revision(
     return Revision(
         number=number, kb_hash=kb_hash, time=_iso(when), author=_author(author),
         message=message.strip() or f"revision {number}", files=tuple(sorted(touched)),
-        commit=commit_id(files, parent, number=number, kb_hash=kb_hash, author=author,
-                         message=message, when=when),
+        # Made of the author as recorded, as a mirror's replay of this revision makes it.
+        commit=commit_id(files, parent, number=number, kb_hash=kb_hash,
+                         author=_author(author), message=message, when=when),
     )
 
 
