@@ -372,3 +372,34 @@ def test_the_export_is_a_git_repository_of_the_same_revisions_added_to_increment
     assert not (tmp_path / "full" / ".git").exists()
     run = slipkb(capsys, "kb", "export", "--store", "http://x", str(tmp_path / "n"))
     assert run.returncode == 2 and "not a PostgreSQL URL" in run.stderr
+
+
+# --- through the service ------------------------------------------------------------------
+
+
+def test_if_match_on_two_replicas_is_a_compare_and_set_on_the_shared_revision(
+    kb: Path, db: str
+) -> None:
+    from fastapi.testclient import TestClient
+    from slipkb.service.http.app import create_app
+    from slipkb.service.http.settings import Settings
+
+    def replica(name: str) -> TestClient:
+        history = open_shared_history(db, name, kb, gate)
+        return TestClient(create_app(Settings(kb_dir=kb, owl_check=False, gate_process=False),
+                                     history=history))
+
+    with replica("a") as a, replica("b") as b:
+        seen = b.get("/v1/kb").headers["etag"]
+        assert a.get("/v1/kb").headers["etag"] == seen  # one revision 1 for both
+        won = a.put("/v1/kb/files/rules/note.lp", content=b"% a\n",
+                    headers={"If-Match": seen, "X-Slipkb-Author": "ana"})
+        assert won.status_code == 200 and won.json()["kb_revision"] == 2
+        lost = b.put("/v1/kb/files/rules/note.lp", content=b"% b\n",
+                     headers={"If-Match": seen, "X-Slipkb-Author": "ben"})
+        assert lost.status_code == 412, lost.text
+        assert lost.headers["etag"] == won.headers["etag"]
+        assert "revision 1" in lost.json()["detail"] and "revision 2" in lost.json()["detail"]
+        # Nothing of the loser was kept: B reads the winner's revision 2 from the shared store.
+        revisions = b.get("/v1/kb/revisions").json()["revisions"]
+        assert [(r["kb_revision"], r["author"]) for r in revisions] == [(2, "ana"), (1, "slipkb")]
