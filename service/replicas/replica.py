@@ -34,9 +34,9 @@ from slipkb.ontology.events import RevisionEvent
 from slipkb.ontology.model import Decider
 from slipkb.service.fleet.hub import Hub
 from slipkb.service.fleet.robot_store import StoredRobot
-from slipkb.service.kb.revisions import RevisionStore
 from slipkb.service.replicas.bus import Bus, News
 from slipkb.service.replicas.database import StoreUnavailable
+from slipkb.service.replicas.revision_store import PostgresRevisionStore
 from slipkb.service.replicas.strategy import SharedStrategy
 
 log = logging.getLogger(__name__)
@@ -82,7 +82,7 @@ class Replica:
         loop: asyncio.AbstractEventLoop,
         *,
         robots: SharedRobots,
-        revisions: RevisionStore | None,
+        revisions: PostgresRevisionStore | None,
         load_revision: Callable[[int], Decider],
         strategy: SharedStrategy,
         tokens: Reloadable | None = None,
@@ -163,10 +163,13 @@ class Replica:
     def _revision(self, number: int | None) -> None:
         if self._revisions is None:
             return
+        self._revisions.refresh()  # the shared history learns what the others committed
         head = self._revisions.head() if number is None else self._revisions.get(number)
         current = self._hub.snapshot.kb_revision or 0
         if head.number <= current:
             return
+        # Only the newest is loaded: one that came after the news loads it here already.
+        head = self._revisions.head()
         try:
             snapshot = self._load_revision(head.number)
         except SlipkbError as exc:

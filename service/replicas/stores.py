@@ -16,8 +16,8 @@ from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import Gate
 from slipkb.service.editing.history import snapshot_of
 from slipkb.service.engine.limits import EngineLimits
-from slipkb.service.kb.revisions import RevisionStore
-from slipkb.service.replicas.revision_store import open_shared_history
+from slipkb.service.replicas.revision_store import PostgresRevisionStore
+from slipkb.service.replicas.history import open_shared_history
 from slipkb.service.replicas.robot_store import PostgresRobotStore
 from slipkb.service.replicas.strategy import SharedStrategy
 
@@ -29,7 +29,7 @@ class SharedStores:
     url: str
     replica: str
     robots: PostgresRobotStore
-    revisions: RevisionStore
+    revisions: PostgresRevisionStore
     #: The newest revision's snapshot at the time of opening.
     snapshot: Decider
     strategy: SharedStrategy
@@ -62,7 +62,8 @@ def open_shared(
         KnowledgeBaseError: the first revision fails the gate.
     """
     strategy = SharedStrategy(url, replica)
-    revisions, snapshot = open_shared_history(url, replica, kb_dir, gate)
+    revisions, snapshot = open_shared_history(url, replica, kb_dir, gate, limits=limits)
+    assert isinstance(revisions, PostgresRevisionStore)
     try:
         robots = PostgresRobotStore(url, replica)
     except BaseException:
