@@ -20,10 +20,19 @@
    ``--kills`` times. After every restart: every acknowledged task and registration is there
    (the one request in flight at the kill may or may not be); counted as lost otherwise.
    Afterwards the state directory must hold only the database and SQLite's own ``-wal``.
+3. the stores side by side, in this process: SQLite (``SqliteRobotStore``) against PostgreSQL
+   (``PostgresRobotStore``; ``--store URL``, or a throwaway cluster started here the way the
+   tests start one) on a fleet of ``--fleet`` robots, a mix of task changes, commanded motions
+   and worker moves. Batches of 1 (a lone change: a commit each) and of 512 (the journal's
+   largest batch: what a store takes at saturation), the stores taking turns round after
+   round. Reported per store and batch size: changes/s, wall time per change, this process's
+   CPU per change (all of SQLite's work; PostgreSQL's client side) and, for a cluster started
+   here, the PostgreSQL server's CPU per change (``/proc``).
 
 The machine is shared (2 cores; other work runs beside it): the figures are noisy.
 
     python bench/bench_fleet_store.py [--changes 200] [--rounds 3] [--kills 50] [--seed 1]
+        [--parts cost,crash,stores] [--store postgresql://...] [--fleet 1000]
 """
 
 from __future__ import annotations
@@ -45,8 +54,18 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, Server, free_port, machine
-from slipkb.service.fleet.robot_store import Registered, TaskSet
+from slipkb.service.fleet.journal import MAX_BATCH
+from slipkb.service.fleet.robot_store import (
+    Change,
+    MotionCommanded,
+    Registered,
+    RobotStore,
+    StoredCommand,
+    TaskSet,
+    WorkerMoved,
+)
 from slipkb.service.fleet.sqlite_store import SqliteRobotStore
+from slipkb.service.replicas.robot_store import PostgresRobotStore
 
 SIZES = (10, 100, 1_000, 10_000)
 TASKS = ("pick", "place", "carry", "hand_over")
@@ -311,40 +330,164 @@ def part_crash(folder: Path, kills: int, rng: random.Random) -> dict[str, Any]:
     }
 
 
+def mixed_changes(n: int, fleet: int, rng: random.Random) -> list[Change]:
+    """``n`` changes of random robots: mostly tasks, some commands and worker moves."""
+    out: list[Change] = []
+    for k in range(n):
+        name, pick = robot(rng.randrange(fleet)), rng.random()
+        if pick < 0.6:
+            out.append(TaskSet(name, TASKS[k % len(TASKS)], 1.0))
+        elif pick < 0.85:
+            out.append(MotionCommanded(name, StoredCommand("carry", 2.0, "planner", time.time())
+                                       if k % 2 else None))
+        else:
+            out.append(WorkerMoved(name, f"replica-{k % 3}"))
+    return out
+
+
+def server_cpu_seconds(data: Path) -> float:
+    """CPU seconds of the PostgreSQL cluster in ``data`` (postmaster and its children)."""
+    postmaster = int((data / "postmaster.pid").read_text().split()[0])
+    total = 0.0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # gone meanwhile
+        pid, ppid = int(stat.parent.name), int(fields[1])
+        if postmaster in (pid, ppid):
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
+
+
+def part_stores(folder: Path, url: str | None, fleet: int, rounds: int,
+                rng: random.Random) -> dict[str, Any]:
+    """Changes/s and cost per change of each store, batches of 1 and of ``MAX_BATCH``."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from postgres import Cluster
+
+    started: Cluster | None = None
+    if url is None:
+        started = Cluster(folder / "postgres")
+        started.init()
+        started.start()
+        url = started.url
+    stores: dict[str, RobotStore] = {}
+    try:
+        stores["sqlite"] = SqliteRobotStore(folder / "stores.sqlite3")
+        stores["postgresql"] = PostgresRobotStore(url, "bench")
+        registered = [Registered(robot(i), 1.0) for i in range(fleet)]
+        for store in stores.values():
+            store.apply(registered)
+        # (store, batch) -> [wall s, this process's CPU s, server CPU s, changes]
+        sums = {(name, batch): [0.0, 0.0, 0.0, 0] for name in stores for batch in (1, MAX_BATCH)}
+        for _ in range(rounds):
+            for batch, count in ((1, 200), (MAX_BATCH, 20)):
+                for name, store in stores.items():
+                    batches = [mixed_changes(batch, fleet, rng) for _ in range(count)]
+                    data = started.data if started is not None and name == "postgresql" \
+                        else None
+                    server0 = server_cpu_seconds(data) if data is not None else 0.0
+                    cpu0, wall0 = time.process_time(), time.perf_counter()
+                    for changes in batches:
+                        store.apply(changes)
+                    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+                    figures = sums[(name, batch)]
+                    figures[0] += wall
+                    figures[1] += cpu
+                    if data is not None:
+                        figures[2] += server_cpu_seconds(data) - server0
+                    figures[3] += batch * count
+    finally:
+        for store in stores.values():
+            store.close()
+        if started is not None:
+            started.stop("fast")
+    rows = []
+    for (name, batch), (wall, cpu, server_cpu, changes) in sums.items():
+        rows.append({
+            "store": name, "batch": batch, "changes": changes,
+            "changes_per_s": changes / wall,
+            "wall_us_per_change": wall / changes * 1e6,
+            "process_cpu_us_per_change": cpu / changes * 1e6,
+            "server_cpu_us_per_change": (server_cpu / changes * 1e6
+                                         if started is not None and name == "postgresql"
+                                         else None),
+        })
+    return {"postgresql": "cluster started here" if started is not None else "given --store",
+            "fleet": fleet, "rounds": rounds, "rows": rows}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--changes", type=int, default=200, help="task changes per size per round")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--kills", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--parts", default="cost,crash,stores",
+                        help="which parts to run, comma-separated (cost, crash, stores)")
+    parser.add_argument("--store", default=None, metavar="URL",
+                        help="the PostgreSQL database of part 3 (default: a throwaway cluster)")
+    parser.add_argument("--fleet", type=int, default=1000, help="robots of part 3")
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
+    if unknown := parts - {"cost", "crash", "stores"}:
+        parser.error(f"unknown parts {sorted(unknown)}: choose from cost, crash, stores")
     rng = random.Random(args.seed)
+    report: dict[str, Any] = {"machine": machine(), "args": vars(args)}
+    # Not under a folder private to root: a cluster started here runs as postgres.
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         folder = Path(tmp)
-        cost = part_cost(folder, args.changes, args.rounds, rng)
-        print("task change by registered robots (ratio against 10):")
-        print(f"{'robots':>7} {'e2e med ms':>11} {'p90 ms':>7} {'cpu ms':>7} {'commit ms':>10} "
-              f"{'json ms':>8}   ratios e2e/cpu/commit/json")
-        for row in cost["sizes"]:
-            print(f"{row['robots']:>7} {row['e2e_median_ms']:>11.2f} {row['e2e_p90_ms']:>7.2f} "
-                  f"{row['server_cpu_ms']:>7.2f} {row['store_commit_ms']:>10.2f} "
-                  f"{row['json_rewrite_ms']:>8.2f}   {row['e2e_median_ratio']:.2f} / "
-                  f"{row['server_cpu_ratio']:.2f} / {row['store_commit_ratio']:.2f} / "
-                  f"{row['json_rewrite_ratio']:.2f}")
-        print(f"growth exponents: e2e {cost['e2e_median_exponent']:.3f}, server cpu "
-              f"{cost['server_cpu_exponent']:.3f}, store commit "
-              f"{cost['store_commit_exponent']:.3f}, json rewrite "
-              f"{cost['json_rewrite_exponent']:.3f}", flush=True)
-        crash = part_crash(folder, args.kills, rng)
-        print(f"crash: {crash['kills']} SIGKILLs, {crash['acknowledged_changes']} acknowledged "
-              f"changes, {crash['lost_acknowledged']} lost, {crash['in_flight_at_kill']} in "
-              f"flight at a kill; files left {crash['files_left']}; restart ready median "
-              f"{crash['restart_ready_median_s']:.2f} s")
-    report = {"machine": machine(), "args": vars(args), "cost": cost, "crash": crash}
+        os.chmod(folder, 0o755)
+        if "cost" in parts:
+            report["cost"] = print_cost(part_cost(folder, args.changes, args.rounds, rng))
+        if "crash" in parts:
+            report["crash"] = print_crash(part_crash(folder, args.kills, rng))
+        if "stores" in parts:
+            report["stores"] = print_stores(part_stores(folder, args.store, args.fleet,
+                                                        args.rounds, rng))
     RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / "bench_fleet_store.json"
+    path = RESULTS / ("bench_fleet_store.json" if parts == {"cost", "crash", "stores"}
+                      else f"bench_fleet_store_{'_'.join(sorted(parts))}.json")
     path.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {path}")
+
+
+def print_cost(cost: dict[str, Any]) -> dict[str, Any]:
+    print("task change by registered robots (ratio against 10):")
+    print(f"{'robots':>7} {'e2e med ms':>11} {'p90 ms':>7} {'cpu ms':>7} {'commit ms':>10} "
+          f"{'json ms':>8}   ratios e2e/cpu/commit/json")
+    for row in cost["sizes"]:
+        print(f"{row['robots']:>7} {row['e2e_median_ms']:>11.2f} {row['e2e_p90_ms']:>7.2f} "
+              f"{row['server_cpu_ms']:>7.2f} {row['store_commit_ms']:>10.2f} "
+              f"{row['json_rewrite_ms']:>8.2f}   {row['e2e_median_ratio']:.2f} / "
+              f"{row['server_cpu_ratio']:.2f} / {row['store_commit_ratio']:.2f} / "
+              f"{row['json_rewrite_ratio']:.2f}")
+    print(f"growth exponents: e2e {cost['e2e_median_exponent']:.3f}, server cpu "
+          f"{cost['server_cpu_exponent']:.3f}, store commit "
+          f"{cost['store_commit_exponent']:.3f}, json rewrite "
+          f"{cost['json_rewrite_exponent']:.3f}", flush=True)
+    return cost
+
+
+def print_crash(crash: dict[str, Any]) -> dict[str, Any]:
+    print(f"crash: {crash['kills']} SIGKILLs, {crash['acknowledged_changes']} acknowledged "
+          f"changes, {crash['lost_acknowledged']} lost, {crash['in_flight_at_kill']} in "
+          f"flight at a kill; files left {crash['files_left']}; restart ready median "
+          f"{crash['restart_ready_median_s']:.2f} s", flush=True)
+    return crash
+
+
+def print_stores(stores: dict[str, Any]) -> dict[str, Any]:
+    print(f"stores side by side ({stores['fleet']} robots; PostgreSQL: {stores['postgresql']}):")
+    print(f"{'store':>11} {'batch':>6} {'changes/s':>10} {'wall us':>8} {'cpu us':>7} "
+          f"{'server us':>10}")
+    for row in stores["rows"]:
+        server = row["server_cpu_us_per_change"]
+        print(f"{row['store']:>11} {row['batch']:>6} {row['changes_per_s']:>10.0f} "
+              f"{row['wall_us_per_change']:>8.1f} {row['process_cpu_us_per_change']:>7.1f} "
+              f"{'-' if server is None else f'{server:.1f}':>10}", flush=True)
+    return stores
 
 
 if __name__ == "__main__":

@@ -1,4 +1,6 @@
-"""The robot stores through their one interface, SQLite's files and import, and the journal."""
+"""The robot stores through their one interface, SQLite's files and import, the journal, and
+the PostgreSQL store replicas share (two instances on one database, its news, a server
+restart, a bad URL)."""
 
 from __future__ import annotations
 
@@ -6,33 +8,58 @@ import asyncio
 import json
 import logging
 import sqlite3
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import psycopg
 import pytest
+from postgres import cluster, postgres_server, postgres_url  # noqa: F401
 from slipkb.ontology.errors import KnowledgeBaseError
 from slipkb.service.fleet.journal import Journal
 from slipkb.service.fleet.robot_store import (
     FORMAT,
     MemoryRobotStore,
+    MotionCommanded,
     Registered,
     Removed,
     RobotStore,
+    StoredCommand,
     StoredRobot,
     TaskSet,
+    WorkerMoved,
 )
-from slipkb.service.fleet.sqlite_store import SqliteRobotStore, open_robot_store
+from slipkb.service.fleet.sqlite_store import MIGRATIONS, SqliteRobotStore, open_robot_store
+from slipkb.service.replicas.database import CHANNEL, StoreUnavailable
+from slipkb.service.replicas.robot_store import PostgresRobotStore
 
-#: Every store, made fresh; a test reopens it with the same factory to see what it kept.
-STORES: dict[str, Callable[[Path], RobotStore]] = {
-    "memory": lambda _: MemoryRobotStore(),
-    "sqlite": lambda tmp: SqliteRobotStore(tmp / "robots.sqlite3"),
-}
+#: The stores that keep what they were told across a reopen; "memory" keeps nothing.
+DURABLE = ("postgresql", "sqlite")
+#: What a store raises for a batch it cannot keep.
+FAILED = (sqlite3.Error, StoreUnavailable)
+CARRY = StoredCommand("carry", 2.5, "planner", 1_700_000_000.25)
 
 
-@pytest.fixture(params=sorted(STORES))
-def store(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[RobotStore]:
-    made = STORES[request.param](tmp_path)
+@pytest.fixture
+def opener(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[[], RobotStore]:
+    """Opens the store of the test's backend; a second call opens the same data again (a
+    restart, or another replica on the same database)."""
+    backend = request.param
+    if backend == "memory":
+        return MemoryRobotStore
+    if backend == "sqlite":
+        return lambda: SqliteRobotStore(tmp_path / "robots.sqlite3")
+    url = request.getfixturevalue("postgres_url")
+    return lambda: PostgresRobotStore(url, "replica-a")
+
+
+every_store = pytest.mark.parametrize("opener", ["memory", *DURABLE], indirect=True)
+durable_store = pytest.mark.parametrize("opener", DURABLE, indirect=True)
+
+
+@pytest.fixture
+def store(opener: Callable[[], RobotStore]) -> Iterator[RobotStore]:
+    made = opener()
     yield made
     made.close()
 
@@ -41,6 +68,7 @@ def kept(store: RobotStore) -> set[tuple[str, float, str | None]]:
     return {(r.robot, r.registered, r.task) for r in store.load()}
 
 
+@every_store
 def test_changes_are_applied_in_order(store: RobotStore) -> None:
     assert store.load() == []
     store.apply([Registered("a", 1.0), TaskSet("b", "pick", 2.0), TaskSet("a", "carry", 3.0)])
@@ -71,14 +99,71 @@ def test_sqlite_keeps_every_committed_change_across_a_reopen(tmp_path: Path) -> 
     assert {p.name for p in tmp_path.iterdir()} <= {"robots.sqlite3", "robots.sqlite3-wal"}
 
 
-def test_a_batch_that_fails_keeps_nothing_of_it(tmp_path: Path) -> None:
-    store = SqliteRobotStore(tmp_path / "robots.sqlite3")
+@every_store
+def test_a_command_is_kept_until_cancelled_and_only_for_a_registered_robot(
+    store: RobotStore,
+) -> None:
+    store.apply([Registered("a", 1.0), MotionCommanded("a", CARRY),
+                 MotionCommanded("nobody", CARRY), TaskSet("a", "pick", 2.0)])
+    # A task leaves the command as it is; a command for an unknown robot is no robot.
+    assert store.load() == [StoredRobot("a", 1.0, "pick", CARRY)]
+    store.apply([MotionCommanded("a", None)])
+    assert store.load() == [StoredRobot("a", 1.0, "pick")]
+    store.apply([MotionCommanded("a", CARRY), Removed("a"), Registered("a", 3.0)])
+    assert store.load() == [StoredRobot("a", 3.0)]  # a new registration has no command
+
+
+@every_store
+def test_a_worker_is_kept_where_replicas_share_the_store(store: RobotStore) -> None:
+    store.apply([Registered("a", 1.0), WorkerMoved("a", "replica-b"),
+                 WorkerMoved("nobody", "replica-b")])
+    # One process (SQLite) keeps no worker: a restart drops every one anyway.
+    held = None if isinstance(store, SqliteRobotStore) else "replica-b"
+    assert store.load() == [StoredRobot("a", 1.0, worker=held)]
+    store.apply([WorkerMoved("a", None)])
+    assert store.load() == [StoredRobot("a", 1.0)]
+
+
+@durable_store
+def test_a_command_survives_a_reopen(opener: Callable[[], RobotStore]) -> None:
+    first = opener()
     try:
-        store.apply([Registered("a", 1.0)])
-        unstorable = TaskSet("c", object(), 3.0)  # type: ignore[arg-type]
-        with pytest.raises(sqlite3.Error):
-            store.apply([TaskSet("b", "pick", 2.0), unstorable])
-        assert kept(store) == {("a", 1.0, None)}
+        first.apply([TaskSet("a", "carry", 1.0), MotionCommanded("a", CARRY),
+                     TaskSet("b", "pick", 2.0)])
+    finally:
+        first.close()
+    again = opener()
+    try:
+        assert {r.robot: r.command for r in again.load()} == {"a": CARRY, "b": None}
+    finally:
+        again.close()
+
+
+@durable_store
+def test_a_batch_that_fails_keeps_nothing_of_it(store: RobotStore) -> None:
+    store.apply([Registered("a", 1.0)])
+    unstorable = TaskSet("c", object(), 3.0)  # type: ignore[arg-type]
+    with pytest.raises(FAILED):
+        store.apply([TaskSet("b", "pick", 2.0), MotionCommanded("a", CARRY), unstorable])
+    assert store.load() == [StoredRobot("a", 1.0)]
+    store.apply([TaskSet("b", "pick", 2.0)])  # and the store goes on
+    assert kept(store) == {("a", 1.0, None), ("b", 2.0, "pick")}
+
+
+def test_a_state_file_of_the_first_schema_gains_the_command_columns(tmp_path: Path) -> None:
+    path = tmp_path / "robots.sqlite3"
+    old = sqlite3.connect(path)
+    old.executescript(MIGRATIONS[0])
+    old.execute("INSERT INTO robots VALUES ('a', 1.0, 'pick')")
+    old.execute("PRAGMA user_version = 1")
+    old.commit()
+    old.close()
+    store = SqliteRobotStore(path)
+    try:
+        assert store.load() == [StoredRobot("a", 1.0, "pick")]
+        store.apply([MotionCommanded("a", CARRY)])
+        assert store.load() == [StoredRobot("a", 1.0, "pick", CARRY)]
+        assert store._db.execute("PRAGMA user_version").fetchone()[0] == len(MIGRATIONS)
     finally:
         store.close()
 
@@ -153,11 +238,12 @@ def test_a_broken_json_task_file_is_a_clear_error_and_imports_nothing(tmp_path: 
         store.close()
 
 
+@durable_store
 @pytest.mark.parametrize("thread", [False, True], ids=["inline", "writer-thread"])
 def test_the_journal_keeps_the_order_and_flush_waits_for_the_commit(
-    tmp_path: Path, thread: bool
+    opener: Callable[[], RobotStore], thread: bool
 ) -> None:
-    store = SqliteRobotStore(tmp_path / "robots.sqlite3")
+    store = opener()
     journal = Journal(store, thread=thread)
 
     async def burst() -> None:
@@ -171,7 +257,7 @@ def test_the_journal_keeps_the_order_and_flush_waits_for_the_commit(
         asyncio.run(burst())
     finally:
         journal.close()
-    reopened = SqliteRobotStore(tmp_path / "robots.sqlite3")
+    reopened = opener()
     try:
         tasks = {r.robot: r.task for r in reopened.load()}
     finally:
@@ -195,3 +281,85 @@ def test_a_failed_commit_reaches_the_one_who_waits(tmp_path: Path) -> None:
         asyncio.run(write())
     finally:
         journal.close()
+
+
+# PostgreSQL only: what replicas rely on.
+
+
+def test_two_replicas_on_one_database_see_each_other_s_changes(postgres_url: str) -> None:
+    a = PostgresRobotStore(postgres_url, "replica-a")
+    b = PostgresRobotStore(postgres_url, "replica-b")  # the schema is there already
+    try:
+        a.apply([TaskSet("r1", "pick", 1.0), MotionCommanded("r1", CARRY),
+                 Registered("r2", 2.0), WorkerMoved("r2", "replica-a")])
+        assert sorted(b.load(), key=lambda r: r.robot) == [
+            StoredRobot("r1", 1.0, "pick", CARRY),
+            StoredRobot("r2", 2.0, worker="replica-a"),
+        ]
+        b.apply([Removed("r1"), WorkerMoved("r2", "replica-b")])
+        assert a.read(["r1", "r2", "r3", "r2"]) == {
+            "r1": None, "r2": StoredRobot("r2", 2.0, worker="replica-b"), "r3": None,
+        }
+        assert a.read([]) == {}
+    finally:
+        a.close()
+        b.close()
+
+
+def test_news_of_a_batch_arrive_once_it_is_committed_and_never_for_a_rolled_back_one(
+    postgres_url: str,
+) -> None:
+    store = PostgresRobotStore(postgres_url, "replica-a")
+    other = PostgresRobotStore(postgres_url, "replica-b")
+    listener = psycopg.connect(postgres_url, autocommit=True)
+    try:
+        listener.execute(f"LISTEN {CHANNEL}")
+        # The server refuses the command (no duration): rolled back, and no news of "lost".
+        broken = StoredCommand("carry", None, "planner", 1.0)  # type: ignore[arg-type]
+        with pytest.raises(StoreUnavailable, match="command_whole"):
+            store.apply([TaskSet("lost", "pick", 1.0), MotionCommanded("lost", broken)])
+        store.apply([TaskSet("r2", "pick", 1.0), Registered("r1", 1.0),
+                     TaskSet("r2", "carry", 1.0), MotionCommanded("r1", CARRY)])
+        news = next(listener.notifies(timeout=30, stop_after=1))
+        assert news.channel == CHANNEL
+        assert json.loads(news.payload) == {"replica": "replica-a", "kind": "robots",
+                                            "robots": ["r1", "r2"]}
+        # Heard of only after the commit: what another replica reads then is the change.
+        assert other.read(["r1", "r2", "lost"]) == {
+            "r1": StoredRobot("r1", 1.0, command=CARRY), "r2": StoredRobot("r2", 1.0, "carry"),
+            "lost": None,
+        }
+    finally:
+        listener.close()
+        store.close()
+        other.close()
+
+
+def test_a_server_restart_refuses_writes_until_it_is_back_then_they_go_on() -> None:
+    with cluster(Path(tempfile.mkdtemp(prefix="slipkb-postgres-restart-"))) as server:
+        store = PostgresRobotStore(server.url, "replica-a")
+        try:
+            store.apply([TaskSet("r1", "pick", 1.0)])
+            # Restarted while the store is idle: the next write goes through at once.
+            server.stop("fast")
+            server.start()
+            store.apply([TaskSet("r2", "pick", 2.0)])
+            assert {r.robot for r in store.load()} == {"r1", "r2"}
+            server.stop("immediate")
+            with pytest.raises(StoreUnavailable, match="unreachable|failed"):
+                store.apply([TaskSet("r3", "pick", 3.0)])
+            with pytest.raises(StoreUnavailable):
+                store.read(["r1"])
+            server.start()
+            store.apply([TaskSet("r4", "pick", 4.0)])  # the store is not useless forever
+            assert {r.robot for r in store.load()} == {"r1", "r2", "r4"}
+        finally:
+            store.close()
+
+
+def test_a_bad_url_is_store_unavailable_without_the_password() -> None:
+    with pytest.raises(StoreUnavailable) as caught:
+        PostgresRobotStore("postgresql://slipkb:s3cret@127.0.0.1:1/robots", "replica-a")
+    message = str(caught.value)
+    assert "s3cret" not in message and "slipkb:***@127.0.0.1:1/robots" in message
+    assert "unreachable" in message

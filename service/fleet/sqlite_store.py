@@ -14,6 +14,11 @@ names the JSON task file of earlier versions (``slipkb-robot-tasks/1``): the dat
 file's tasks are imported into it, once (a log line says so); the JSON file is left as it was
 and never read again. So an operator's ``--state robots.json`` keeps working unchanged.
 
+What is kept: a robot's registration, its task and the motion commanded for it. Which replica
+holds a robot's worker (:class:`~slipkb.service.fleet.robot_store.WorkerMoved`) is not: with
+one process there is one place a worker can be, and a restart drops every worker (each
+attaches again with a ``hello``), so a kept worker would only ever be stale.
+
 The connection is made in the thread that opens the store and used afterwards by the one
 writer thread of :class:`~slipkb.service.fleet.journal.Journal`, never by two at once.
 """
@@ -29,8 +34,10 @@ from pathlib import Path
 from slipkb.ontology.errors import KnowledgeBaseError, Problem
 from slipkb.service.fleet.robot_store import (
     Change,
+    MotionCommanded,
     Registered,
     Removed,
+    StoredCommand,
     StoredRobot,
     TaskSet,
     load_tasks,
@@ -47,6 +54,15 @@ MIGRATIONS = (
         registered REAL NOT NULL,  -- Unix time
         task TEXT
     ) WITHOUT ROWID;
+    """,
+    # The motion commanded for a robot (all four null: none), so a restarted service still
+    # forwards a command that has not run out to the worker that attaches. duration in s,
+    # issued in Unix time.
+    """
+    ALTER TABLE robots ADD COLUMN motion TEXT;
+    ALTER TABLE robots ADD COLUMN duration REAL;
+    ALTER TABLE robots ADD COLUMN source TEXT;
+    ALTER TABLE robots ADD COLUMN issued REAL;
     """,
 )
 #: The meta key that says the JSON task file was imported (so it is never imported twice).
@@ -148,8 +164,15 @@ class SqliteRobotStore:
         return len(tasks) if source.exists() else None
 
     def load(self) -> list[StoredRobot]:
-        rows = self._db.execute("SELECT robot, registered, task FROM robots").fetchall()
-        return [StoredRobot(robot, registered, task) for robot, registered, task in rows]
+        rows = self._db.execute(
+            "SELECT robot, registered, task, motion, duration, source, issued FROM robots"
+        ).fetchall()
+        return [
+            StoredRobot(robot, registered, task,
+                        None if motion is None else StoredCommand(motion, duration, source,
+                                                                  issued))
+            for robot, registered, task, motion, duration, source, issued in rows
+        ]
 
     def apply(self, changes: Sequence[Change]) -> None:
         with self._transaction():
@@ -168,6 +191,17 @@ class SqliteRobotStore:
                     )
                 elif isinstance(change, Removed):
                     self._db.execute("DELETE FROM robots WHERE robot = ?", (change.robot,))
+                elif isinstance(change, MotionCommanded):
+                    # No row (a robot not registered): nothing to change, as in memory.
+                    command = change.command
+                    self._db.execute(
+                        "UPDATE robots SET motion = ?, duration = ?, source = ?, issued = ? "
+                        "WHERE robot = ?",
+                        (None, None, None, None, change.robot) if command is None else
+                        (command.motion, command.duration, command.source, command.issued,
+                         change.robot),
+                    )
+                # WorkerMoved: not kept with one process (see the module's docstring).
 
     def close(self) -> None:
         self._db.close()

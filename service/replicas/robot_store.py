@@ -1,0 +1,279 @@
+"""The robots in PostgreSQL: one row per robot, each batch of changes one transaction.
+
+What replicas share of a robot is the planner's part (its registration, task and commanded
+motion) and which replica holds its worker; the row has them all::
+
+    robots (robot text PRIMARY KEY, registered double precision NOT NULL,  -- Unix time
+            task text,
+            motion text, duration double precision, source text, issued double precision,
+            worker text)
+
+The four command columns are null together (no command) or set together (a ``CHECK`` says
+so). A batch (:meth:`PostgresRobotStore.apply`) is one transaction, durable once it returns
+(PostgreSQL's commit; ``synchronous_commit`` is turned back on for our session where the
+server has it off), and in the same transaction it sends the news ``{"kind": "robots",
+"robots": [...]}`` (:func:`~slipkb.service.replicas.database.notify`): the other replicas hear
+of a change once it is committed, never before, and re-read those robots with
+:meth:`PostgresRobotStore.read`.
+
+Two connections, each under its own lock: the writer's (the journal's one writer thread,
+:class:`~slipkb.service.fleet.journal.Journal`) and the reader's (:meth:`~PostgresRobotStore.
+load` at start-up and :meth:`~PostgresRobotStore.read` from the listener's thread), so a read
+never waits behind a batch's commit nor shares a connection with it. A connection the server
+dropped (a restart) is made again by the next call; every psycopg error is
+:class:`~slipkb.service.replicas.database.StoreUnavailable`, and nothing of the batch is kept.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from itertools import groupby
+from typing import Any, TypeVar
+
+import psycopg
+from slipkb.service.fleet.robot_store import (
+    Change,
+    MotionCommanded,
+    Registered,
+    Removed,
+    StoredCommand,
+    StoredRobot,
+    TaskSet,
+    WorkerMoved,
+)
+from slipkb.service.replicas.database import (
+    connect,
+    ensure_schema,
+    notify,
+    redacted,
+    unavailable,
+)
+
+#: This store's part of the schema, one step per version (see ``ensure_schema``).
+SCHEMA = (
+    """
+    CREATE TABLE robots (
+        robot text PRIMARY KEY,
+        registered double precision NOT NULL,
+        task text,
+        motion text,
+        duration double precision,
+        source text,
+        issued double precision,
+        worker text,
+        CONSTRAINT command_whole CHECK (
+            (motion IS NULL) = (duration IS NULL) AND (motion IS NULL) = (source IS NULL)
+            AND (motion IS NULL) = (issued IS NULL)
+        )
+    )
+    """,
+)
+PART = "robots"
+COLUMNS = "robot, registered, task, motion, duration, source, issued, worker"
+
+#: One statement per kind of change; a run of changes of one kind is one ``executemany``.
+_STATEMENTS: dict[type, str] = {
+    Registered: "INSERT INTO robots (robot, registered) VALUES (%s, %s) "
+                "ON CONFLICT (robot) DO NOTHING",
+    TaskSet: "INSERT INTO robots (robot, registered, task) VALUES (%s, %s, %s) "
+             "ON CONFLICT (robot) DO UPDATE SET task = EXCLUDED.task",
+    Removed: "DELETE FROM robots WHERE robot = %s",
+    # A command or a worker for a robot that is not there changes nothing (no row).
+    MotionCommanded: "UPDATE robots SET motion = %s, duration = %s, source = %s, issued = %s "
+                     "WHERE robot = %s",
+    WorkerMoved: "UPDATE robots SET worker = %s WHERE robot = %s",
+}
+
+T = TypeVar("T")
+Row = tuple[Any, ...]
+
+
+def _parameters(change: Change) -> Row:
+    if isinstance(change, Registered):
+        return (change.robot, change.registered)
+    if isinstance(change, TaskSet):
+        return (change.robot, change.registered, change.task)
+    if isinstance(change, Removed):
+        return (change.robot,)
+    if isinstance(change, MotionCommanded):
+        command = change.command
+        if command is None:
+            return (None, None, None, None, change.robot)
+        return (command.motion, command.duration, command.source, command.issued, change.robot)
+    return (change.replica, change.robot)
+
+
+def _robot(row: Row) -> StoredRobot:
+    robot, registered, task, motion, duration, source, issued, worker = row
+    command = None if motion is None else StoredCommand(motion, duration, source, issued)
+    return StoredRobot(robot, registered, task, command, worker)
+
+
+class _Link:
+    """One connection to ``url`` under a lock, made again when the server dropped the last."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.lock = threading.Lock()
+        self._conn: psycopg.Connection | None = None
+
+    def fresh(self) -> psycopg.Connection:
+        """A connection that has not been used: made now (raises ``StoreUnavailable``)."""
+        self.drop()
+        self._conn = connect(self.url, autocommit=True)
+        try:
+            # Durable once committed is the store's promise: a server whose default is
+            # synchronous_commit=off would acknowledge a commit it may still lose.
+            if self._conn.execute("SHOW synchronous_commit").fetchone() == ("off",):
+                self._conn.execute("SET synchronous_commit = on")
+        except psycopg.Error as exc:
+            self.drop()
+            raise unavailable(self.url, exc) from exc
+        return self._conn
+
+    def begin(self) -> psycopg.Connection:
+        """A connection in a new transaction.
+
+        ``BEGIN`` is sent on its own: a kept connection the server dropped while it was idle
+        (a restart) fails there, before anything of the caller's was sent, so one new
+        connection is tried at once instead of failing a write the server could take.
+        """
+        kept = self._conn
+        if kept is not None and not kept.closed:
+            try:
+                kept.execute("BEGIN")
+                return kept
+            except psycopg.OperationalError:
+                pass  # dropped while idle: a new connection below
+        conn = self.fresh()
+        try:
+            conn.execute("BEGIN")
+        except psycopg.Error as exc:
+            self.drop()
+            raise unavailable(self.url, exc) from exc
+        return conn
+
+    def query(self, work: Callable[[psycopg.Connection], T]) -> T:
+        """``work`` (reads only) on this link's connection; tried once more on a new one when
+        the kept one fails to reach the server (it was dropped while idle; a read twice
+        changes nothing)."""
+        with self.lock:
+            kept = self._conn
+            if kept is not None and not kept.closed:
+                try:
+                    return work(kept)
+                except psycopg.OperationalError:
+                    self.drop()
+                except psycopg.Error as exc:
+                    raise unavailable(self.url, exc) from exc
+            conn = self.fresh()
+            try:
+                return work(conn)
+            except psycopg.Error as exc:
+                if conn.closed:
+                    self.drop()
+                raise unavailable(self.url, exc) from exc
+
+    def drop(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+
+class PostgresRobotStore:
+    """A :class:`~slipkb.service.fleet.robot_store.RobotStore` in a PostgreSQL database that
+    several replicas share.
+
+    Args:
+        url: the database (``postgresql://user:password@host:port/name``); the ``robots``
+            table is made there when missing.
+        replica: this replica's name, which its news carry (so it can ignore its own).
+
+    Raises:
+        StoreUnavailable: the server cannot be reached, or its schema is newer than ours.
+    """
+
+    def __init__(self, url: str, replica: str) -> None:
+        self.url = url
+        self.replica = replica
+        self._writer = _Link(url)
+        self._reader = _Link(url)
+        with self._writer.lock:
+            conn = self._writer.fresh()
+            try:
+                ensure_schema(conn, PART, SCHEMA)
+            except psycopg.Error as exc:
+                self._writer.drop()
+                raise unavailable(url, exc) from exc
+
+    def __repr__(self) -> str:
+        return f"PostgresRobotStore({redacted(self.url)!r}, replica={self.replica!r})"
+
+    def load(self) -> list[StoredRobot]:
+        """Every robot in the store."""
+        return self._reader.query(
+            lambda conn: [_robot(row) for row in
+                          conn.execute(f"SELECT {COLUMNS} FROM robots").fetchall()]
+        )
+
+    def read(self, robots: Sequence[str]) -> dict[str, StoredRobot | None]:
+        """``robots`` as the store has them now (None: not there, or removed).
+
+        Safe from any thread (the reader's connection, under its lock).
+        """
+        names = sorted(set(robots))
+
+        def work(conn: psycopg.Connection) -> dict[str, StoredRobot | None]:
+            rows = conn.execute(f"SELECT {COLUMNS} FROM robots WHERE robot = ANY(%s)",
+                                (names,)).fetchall()
+            found: dict[str, StoredRobot | None] = dict.fromkeys(names)
+            found.update((row[0], _robot(row)) for row in rows)
+            return found
+
+        return self._reader.query(work) if names else {}
+
+    def apply(self, changes: Sequence[Change]) -> None:
+        """Apply ``changes`` in order in one transaction, and tell the other replicas which
+        robots changed when it commits; durable once this returns.
+
+        The statements and the ``COMMIT`` go in one pipeline (one round trip after
+        ``BEGIN``), a run of changes of one kind as one ``executemany``.
+
+        Raises:
+            StoreUnavailable: the server is gone or refused the batch: nothing of it was kept.
+        """
+        if not changes:
+            return
+        with self._writer.lock:
+            conn = self._writer.begin()
+            try:
+                with conn.pipeline():
+                    with conn.cursor() as cursor:
+                        for kind, run in groupby(changes, type):
+                            cursor.executemany(_STATEMENTS[kind],
+                                               [_parameters(change) for change in run])
+                    notify(conn, self.replica, PART,
+                           robots=sorted({change.robot for change in changes}))
+                    conn.execute("COMMIT")
+            except BaseException as exc:
+                self._abandon(conn)
+                if isinstance(exc, psycopg.Error):
+                    raise unavailable(self.url, exc) from exc
+                raise
+
+    def _abandon(self, conn: psycopg.Connection) -> None:
+        """Leave the failed transaction (or the broken connection, for a new one next time)."""
+        try:
+            if not conn.closed:
+                conn.execute("ROLLBACK")
+        except psycopg.Error:
+            self._writer.drop()
+        if conn.closed:
+            self._writer.drop()
+
+    def close(self) -> None:
+        for link in (self._writer, self._reader):
+            with link.lock:
+                link.drop()
+
