@@ -238,8 +238,12 @@ def test_a_broken_json_task_file_is_a_clear_error_and_imports_nothing(tmp_path: 
         store.close()
 
 
-@durable_store
-@pytest.mark.parametrize("thread", [False, True], ids=["inline", "writer-thread"])
+# Inline is for a store in memory (the service never writes a database inline): SQLite's
+# stands for it, as it did before PostgreSQL.
+@pytest.mark.parametrize(("opener", "thread"),
+                         [("sqlite", False), ("sqlite", True), ("postgresql", True)],
+                         indirect=["opener"],
+                         ids=["inline-sqlite", "writer-thread-sqlite", "writer-thread-postgresql"])
 def test_the_journal_keeps_the_order_and_flush_waits_for_the_commit(
     opener: Callable[[], RobotStore], thread: bool
 ) -> None:
@@ -286,9 +290,16 @@ def test_a_failed_commit_reaches_the_one_who_waits(tmp_path: Path) -> None:
 # PostgreSQL only: what replicas rely on.
 
 
-def test_two_replicas_on_one_database_see_each_other_s_changes(postgres_url: str) -> None:
-    a = PostgresRobotStore(postgres_url, "replica-a")
-    b = PostgresRobotStore(postgres_url, "replica-b")  # the schema is there already
+@pytest.fixture
+def database(request: pytest.FixtureRequest) -> str:
+    """A fresh database on the tests' PostgreSQL (``postgres_url``, by its name: a parameter
+    of that name would shadow the import that makes it a fixture here)."""
+    return str(request.getfixturevalue("postgres_url"))
+
+
+def test_two_replicas_on_one_database_see_each_other_s_changes(database: str) -> None:
+    a = PostgresRobotStore(database, "replica-a")
+    b = PostgresRobotStore(database, "replica-b")  # the schema is there already
     try:
         a.apply([TaskSet("r1", "pick", 1.0), MotionCommanded("r1", CARRY),
                  Registered("r2", 2.0), WorkerMoved("r2", "replica-a")])
@@ -307,11 +318,11 @@ def test_two_replicas_on_one_database_see_each_other_s_changes(postgres_url: str
 
 
 def test_news_of_a_batch_arrive_once_it_is_committed_and_never_for_a_rolled_back_one(
-    postgres_url: str,
+    database: str,
 ) -> None:
-    store = PostgresRobotStore(postgres_url, "replica-a")
-    other = PostgresRobotStore(postgres_url, "replica-b")
-    listener = psycopg.connect(postgres_url, autocommit=True)
+    store = PostgresRobotStore(database, "replica-a")
+    other = PostgresRobotStore(database, "replica-b")
+    listener = psycopg.connect(database, autocommit=True)
     try:
         listener.execute(f"LISTEN {CHANNEL}")
         # The server refuses the command (no duration): rolled back, and no news of "lost".
@@ -346,7 +357,7 @@ def test_a_server_restart_refuses_writes_until_it_is_back_then_they_go_on() -> N
             store.apply([TaskSet("r2", "pick", 2.0)])
             assert {r.robot for r in store.load()} == {"r1", "r2"}
             server.stop("immediate")
-            with pytest.raises(StoreUnavailable, match="unreachable|failed"):
+            with pytest.raises(StoreUnavailable, match=f"{server.url} is unreachable"):
                 store.apply([TaskSet("r3", "pick", 3.0)])
             with pytest.raises(StoreUnavailable):
                 store.read(["r1"])
