@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Sequence
-from itertools import groupby
 from typing import Any, TypeVar
 
 import psycopg
@@ -72,24 +71,31 @@ SCHEMA = (
 PART = "robots"
 COLUMNS = "robot, registered, task, motion, duration, source, issued, worker"
 
-#: One statement per kind of change; a run of changes of one kind is one ``executemany``.
+#: One statement per kind of change, for any number of robots (each once: see _layers), their
+#: values as arrays: a batch costs a few statements, not a round trip or a statement per change.
 _STATEMENTS: dict[type, str] = {
-    Registered: "INSERT INTO robots (robot, registered) VALUES (%s, %s) "
-                "ON CONFLICT (robot) DO NOTHING",
-    TaskSet: "INSERT INTO robots (robot, registered, task) VALUES (%s, %s, %s) "
+    Registered: "INSERT INTO robots (robot, registered) "
+                "SELECT * FROM unnest(%s::text[], %s::float8[]) ON CONFLICT (robot) DO NOTHING",
+    TaskSet: "INSERT INTO robots (robot, registered, task) "
+             "SELECT * FROM unnest(%s::text[], %s::float8[], %s::text[]) "
              "ON CONFLICT (robot) DO UPDATE SET task = EXCLUDED.task",
-    Removed: "DELETE FROM robots WHERE robot = %s",
-    # A command or a worker for a robot that is not there changes nothing (no row).
-    MotionCommanded: "UPDATE robots SET motion = %s, duration = %s, source = %s, issued = %s "
-                     "WHERE robot = %s",
-    WorkerMoved: "UPDATE robots SET worker = %s WHERE robot = %s",
+    Removed: "DELETE FROM robots WHERE robot = ANY(%s::text[])",
+    # A command or a worker for a robot that is not there changes nothing (no row to join).
+    MotionCommanded: "UPDATE robots AS r SET motion = c.motion, duration = c.duration, "
+                     "source = c.source, issued = c.issued "
+                     "FROM unnest(%s::text[], %s::text[], %s::float8[], %s::text[], %s::float8[]) "
+                     "AS c (robot, motion, duration, source, issued) WHERE r.robot = c.robot",
+    WorkerMoved: "UPDATE robots AS r SET worker = c.worker "
+                 "FROM unnest(%s::text[], %s::text[]) AS c (robot, worker) "
+                 "WHERE r.robot = c.robot",
 }
 
 T = TypeVar("T")
 Row = tuple[Any, ...]
 
 
-def _parameters(change: Change) -> Row:
+def _values(change: Change) -> Row:
+    """The values ``change`` gives its statement's arrays, in their order."""
     if isinstance(change, Registered):
         return (change.robot, change.registered)
     if isinstance(change, TaskSet):
@@ -99,9 +105,39 @@ def _parameters(change: Change) -> Row:
     if isinstance(change, MotionCommanded):
         command = change.command
         if command is None:
-            return (None, None, None, None, change.robot)
-        return (command.motion, command.duration, command.source, command.issued, change.robot)
-    return (change.replica, change.robot)
+            return (change.robot, None, None, None, None)
+        return (change.robot, command.motion, command.duration, command.source, command.issued)
+    return (change.robot, change.replica)
+
+
+def _layers(changes: Sequence[Change]) -> list[list[Change]]:
+    """``changes`` in layers: layer k holds each robot's k-th change.
+
+    A change touches its robot's row only, so changes of different robots commute: the layers
+    applied in order apply every robot's changes in their order, and no statement of a layer
+    meets a robot twice (which ``INSERT ... ON CONFLICT DO UPDATE`` refuses). A batch of the
+    journal is mostly one layer.
+    """
+    count: dict[str, int] = {}
+    layers: list[list[Change]] = []
+    for change in changes:
+        k = count.get(change.robot, 0)
+        count[change.robot] = k + 1
+        if k == len(layers):
+            layers.append([])
+        layers[k].append(change)
+    return layers
+
+
+def _statements(changes: Sequence[Change]) -> list[tuple[str, list[list[Any]]]]:
+    """The statements that apply ``changes`` in order, each with its arrays."""
+    out = []
+    for layer in _layers(changes):
+        for kind, statement in _STATEMENTS.items():
+            rows = [_values(change) for change in layer if type(change) is kind]
+            if rows:
+                out.append((statement, [list(column) for column in zip(*rows, strict=True)]))
+    return out
 
 
 def _robot(row: Row) -> StoredRobot:
@@ -238,7 +274,7 @@ class PostgresRobotStore:
         robots changed when it commits; durable once this returns.
 
         The statements and the ``COMMIT`` go in one pipeline (one round trip after
-        ``BEGIN``), a run of changes of one kind as one ``executemany``.
+        ``BEGIN``): one statement per kind of change and layer (see :func:`_layers`).
 
         Raises:
             StoreUnavailable: the server is gone or refused the batch: nothing of it was kept.
@@ -249,10 +285,8 @@ class PostgresRobotStore:
             conn = self._writer.begin()
             try:
                 with conn.pipeline():
-                    with conn.cursor() as cursor:
-                        for kind, run in groupby(changes, type):
-                            cursor.executemany(_STATEMENTS[kind],
-                                               [_parameters(change) for change in run])
+                    for statement, arrays in _statements(changes):
+                        conn.execute(statement, arrays)
                     notify(conn, self.replica, PART,
                            robots=sorted({change.robot for change in changes}))
                     conn.execute("COMMIT")
