@@ -5,8 +5,10 @@ restart, a bad URL)."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import logging
+import random
 import sqlite3
 import tempfile
 from collections.abc import Callable, Iterator
@@ -19,6 +21,7 @@ from slipkb.ontology.errors import KnowledgeBaseError
 from slipkb.service.fleet.journal import Journal
 from slipkb.service.fleet.robot_store import (
     FORMAT,
+    Change,
     MemoryRobotStore,
     MotionCommanded,
     Registered,
@@ -122,6 +125,36 @@ def test_a_worker_is_kept_where_replicas_share_the_store(store: RobotStore) -> N
     assert store.load() == [StoredRobot("a", 1.0, worker=held)]
     store.apply([WorkerMoved("a", None)])
     assert store.load() == [StoredRobot("a", 1.0)]
+
+
+def random_changes(rng: random.Random, count: int) -> list[Change]:
+    """``count`` changes of a few robots of every kind, so a batch changes a robot many times."""
+    robots, out = ["a", "b", "c", "d"], []
+    for k in range(count):
+        name, kind = rng.choice(robots), rng.randrange(6)
+        out.append(
+            Registered(name, float(k)) if kind == 0 else
+            TaskSet(name, rng.choice(["pick", "carry"]), float(k)) if kind == 1 else
+            Removed(name) if kind == 2 else
+            MotionCommanded(name, None if rng.random() < 0.3 else
+                            StoredCommand("carry", float(k), "planner", float(k))) if kind == 3 else
+            WorkerMoved(name, rng.choice([None, "replica-a", "replica-b"]))
+        )
+    return out
+
+
+@durable_store
+def test_random_batches_end_as_in_memory(store: RobotStore) -> None:
+    # The memory store is the reference: a dict, applied change by change.
+    rng, reference = random.Random(16), MemoryRobotStore()
+    for _ in range(30):
+        batch = random_changes(rng, rng.randrange(1, 40))
+        store.apply(batch)
+        reference.apply(batch)
+        expected = reference.load()
+        if isinstance(store, SqliteRobotStore):  # keeps no worker
+            expected = [dataclasses.replace(r, worker=None) for r in expected]
+        assert sorted(store.load(), key=str) == sorted(expected, key=str)
 
 
 @durable_store

@@ -239,9 +239,11 @@ class PostgresRobotStore:
             conn = self._writer.fresh()
             try:
                 ensure_schema(conn, PART, SCHEMA)
-            except psycopg.Error as exc:
-                self._writer.drop()
-                raise unavailable(url, exc) from exc
+            except BaseException as exc:
+                self._writer.drop()  # a store that is not made holds no connection
+                if isinstance(exc, psycopg.Error):
+                    raise unavailable(url, exc) from exc
+                raise
 
     def __repr__(self) -> str:
         return f"PostgresRobotStore({redacted(self.url)!r}, replica={self.replica!r})"
@@ -277,7 +279,9 @@ class PostgresRobotStore:
         ``BEGIN``): one statement per kind of change and layer (see :func:`_layers`).
 
         Raises:
-            StoreUnavailable: the server is gone or refused the batch: nothing of it was kept.
+            StoreUnavailable: the server is gone or refused the batch: nothing of it was kept
+                (but for a connection lost while the ``COMMIT`` itself was on its way, which
+                no client can tell apart: then it may have been kept, as with any database).
         """
         if not changes:
             return
