@@ -117,7 +117,7 @@ class RobotStore(Protocol):
         """Apply ``changes`` in order, all or none; durable once this returns.
 
         Raises:
-            OSError | sqlite3.Error: nothing of ``changes`` was kept.
+            OSError | sqlite3.Error | StoreUnavailable: nothing of ``changes`` was kept.
         """
         ...
 

@@ -38,6 +38,7 @@ from slipkb.service.http.sse import (
     SecondsQuery,
 )
 from slipkb.service.http.views import RobotPage, RobotState
+from slipkb.service.replicas.database import StoreUnavailable
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +121,8 @@ async def _committed(hub: Hub) -> None:
     """Wait until the change just made is in the robot store (a 503 if it cannot be)."""
     try:
         await hub.committed()
+    except StoreUnavailable:
+        raise  # a 503 store-unavailable: the shared store says what failed
     except (OSError, sqlite3.Error) as exc:
         raise ProblemError(
             503, "not-saved", "Not saved",

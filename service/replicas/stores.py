@@ -16,8 +16,8 @@ from slipkb.ontology.model import Decider
 from slipkb.service.editing.editor import Gate
 from slipkb.service.editing.history import snapshot_of
 from slipkb.service.engine.limits import EngineLimits
-from slipkb.service.replicas.revision_store import PostgresRevisionStore
 from slipkb.service.replicas.history import open_shared_history
+from slipkb.service.replicas.revision_store import PostgresRevisionStore
 from slipkb.service.replicas.robot_store import PostgresRobotStore
 from slipkb.service.replicas.strategy import SharedStrategy
 
