@@ -224,8 +224,8 @@ class Hub:
         """Return once every registration, task and removal made so far is in the store.
 
         Raises:
-            OSError | sqlite3.Error | StoreUnavailable: the store could not keep them (they are in force in
-                this process, but a restart would not remember them).
+            OSError | sqlite3.Error | StoreUnavailable: the store could not keep them (they
+                are in force in this process, but a restart would not remember them).
         """
         await self._journal.flush()
 

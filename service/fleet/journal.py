@@ -57,7 +57,8 @@ class Journal:
         """Return once every change written so far is committed.
 
         Raises:
-            OSError | sqlite3.Error | StoreUnavailable: the store could not commit the newest of them.
+            OSError | sqlite3.Error | StoreUnavailable: the store could not commit the newest
+                of them.
         """
         last = self._last
         if last is not None and not last.done():
