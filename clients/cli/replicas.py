@@ -76,8 +76,8 @@ def serve_workers(
             break
         except InterruptedError:
             continue
-        number = children.pop(pid, None)
-        if number is None or stopping:
+        number = children.pop(pid, 0)
+        if not number or stopping:
             continue
         print(f"slipkb serve: replica {base}-{number} ended ({_why(status)}); starting it "
               f"again in {RESTART_SECONDS:g} s", flush=True)

@@ -49,6 +49,7 @@ from slipkb.service.http.deps import Runtime
 from slipkb.service.http.settings import Settings
 from slipkb.service.http.shared import StoreGuard
 from slipkb.service.kb.files import FileLimits
+from slipkb.service.kb.revisions import RevisionStore
 from slipkb.service.replicas.replica import Replica
 from slipkb.service.replicas.stores import SharedStores, default_name, open_shared
 
@@ -145,7 +146,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = None
+        store: RevisionStore | None = None
         snapshot: Decider
         shared: SharedStores | None = None
         if settings.store is not None:

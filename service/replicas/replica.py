@@ -26,8 +26,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable, Iterable, Mapping
-from typing import Protocol
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol
 
 from slipkb.ontology.errors import SlipkbError
 from slipkb.ontology.events import RevisionEvent
@@ -37,6 +37,7 @@ from slipkb.service.fleet.robot_store import StoredRobot
 from slipkb.service.replicas.bus import Bus, News
 from slipkb.service.replicas.database import StoreUnavailable
 from slipkb.service.replicas.revision_store import PostgresRevisionStore
+from slipkb.service.replicas.robot_store import PostgresRobotStore
 from slipkb.service.replicas.strategy import SharedStrategy
 
 log = logging.getLogger(__name__)
@@ -44,14 +45,6 @@ log = logging.getLogger(__name__)
 #: A robot registered here this recently is kept by a catch-up that does not see it yet
 #: (its row may be on its way to the store).
 _IN_FLIGHT_SECONDS = 5.0
-
-
-class SharedRobots(Protocol):
-    """What the replica reads of the shared robot store."""
-
-    def load(self) -> list[StoredRobot]: ...
-
-    def read(self, robots: Iterable[str]) -> Mapping[str, StoredRobot | None]: ...
 
 
 class Reloadable(Protocol):
@@ -81,7 +74,7 @@ class Replica:
         hub: Hub,
         loop: asyncio.AbstractEventLoop,
         *,
-        robots: SharedRobots,
+        robots: PostgresRobotStore,
         revisions: PostgresRevisionStore | None,
         load_revision: Callable[[int], Decider],
         strategy: SharedStrategy,
@@ -202,7 +195,7 @@ class Replica:
             if state.name not in rows and not recent:
                 self._hub.apply_stored(state.name, None)
 
-    def _swap_revision(self, snapshot: Decider, revision: Mapping[str, object]) -> None:
+    def _swap_revision(self, snapshot: Decider, revision: dict[str, Any]) -> None:
         current = self._hub.snapshot
         if (current.kb_revision or 0) >= (snapshot.kb_revision or 0):
             return  # a newer one came first
@@ -220,7 +213,7 @@ class Replica:
             applied=True, dry_run=False, kb_revision=snapshot.kb_revision,
             kb_hash=snapshot.kb_hash, previous={"kb_revision": current.kb_revision,
                                                  "kb_hash": current.kb_hash},
-            revision=dict(revision), impact={}, pushed=list(pushed),
+            revision=revision, impact={}, pushed=list(pushed),
         ).payload())
 
     def _swap_strategy(self, strategy: str) -> None:
