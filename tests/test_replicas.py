@@ -30,10 +30,25 @@ HOLD_TACTILE = [
     {"op": "set_detector_rank", "detector": "combined_slip_detector", "motion": "hold",
      "rank": 3},
 ]
+# Tactile first while the base moves (valid on its own, as HOLD_TACTILE is).
+MOVE_BASE_TACTILE = [
+    {"op": "set_detector_rank", "detector": "tactile_slip_detector", "motion": "move_base",
+     "rank": 1},
+    {"op": "set_detector_rank", "detector": "combined_slip_detector", "motion": "move_base",
+     "rank": 2},
+    {"op": "remove_case", "name": "move_base_hand_over_picks_combined"},
+]
 
 
 def replica(tmp_path: Path, url: str, name: str, *more: str) -> Service:
     return Service(tmp_path / f"{name}.log", "--store", url, "--replica", name, *more)
+
+
+@pytest.fixture(autouse=True)
+def _no_owl_check(monkeypatch: pytest.MonkeyPatch) -> None:
+    # HermiT's check of every edit is not what these tests are about, and two of them at once
+    # take more than the sandbox's 30 s on a busy 2-core machine.
+    monkeypatch.setenv("SLIPKB_OWL_CHECK", "false")
 
 
 @pytest.fixture
@@ -43,6 +58,14 @@ def two(tmp_path: Path, postgres_url: str) -> Iterator[tuple[Service, Service]]:
         a.start()  # the first imports the packaged knowledge base as revision 1
         b.start()
         yield a, b
+
+
+async def until(check: Any, what: str, timeout: float = 10.0) -> None:
+    """Poll ``check()`` until true; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not check():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        await asyncio.sleep(0.05)
 
 
 async def next_decision(ws: ClientConnection, timeout: float = 10.0) -> dict[str, Any]:
@@ -62,28 +85,33 @@ def test_a_task_set_on_one_replica_reaches_the_worker_on_the_other(
 ) -> None:
     a, b = two
 
-    async def run() -> dict[str, Any]:
+    async def run() -> tuple[dict[str, Any], list[dict[str, Any]]]:
         async with connect(f"{b.ws_url}/v1/robots/cob3/worker") as ws:
             await ws.send(Hello(motion="hold", confidence=0.9, sensors=SENSORS).model_dump_json())
             # The hello registered the robot on B; A has it once B's row is committed.
-            deadline = time.monotonic() + 10
-            while httpx.get(f"{a.url}/v1/robots/cob3").status_code != 200:
-                assert time.monotonic() < deadline, "A never saw the robot B registered"
-                await asyncio.sleep(0.05)
+            await until(lambda: httpx.get(f"{a.url}/v1/robots/cob3").status_code == 200,
+                        "A to see the robot B registered")
             said = httpx.put(f"{a.url}/v1/robots/cob3/task", json={"task": "carry"})
             assert said.status_code == 200, said.text
-            return await next_decision(ws)
+            pushed = await next_decision(ws)
+            # Reads on either replica show the robot, with the replica holding its worker.
+            await until(lambda: httpx.get(f"{a.url}/v1/robots/cob3").json()["worker_replica"]
+                        == "b", "A to show the worker on B")
+            shown = [httpx.get(f"{s.url}/v1/robots/cob3").json() for s in (a, b)]
+            return pushed, shown
 
-    pushed = asyncio.run(run())
+    pushed, shown = asyncio.run(run())
     assert (pushed["motion"], pushed["task"]) == ("hold", "carry")
     assert pushed["detector"]["name"] == httpx.post(
         f"{a.url}/v1/decide", json={"motion": "hold", "task": "carry", "sensors": SENSORS}
     ).json()["detector"]
-    # Reads on either replica show the robot, with the replica that holds its worker.
+    for robot in shown:
+        assert (robot["task"], robot["worker_connected"], robot["worker_replica"]) == (
+            "carry", True, "b"), robot
+    # Once the worker is gone, neither shows it connected.
     for service in (a, b):
-        shown = httpx.get(f"{service.url}/v1/robots/cob3").json()
-        assert (shown["task"], shown["worker_connected"], shown["worker_replica"]) == (
-            "carry", True, "b"), (service.url, shown)
+        asyncio.run(until(lambda s=service: not httpx.get(  # type: ignore[misc]
+            f"{s.url}/v1/robots/cob3").json()["worker_connected"], "the worker to be gone"))
 
 
 def test_a_knowledge_base_change_on_one_replica_is_served_by_the_other(
@@ -118,17 +146,15 @@ def test_two_editors_on_two_replicas_cannot_both_win(two: tuple[Service, Service
     etag = httpx.get(f"{a.url}/v1/kb").headers["etag"]
     assert httpx.get(f"{b.url}/v1/kb").headers["etag"] == etag
 
-    async def edit(service: Service, rank: int) -> httpx.Response:
+    async def edit(service: Service, changes: list[dict[str, Any]]) -> httpx.Response:
         async with httpx.AsyncClient(timeout=120) as client:
             return await client.post(
-                f"{service.url}/v1/kb/changes",
-                json={"changes": [{"op": "set_detector_rank",
-                                   "detector": "tactile_slip_detector", "motion": "hold",
-                                   "rank": rank}]},
+                f"{service.url}/v1/kb/changes", json={"changes": changes},
                 headers={"If-Match": etag, "X-Slipkb-Author": service.args[-1]})
 
     async def race() -> list[httpx.Response]:
-        return list(await asyncio.gather(edit(a, 1), edit(b, 2)))
+        # Each change is valid on its own against the revision both editors saw.
+        return list(await asyncio.gather(edit(a, HOLD_TACTILE), edit(b, MOVE_BASE_TACTILE)))
 
     answers = asyncio.run(race())
     assert sorted(r.status_code for r in answers) == [200, 412], [r.text for r in answers]
@@ -215,7 +241,9 @@ def test_workers_n_runs_n_replicas_on_one_port(tmp_path: Path,
         service.start()
         deadline = time.monotonic() + 30
         while True:
-            listed = httpx.get(f"{service.url}/v1/replicas").json()
+            answer = httpx.get(f"{service.url}/v1/replicas")
+            assert answer.status_code == 200, answer.text
+            listed = answer.json()
             alive = sorted(r["replica"] for r in listed["replicas"] if r["alive"])
             if alive == ["edge-1", "edge-2"]:
                 break

@@ -319,11 +319,12 @@ def _serve(args: argparse.Namespace) -> int:
     if args.workers > 1:
         from slipkb.clients.cli.replicas import serve_workers
 
-        return serve_workers(
-            settings, args.workers,
-            lambda replica_settings, sockets: Server(
-                replica_settings, options=options, on_ready=listening).run(sockets=sockets),
-        )
+        def replica(replica_settings: Any, sockets: list[Any]) -> None:
+            nonlocal server  # the one that ``listening`` reports on, in this child
+            server = Server(replica_settings, options=options, on_ready=listening)
+            server.run(sockets=sockets)
+
+        return serve_workers(settings, args.workers, replica)
     server = Server(settings, snapshot=None if history else snapshot, history=history,
                     options=options, on_ready=listening)
     server.run()
