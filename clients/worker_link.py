@@ -13,6 +13,12 @@ Faults:
 * The service is away (refused, reset, closed, restarted): the worker keeps stepping with its
   last decision; the link retries with exponential backoff (``backoff_initial`` doubling up to
   ``backoff_max``, each delay jittered by +-``jitter``) and resynchronises with a new hello.
+  Given several services (replicas: ``--service A,B``), the link moves to the next one at once
+  when its service is gone, and backs off only once every one of them failed in a row (a
+  round): a replica killed with ``kill -9`` costs its workers a reconnect, not a backoff. The
+  link stays where it landed (no moving back when the first returns), and a close that is not
+  about the service being away (the codes below) is never a reason to move: another replica
+  would answer the same.
   Changes that happened meanwhile are in that hello; acks of the old connection are dropped
   (the hello's ``active`` says what runs); slip events and actions are kept (the last
   ``keep_events``) and sent after the hello.
@@ -45,7 +51,7 @@ import os
 import random
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Annotated
 from urllib.parse import quote, urlsplit, urlunsplit
 
@@ -100,12 +106,42 @@ def worker_url(service_url: str, robot: str) -> str:
     return urlunsplit((scheme, parts.netloc, path, "", ""))
 
 
+def service_urls(text: str | Sequence[str]) -> list[str]:
+    """``URL[,URL...]`` (or a list of them) -> the service URLs, each checked.
+
+    Raises:
+        ClientError: an item is empty, not http(s):// or ws(s):// with a host, or a repeat;
+            the message names the item and its place in the list.
+    """
+    items = text.split(",") if isinstance(text, str) else list(text)
+    urls: list[str] = []
+    for i, raw in enumerate(items, start=1):
+        item = raw.strip()
+        where = f"service URL {i} of {len(items)}" if len(items) > 1 else "service URL"
+        if not item:
+            raise ClientError(f"{where} in {_shown(items)} is empty (a stray comma?); expected "
+                              "http://HOST:PORT[,http://HOST:PORT...]")
+        try:
+            worker_url(item, "robot")
+        except ClientError as exc:
+            raise ClientError(f"{where} in {_shown(items)}: {exc}") from None
+        if item.rstrip("/") in (u.rstrip("/") for u in urls):
+            raise ClientError(f"{where} in {_shown(items)}: {item!r} is given twice")
+        urls.append(item)
+    return urls
+
+
+def _shown(items: list[str]) -> str:
+    return repr(",".join(items))
+
+
 class WorkerLink:
-    """Keeps one worker connected to the service.
+    """Keeps one worker connected to the service (or to one of several replicas).
 
     Args:
         worker: the worker (set up) whose messages go out and who gets the decisions.
-        service_url: the service, e.g. ``http://127.0.0.1:8000``.
+        service_url: the service, e.g. ``http://127.0.0.1:8000``; several (a list, or one text
+            ``A,B``) are replicas, tried in turn when the current one is gone.
         backoff_initial: first reconnect delay (s).
         backoff_max: the delay's cap (s).
         jitter: relative jitter of each delay (0.2: +-20 %).
@@ -121,7 +157,7 @@ class WorkerLink:
     def __init__(
         self,
         worker: Worker,
-        service_url: str,
+        service_url: str | Sequence[str],
         *,
         backoff_initial: float = 0.1,
         backoff_max: float = 5.0,
@@ -140,7 +176,11 @@ class WorkerLink:
         self.holdoff_max = holdoff_max
         #: Displacements (4000, 4409) in a row, since a connection last lasted holdoff_max.
         self.displaced = 0
-        self.url = worker_url(service_url, worker.robot)
+        #: The worker channel of each service, in the order given; ``url`` is the current one.
+        self.urls = tuple(worker_url(u, worker.robot) for u in service_urls(service_url))
+        self._current = 0
+        #: Moves to another service (each logged).
+        self.hops = 0
         self.backoff_initial = backoff_initial
         self.backoff_max = backoff_max
         self.jitter = jitter
@@ -158,6 +198,11 @@ class WorkerLink:
         self._wake = asyncio.Event()
         self._rng = random.Random()
 
+    @property
+    def url(self) -> str:
+        """The worker channel being connected (or to be tried next)."""
+        return self.urls[self._current]
+
     def notify(self) -> None:
         """The worker produced messages: send them now."""
         self._wake.set()
@@ -174,7 +219,7 @@ class WorkerLink:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Connect, serve, reconnect until ``stop`` is set (or the token was refused)."""
-        attempt = 0
+        misses = 0  # failed or lost connections in a row, over all the services
         while not stop.is_set():
             began = time.monotonic()
             try:
@@ -187,7 +232,7 @@ class WorkerLink:
                     proxy=None,
                     additional_headers=self._headers,
                 ) as ws:
-                    attempt = 0
+                    misses = 0
                     await self._serve(ws, stop)
             except ConnectionClosed as exc:
                 self._lost(f"connection closed ({_close_text(exc)})")
@@ -197,6 +242,8 @@ class WorkerLink:
                     self._status(f"link: {self.stopped_reason}; not reconnecting")
                     return
                 if code in (CLOSE_REPLACED, CLOSE_TAKEN):
+                    # The service is there and holds the robot for another worker: the same
+                    # service again after the hold-off (another replica would say the same).
                     if time.monotonic() - began >= self.holdoff_max:
                         self.displaced = 0  # it held the robot long enough: a fresh start
                     self.displaced += 1
@@ -216,9 +263,23 @@ class WorkerLink:
                 return
             if stop.is_set():
                 break
-            delay = self.backoff(attempt)
-            attempt += 1
-            self._status(f"link: reconnecting in {delay:.2f} s (attempt {attempt})")
+            misses += 1
+            if len(self.urls) > 1:
+                gone = self.url
+                self._current = (self._current + 1) % len(self.urls)
+                self.hops += 1
+                if misses % len(self.urls):
+                    # Another service of the round is still untried: at once, so a killed
+                    # replica's workers are served by another within the reconnect's time.
+                    self._status(f"link: {gone} is away; moving to the next service, "
+                                 f"{self.url}, now")
+                    continue
+            delay = self.backoff((misses - 1) // len(self.urls))
+            if len(self.urls) == 1:
+                self._status(f"link: reconnecting in {delay:.2f} s (attempt {misses})")
+            else:
+                self._status(f"link: all {len(self.urls)} services are away; reconnecting in "
+                             f"{delay:.2f} s to {self.url} (round {misses // len(self.urls)})")
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), delay)
         self.connected = False

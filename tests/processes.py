@@ -7,7 +7,10 @@
 * :class:`Service` is ``slipkb serve`` on a free port: :meth:`Service.start` returns once
   ``/v1/ready`` answers;
 * :func:`serving` starts a service and stops it at the end of the ``with`` block, whatever
-  happened inside.
+  happened inside; :func:`serving_replicas` starts several (the replicas of a failover test);
+* :func:`worker_process` is ``slipkb worker`` for one robot against one or more services, and
+  :func:`served_by` checks that a service sees a robot's worker connected and running that
+  service's decision (what a worker that moved to another replica converges to).
 
 Every process started here is reaped and every file and HTTP client opened here is closed, so
 that no ``ResourceWarning`` (an error in this suite) is left for the garbage collector.
@@ -21,15 +24,25 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from types import TracebackType
 
 from slipkb.clients.errors import ClientError
 from slipkb.clients.planner import PlannerClient
 
-__all__ = ["STARTUP_SECONDS", "Service", "SlipkbProcess", "free_port", "serving", "wait_for"]
+__all__ = [
+    "STARTUP_SECONDS",
+    "Service",
+    "SlipkbProcess",
+    "free_port",
+    "served_by",
+    "serving",
+    "serving_replicas",
+    "wait_for",
+    "worker_process",
+]
 
 STARTUP_SECONDS = 60.0  # loading and compiling the knowledge base on a busy 2-core machine
 
@@ -42,14 +55,16 @@ def free_port() -> int:
 
 
 def wait_for(what: str, check: Callable[[], bool], timeout: float = 45.0,
-             interval: float = 0.05) -> None:
-    """Poll ``check`` until it is true; a :class:`ClientError` counts as not yet (a service
-    that is restarting). Raises AssertionError naming ``what`` after ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
+             interval: float = 0.05) -> float:
+    """Poll ``check`` until it is true and return the seconds that took; a
+    :class:`ClientError` counts as not yet (a service that is restarting). Raises
+    AssertionError naming ``what`` after ``timeout`` seconds."""
+    began = time.monotonic()
+    deadline = began + timeout
     while time.monotonic() < deadline:
         try:
             if check():
-                return
+                return time.monotonic() - began
         except ClientError:
             pass
         time.sleep(interval)
@@ -162,3 +177,49 @@ def serving(log: Path, *options: str) -> Iterator[Service]:
     with service:
         service.start()
         yield service
+
+
+@contextmanager
+def serving_replicas(folder: Path, count: int, *options: str) -> Iterator[list[Service]]:
+    """``count`` started services (logs ``folder/replica-N.log``, N from 0), all with the same
+    ``options`` (e.g. ``--store URL``), stopped and reaped when the block ends, whatever
+    happened inside (one killed in the block is only reaped)."""
+    with ExitStack() as stack:
+        services = [stack.enter_context(Service(folder / f"replica-{i}.log", *options))
+                    for i in range(count)]
+        for service in services:
+            service.start()
+        yield services
+
+
+def worker_process(log: Path, robot: str, services: Sequence[str], source: str = "sim:hold",
+                   *options: str) -> SlipkbProcess:
+    """``slipkb worker`` (not started) for ``robot`` in real time against ``services`` (one
+    URL, or several: ``--service A,B``), with its output in ``log``."""
+    return SlipkbProcess(
+        ["worker", "--robot", robot, "--source", source, "--service", ",".join(services),
+         "--realtime", "--duration", "90", *options],
+        log,
+    )
+
+
+def served_by(client: PlannerClient, robot: str, detector: str | None,
+              after_seq: int = 0) -> Callable[[], bool]:
+    """A check: ``client``'s service sees ``robot``'s worker connected, its decision is
+    ``detector`` and the worker acknowledged that very decision (numbered after
+    ``after_seq``): the worker runs what this service decided."""
+
+    def check() -> bool:
+        state = client.robot(robot)
+        ack = state.acknowledged
+        return (
+            state.worker_connected
+            and state.decision is not None
+            and state.decision.detector == detector
+            and ack is not None
+            and ack.decision_seq == state.decision_seq
+            and ack.decision_seq > after_seq
+            and ack.detector == detector
+        )
+
+    return check

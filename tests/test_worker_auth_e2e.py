@@ -5,6 +5,7 @@ back after its hold-off (it is never left off for good)."""
 from __future__ import annotations
 
 import asyncio
+import socket
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -149,6 +150,77 @@ def test_a_refused_token_stops_the_link_with_a_reason(
     link = _link(snapshot, service, secrets["other-robot"])
     asyncio.run(asyncio.wait_for(link.run(asyncio.Event()), 20))
     assert link.stopped_reason is not None and "code 4403" in link.stopped_reason
+
+
+class _Standby:
+    """A loopback port that listens but never answers: where a second service would be. The
+    kernel completes the TCP handshake of whoever connects, so :meth:`contacted` tells whether
+    the link tried it."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(8)
+        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
+
+    def contacted(self) -> bool:
+        self.sock.setblocking(False)
+        try:
+            conn, _ = self.sock.accept()
+        except BlockingIOError:
+            return False
+        conn.close()
+        return True
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def standby() -> Iterator[_Standby]:
+    port = _Standby()
+    yield port
+    port.close()
+
+
+def test_a_refused_token_does_not_move_the_link_to_the_next_service(
+    snapshot: Any, service: ServiceThread, secrets: dict[str, str], standby: _Standby
+) -> None:
+    # Another replica would refuse the same token: moving on would only hammer them all.
+    kb = snapshot.kb
+    worker = Worker(ROBOT, open_source("sim:hold", kb=kb), kb)
+    worker.setup()
+    link = WorkerLink(worker, [service.url, standby.url], token=secrets["other-robot"])
+    asyncio.run(asyncio.wait_for(link.run(asyncio.Event()), 20))
+    assert link.stopped_reason is not None and "code 4403" in link.stopped_reason
+    assert link.hops == 0 and not standby.contacted()
+
+
+def test_a_displaced_worker_holds_off_on_the_same_service(
+    snapshot: Any, service: ServiceThread, secrets: dict[str, str], standby: _Standby
+) -> None:
+    # 4409 (another token's worker holds the robot) says the service is there: the link
+    # waits its hold-off and comes back to it, not to the next service.
+    async def scenario() -> None:
+        holder = _link(snapshot, service, secrets["legit"])
+        kb = snapshot.kb
+        worker = Worker(ROBOT, open_source("sim:hold", kb=kb), kb)
+        worker.setup()
+        twin = WorkerLink(worker, [service.url, standby.url], token=secrets["twin"],
+                          holdoff_initial=0.05, holdoff_max=5.0)
+        stop = asyncio.Event()
+        tasks = [asyncio.create_task(holder.run(stop))]
+        try:
+            await _until("the holder connects", lambda: holder.connected)
+            tasks.append(asyncio.create_task(twin.run(stop)))
+            await _until("the twin is refused three times in a row", lambda: twin.displaced >= 3)
+            assert twin.hops == 0 and twin.connects >= 3 and holder.connects == 1
+        finally:
+            stop.set()
+            await asyncio.wait_for(asyncio.gather(*tasks), 15)
+
+    asyncio.run(scenario())
+    assert not standby.contacted()
 
 
 def test_only_a_worker_token_bound_to_a_robot_registers_it(

@@ -7,7 +7,7 @@ import socket
 
 import pytest
 from slipkb.clients.errors import ClientError
-from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
+from slipkb.clients.worker_link import WorkerLink, run_worker, service_urls, worker_url
 from slipkb.detectors.runtime.worker import Worker
 from slipkb.detectors.sources import open_source
 
@@ -59,3 +59,63 @@ def test_the_worker_steps_on_while_the_service_is_away(kb):
     assert link.connects == 0
     assert sum("cannot connect" in e.text for e in worker.timeline) >= 1
     assert worker.motion is not None  # the motion monitor ran all along
+
+
+def _dead_port() -> int:
+    with socket.socket() as s:  # a loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("http://127.0.0.1:1,ftp://host", r"service URL 2 of 2 in 'http://127.0.0.1:1,ftp://host':"
+         r" service URL 'ftp://host': expected http://HOST:PORT"),
+        ("http://127.0.0.1:1,", r"service URL 2 of 2 in 'http://127.0.0.1:1,' is empty"),
+        ("http://a:1,http://b:2,http://a:1/", r"service URL 3 of 3 .*'http://a:1/' is given twice"),
+        ("127.0.0.1:8000", r"^service URL in '127.0.0.1:8000': service URL '127.0.0.1:8000'"),
+    ],
+)
+def test_a_bad_service_list_names_the_bad_item(text, message):
+    with pytest.raises(ClientError, match=message):
+        service_urls(text)
+
+
+def test_a_service_list_keeps_its_order():
+    assert service_urls("http://a:1, https://b:2/base") == ["http://a:1", "https://b:2/base"]
+    assert service_urls(["ws://a:1"]) == ["ws://a:1"]
+
+
+def test_with_several_services_the_next_is_tried_at_once_and_backoff_waits_for_a_round(kb):
+    # Both services are away: the link moves from the first to the second at once, backs off
+    # only after both failed, then goes round again; it never hammers (each round waits).
+    ports = [_dead_port(), _dead_port()]
+    worker = Worker("r1", open_source("sim:hold", kb=kb), kb)
+    worker.setup()
+    said: list[str] = []
+    link = WorkerLink(worker, [f"http://127.0.0.1:{p}" for p in ports], backoff_initial=0.02,
+                      backoff_max=0.05, jitter=0.0, on_status=said.append)
+    assert link.url == f"ws://127.0.0.1:{ports[0]}/v1/robots/r1/worker"
+
+    async def scenario() -> None:
+        stop = asyncio.Event()
+        running = asyncio.create_task(link.run(stop))
+        while sum("reconnecting in" in text for text in said) < 3:
+            await asyncio.sleep(0.005)
+        stop.set()
+        await asyncio.wait_for(running, 5)
+
+    asyncio.run(scenario())
+    a, b = (f"ws://127.0.0.1:{p}/v1/robots/r1/worker" for p in ports)
+    expected = [
+        f"link: cannot connect to {a}: ", f"link: {a} is away; moving to the next service, {b}",
+        f"link: cannot connect to {b}: ", f"link: all 2 services are away; reconnecting in",
+        f"link: cannot connect to {a}: ", f"link: {a} is away; moving to the next service, {b}",
+    ]
+    assert len(said) >= 6 and all(
+        text.startswith(start) for text, start in zip(said, expected, strict=False)
+    ), said
+    assert f"reconnecting in 0.02 s to {a} (round 1)" in said[3]
+    assert f"moving to the next service, {b}, now" in said[1]
+    assert link.hops >= 4 and link.connects == 0

@@ -1,8 +1,9 @@
 """``slipkb worker`` and ``slipkb demo``: the detector worker and the end-to-end demo.
 
-* ``worker --robot ID --source sim:SCRIPT|bag:PATH|csv:PATH --service URL [--kb DIR]
+* ``worker --robot ID --source sim:SCRIPT|bag:PATH|csv:PATH --service URL[,URL...] [--kb DIR]
   [--realtime|--fast] [--duration S]`` runs one robot's detector worker against a running
-  service (``slipkb serve``) and prints its timeline.
+  service (``slipkb serve``; several URLs: replicas, the next tried when one is gone) and
+  prints its timeline.
 * ``demo [--out DIR] [--no-figure]`` runs everything on this machine: the service (the real
   uvicorn server, in a thread of this process, on a free loopback port), one simulated robot
   with its worker (a real WebSocket over loopback) and a scripted task planner (the real HTTP
@@ -49,7 +50,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "add ?stop=wrench_sensor@T0[-T1] to stop a stream, dead= to send zeros, frozen= to repeat "
         "the last frame), bag:PATH or csv:PATH (replay a recording)",
     )
-    worker.add_argument("--service", required=True, metavar="URL", help="http://HOST:PORT")
+    worker.add_argument(
+        "--service",
+        required=True,
+        metavar="URL[,URL...]",
+        help="http://HOST:PORT; several, separated by commas, are replicas of one service: "
+        "when the current one is gone the worker moves to the next at once",
+    )
     add_token(worker)
     worker.add_argument("--kb", type=Path, default=None, metavar="DIR", help="knowledge base")
     pace = worker.add_mutually_exclusive_group()
@@ -106,12 +113,14 @@ def _worker(args: argparse.Namespace) -> int:
     # Here, not at the top: asyncio would be most of what `slipkb worker --help` imports.
     import asyncio
 
-    from slipkb.clients.worker_link import WorkerLink, run_worker, worker_url
+    from slipkb.clients.worker_link import WorkerLink, run_worker, service_urls, worker_url
     from slipkb.detectors.runtime.worker import Worker
     from slipkb.detectors.sources import open_source
     from slipkb.service.engine.snapshot import load_snapshot
 
-    url = worker_url(args.service, args.robot)  # a bad URL is an error before anything starts
+    # A bad URL is an error before anything starts.
+    services = service_urls(args.service)
+    url = ", ".join(worker_url(service, args.robot) for service in services)
     kb = load_snapshot(args.kb).kb
     source = open_source(args.source, kb=kb, seed=args.seed)
 
@@ -120,13 +129,14 @@ def _worker(args: argparse.Namespace) -> int:
             print(worker_row(entry.t, entry.kind, entry.text), flush=True)
 
     print(
-        f"slipkb worker: robot {args.robot}, source {args.source}, service {url}"
+        f"slipkb worker: robot {args.robot}, source {args.source}, "
+        f"service{'s' if len(services) > 1 else ''} {url}"
         + (" (simulated world)" if args.source.startswith("sim:") else ""),
         flush=True,
     )
     worker = Worker(args.robot, source, kb, stale_after=args.stale_after, on_entry=show)
     worker.setup()
-    link = WorkerLink(worker, args.service, token=args.token)
+    link = WorkerLink(worker, services, token=args.token)
 
     async def main() -> None:
         stop = asyncio.Event()
@@ -154,7 +164,9 @@ def _worker(args: argparse.Namespace) -> int:
     print(
         f"slipkb worker: done at t={worker.t:.2f} s, decision #{worker.decision_seq} "
         f"({detector or 'no detector'} -> {controller or 'no controller'})"
-        f", {link.connects} connection(s){outcome}",
+        f", {link.connects} connection(s)"
+        + (f", {link.hops} move(s) to another service" if link.hops else "")
+        + outcome,
         flush=True,
     )
     return 0

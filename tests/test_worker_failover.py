@@ -1,0 +1,60 @@
+"""Failover on loopback: two real ``slipkb serve`` processes, a real ``slipkb worker --service
+A,B``, and ``kill -9`` of the worker's service: the worker is served by the other within 2 s.
+
+The services keep embedded stores (nothing shared), so the test gives each the robot's task
+itself, and a different one: the worker converging on B's decision, not the one it ran on A,
+is what shows that B serves it (through the level-triggered hello). With replicas on a shared
+store the same shape holds with one task set once.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from processes import served_by, serving_replicas, wait_for, worker_process
+from slipkb.clients.planner import PlannerClient
+
+pytestmark = pytest.mark.e2e
+
+ROBOT = "failover_robot"
+
+#: The issue's bound: a killed replica's workers are served by another within 2 s.
+FAILOVER_SECONDS = 2.0
+
+
+def test_a_worker_is_served_by_the_other_service_within_2_s_of_a_kill_9(
+    tmp_path: Path, snapshot: Any
+) -> None:
+    carry = snapshot.decide("hold", "carry").detector
+    hand_over = snapshot.decide("hold", "hand_over").detector
+    assert carry != hand_over  # so the decision tells the services apart
+    with (
+        serving_replicas(tmp_path, 2) as (a, b),
+        PlannerClient(a.url, timeout=5.0) as on_a,
+        PlannerClient(b.url, timeout=5.0) as on_b,
+    ):
+        on_a.set_task(ROBOT, "carry")
+        on_b.set_task(ROBOT, "hand_over")
+        with worker_process(tmp_path / "worker.log", ROBOT, [a.url, b.url]) as worker:
+            worker.start()
+            wait_for("the worker to run A's decision", served_by(on_a, ROBOT, carry))
+            assert not on_b.robot(ROBOT).worker_connected
+
+            killed = time.monotonic()
+            assert a.stop(signal.SIGKILL) == -signal.SIGKILL
+            # Polled past the bound, so a slow failover reports its time rather than a bare
+            # timeout; the bound itself is asserted on the time measured from the kill.
+            wait_for("the worker to run B's decision", served_by(on_b, ROBOT, hand_over),
+                     timeout=30.0, interval=0.02)
+            took = time.monotonic() - killed
+            print(f"failover: served by B {took:.3f} s after kill -9 of A")
+            log = worker.output()
+            assert took <= FAILOVER_SECONDS, log
+            assert worker.alive(), log
+            assert f"moving to the next service, ws://127.0.0.1:{b.port}/" in log
+            assert "all 2 services are away" not in log  # the move was at once, no backoff
+            assert log.count("link: connected") == 2, log
