@@ -29,3 +29,16 @@ def test_run_lengths_must_be_finite_positive_seconds(
         main(argv)
     assert exc.value.code == 2
     assert "expected a finite number of seconds > 0" in capsys.readouterr().err
+
+
+def test_a_bad_service_in_the_list_is_named_before_the_worker_starts(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    code = main(["worker", "--robot", "r", "--service", "http://127.0.0.1:9,127.0.0.1:10",
+                 "--source", "sim:hold", "--duration", "1"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("slipkb worker: error: service URL 2 of 2 in "
+                          "'http://127.0.0.1:9,127.0.0.1:10': service URL '127.0.0.1:10': "
+                          "expected http://HOST:PORT"), err
+    assert "Traceback" not in err

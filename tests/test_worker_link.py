@@ -110,7 +110,7 @@ def test_with_several_services_the_next_is_tried_at_once_and_backoff_waits_for_a
     a, b = (f"ws://127.0.0.1:{p}/v1/robots/r1/worker" for p in ports)
     expected = [
         f"link: cannot connect to {a}: ", f"link: {a} is away; moving to the next service, {b}",
-        f"link: cannot connect to {b}: ", f"link: all 2 services are away; reconnecting in",
+        f"link: cannot connect to {b}: ", "link: all 2 services are away; reconnecting in",
         f"link: cannot connect to {a}: ", f"link: {a} is away; moving to the next service, {b}",
     ]
     assert len(said) >= 6 and all(
