@@ -252,3 +252,47 @@ def test_workers_n_runs_n_replicas_on_one_port(tmp_path: Path,
         assert listed["replica"] in alive  # whichever the kernel gave this connection
         assert service.stop() == 0
     assert "2 replicas (edge-1 .. edge-2)" in service.output()
+
+
+def test_kill_9_of_a_replica_loses_no_acknowledged_change_and_its_worker_is_served_by_another(
+    tmp_path: Path, postgres_url: str, snapshot: Any,  # noqa: F811
+) -> None:
+    import signal
+
+    from processes import served_by, wait_for, worker_process
+    from slipkb.clients.planner import PlannerClient
+
+    robot = "failover_robot"
+    carry = snapshot.decide("hold", "carry").detector
+    hand_over = snapshot.decide("hold", "hand_over").detector
+    assert carry != hand_over  # so the decision shows which task is served
+    a, b = replica(tmp_path, postgres_url, "a"), replica(tmp_path, postgres_url, "b")
+    with a, b, PlannerClient(a.url, timeout=5.0) as on_a, \
+            PlannerClient(b.url, timeout=5.0) as on_b:
+        a.start()
+        b.start()
+        on_a.set_task(robot, "hand_over")
+        with worker_process(tmp_path / "worker.log", robot, [a.url, b.url]) as worker:
+            worker.start()
+            wait_for("the worker to run A's decision", served_by(on_a, robot, hand_over))
+            wait_for("B to show the worker on A", lambda: httpx.get(
+                f"{b.url}/v1/robots/{robot}").json()["worker_replica"] == "a")
+            # Acknowledged by A, then A is killed at once: the change is B's to serve.
+            on_a.set_task(robot, "carry")
+            killed = time.monotonic()
+            assert a.stop(signal.SIGKILL) == -signal.SIGKILL
+
+            def served_by_b() -> bool:
+                shown = httpx.get(f"{b.url}/v1/robots/{robot}").json()
+                return bool(shown["worker_replica"] == "b" and shown["decision"]
+                            and shown["decision"]["detector"] == carry)
+
+            wait_for("B to serve the worker", served_by_b, timeout=30.0, interval=0.02)
+            served = time.monotonic() - killed
+            wait_for("the worker to run B's decision", served_by(on_b, robot, carry),
+                     timeout=30.0, interval=0.02)
+            converged = time.monotonic() - killed
+            print(f"replica failover: B serves the worker {served:.3f} s after kill -9 of A, "
+                  f"the worker runs B's decision after {converged:.3f} s")
+            assert served <= 2.0, worker.output()
+            assert on_b.robot(robot).task == "carry"
