@@ -71,17 +71,38 @@ class HubStats:
 
 
 @dataclass(frozen=True)
+class EncodedDecision:
+    """A decision message as pushed: its JSON text (encoded once), and what the session keeps
+    of it until acknowledged (:meth:`.DecisionMessages.encoded` builds it)."""
+
+    decision_seq: int
+    detector: Selected | None
+    controller: Selected | None
+    text: str
+
+    @property
+    def message(self) -> DecisionMessage:
+        """The message the text is (parsed on demand: a push never needs the model)."""
+        return DecisionMessage.model_validate_json(self.text)
+
+
+@dataclass(frozen=True)
 class Outgoing:
     """One item of a worker's outbox: a decision or a command (encoded once), or an order to
     close."""
 
     kind: Literal["decision", "command", "close"]
-    message: DecisionMessage | None = None
     text: str = ""
     #: ``time.perf_counter()`` when the worker message that caused it arrived (push latency).
     origin: float | None = None
     close_code: int = 1000
     close_reason: str = ""
+
+    @property
+    def message(self) -> DecisionMessage | None:
+        """The decision sent, parsed from its text (None for a command or a close): for
+        readers other than the sender, which sends the text as it is."""
+        return DecisionMessage.model_validate_json(self.text) if self.kind == "decision" else None
 
 
 class WorkerSession:
@@ -113,14 +134,14 @@ class WorkerSession:
         """Order the connection closed once what is queued before it was sent."""
         self.put(Outgoing("close", close_code=code, close_reason=reason))
 
-    def send(self, message: DecisionMessage, origin: float | None) -> bool:
+    def send(self, decision: EncodedDecision, origin: float | None) -> bool:
         """Queue a decision and remember it until acknowledged; False when the session closed."""
         if self.closed:
             return False
-        self.pending[message.decision_seq] = (message.detector, message.controller)
+        self.pending[decision.decision_seq] = (decision.detector, decision.controller)
         if len(self.pending) > MAX_PENDING:
             del self.pending[min(self.pending)]
-        self.put(Outgoing("decision", message, message.model_dump_json(), origin))
+        self.put(Outgoing("decision", decision.text, origin))
         return True
 
     def send_command(self, message: MotionCommandMessage) -> bool:

@@ -16,10 +16,11 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
+from pydantic_core import to_json
 from slipkb.ontology.algorithms import controller_parameters, detector_parameters
 from slipkb.ontology.model import Decision, KnowledgeBase
 from slipkb.ontology.protocol import ActiveState, DecisionMessage, Selected
-from slipkb.service.fleet.fanout import WorkerSession
+from slipkb.service.fleet.fanout import EncodedDecision, WorkerSession
 from slipkb.service.fleet.robots import RobotRecord
 
 
@@ -35,6 +36,9 @@ class DecisionMessages:
             **{("detector", d.name): _selected(kb, "detector", d.name) for d in kb.detectors},
             **{("controller", c.name): _selected(kb, "controller", c.name) for c in kb.controllers},
         }
+        #: The JSON around ``decision_seq``/``activate``/``deactivate`` of each decision seen,
+        #: by what it says (:meth:`_parts`): a push fills in only what differs per push.
+        self._texts: dict[tuple[Any, ...], tuple[str, str]] = {}
 
     def key(self, decision: Decision | None) -> tuple[Any, ...] | None:
         """What a worker acts on: contexts, sensors, detector and controller with parameters.
@@ -56,24 +60,68 @@ class DecisionMessages:
 
     def message(self, robot: RobotRecord, decision: Decision) -> DecisionMessage:
         """The message that brings ``robot``'s worker to ``decision``, as its ``decision_seq``."""
+        return self.encoded(robot, decision).message
+
+    def encoded(self, robot: RobotRecord, decision: Decision) -> EncodedDecision:
+        """:meth:`message` as a push sends it: its JSON text, byte for byte what
+        ``message.model_dump_json()`` gives, built without the model.
+
+        Every field comes from the snapshot or the hub (names the knowledge base checked,
+        parameters typed when it loaded), so nothing needs validating; and what only changes
+        with the decision is encoded once per decision, not once per push: a push costs a
+        dict lookup, two short lists and one string join (building and dumping the pydantic
+        model cost about half the server's CPU per push)."""
         detector = self._selected.get(("detector", decision.detector or ""))
         controller = self._selected.get(("controller", decision.controller or ""))
         wanted = [(s.name, parameters_key(s.parameters)) for s in (detector, controller) if s]
         active = expected_active(robot.session, robot.acked)
-        return DecisionMessage(
-            decision_seq=robot.decision_seq,
-            motion=decision.motion,
-            task=decision.task,
-            sensors=sorted(decision.sensors),
-            detector=detector,
-            controller=controller,
-            activate=[name for name, key in wanted if active.get(name) != key],
-            deactivate=sorted(set(active) - {name for name, _ in wanted}),
-            strategy=decision.strategy,
-            kb_hash=decision.kb_hash,
-            kb_revision=self._kb_revision,
-            reason=decision.explanation.summary,
+        activate = [name for name, key in wanted if active.get(name) != key]
+        deactivate = sorted(set(active) - {name for name, _ in wanted})
+        head, tail = self._parts(decision, detector, controller)
+        text = (
+            f'{{"type":"decision","decision_seq":{robot.decision_seq},{head},'
+            f'"activate":{to_json(activate).decode()},'
+            f'"deactivate":{to_json(deactivate).decode()},{tail}}}'
         )
+        return EncodedDecision(robot.decision_seq, detector, controller, text)
+
+    def _parts(
+        self, decision: Decision, detector: Selected | None, controller: Selected | None
+    ) -> tuple[str, str]:
+        """The JSON members of the message before ``activate`` (from ``motion``) and after
+        ``deactivate``, without braces: encoded by pydantic's serializer, as the whole model
+        would be, once per distinct decision."""
+        reason = decision.explanation.summary
+        key = (
+            decision.motion,
+            decision.task,
+            decision.sensors,
+            decision.detector,  # a name stands for this builder's selection and parameters
+            decision.controller,
+            decision.strategy,
+            decision.kb_hash,
+            reason,
+        )
+        parts = self._texts.get(key)
+        if parts is None:
+            head = {
+                "motion": decision.motion,
+                "task": decision.task,
+                "sensors": sorted(decision.sensors),
+                "detector": detector,
+                "controller": controller,
+            }
+            tail = {
+                "strategy": decision.strategy,
+                "kb_hash": decision.kb_hash,
+                "kb_revision": self._kb_revision,
+                "reason": reason,
+            }
+            parts = (to_json(head).decode()[1:-1], to_json(tail).decode()[1:-1])
+            if len(self._texts) >= _MAX_TEXTS:
+                self._texts.clear()  # notes that vary (times, counts) would grow it for ever
+            self._texts[key] = parts
+        return parts
 
 
 def expected_active(
@@ -108,6 +156,8 @@ def expected_active(
 #: Each entry keeps its mapping alive, so an id is never another mapping's while it is here.
 _KEYS: dict[int, tuple[Mapping[str, Any], str]] = {}
 _MAX_KEYS = 4096
+#: Distinct decisions whose JSON parts one builder keeps (contexts x strategies x notes).
+_MAX_TEXTS = 4096
 
 
 def parameters_key(parameters: Mapping[str, Any]) -> str:

@@ -82,11 +82,11 @@ class Pusher:
             return False
         self._stats.decisions += 1
         robot.decision_seq += 1
-        message = messages.message(robot, decision)
-        if robot.session is not None and robot.session.send(message, origin):
+        encoded = messages.encoded(robot, decision)
+        if robot.session is not None and robot.session.send(encoded, origin):
             self._stats.pushes += 1
         if self._events.listened(robot.name):  # built only when someone listens: the hot path
-            event = {**message.model_dump(), "decision": decision.to_json()}
+            event = {**encoded.message.model_dump(), "decision": decision.to_json()}
             data = DecisionEvent.model_validate(event).payload()
             self._events.publish(robot.name, "decision", data)
         return True
