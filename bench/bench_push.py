@@ -407,7 +407,9 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
     )
     server_cpu, began = server.cpu_seconds(), time.perf_counter()
     floor = await echo_fleet(ws_url, args.robots, args.rate, args.seconds)
-    floor["server_cpu_share"] = (server.cpu_seconds() - server_cpu) / (time.perf_counter() - began)
+    echo_cpu = server.cpu_seconds() - server_cpu
+    floor["server_cpu_share"] = echo_cpu / (time.perf_counter() - began)
+    floor["server_cpu_per_change_ms"] = echo_cpu * 1000 / floor["n"]
     print(
         f"echo fleet:     p50 {floor['p50_ms']:.3f} ms  p99 {floor['p99_ms']:.3f} ms "
         f"max {floor['max_ms']:.1f} ms (the fleet's load on the bare echo route; server CPU "
@@ -418,7 +420,9 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
         put_task(server.url, f"robot{i:03d}", ["pick", "carry", "place", "hand_over"][i % 4])
     server_cpu, client_cpu = server.cpu_seconds(), time.process_time()
     many = await fleet(ws_url, args.robots, args.rate, args.seconds)
-    many["server_cpu_share"] = (server.cpu_seconds() - server_cpu) / many["wall_s"]
+    fleet_cpu = server.cpu_seconds() - server_cpu
+    many["server_cpu_share"] = fleet_cpu / many["wall_s"]
+    many["server_cpu_per_change_ms"] = fleet_cpu * 1000 / max(1, many["changes_sent"])
     many["load_generator_cpu_share"] = (time.process_time() - client_cpu) / many["wall_s"]
     print(
         f"{args.robots} robots x {args.rate:g} Hz x {args.seconds:g} s: "
@@ -438,7 +442,22 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
         " ms",
         flush=True,
     )
-    return {"baseline_echo": base, "one_robot": solo, "echo_fleet": floor, "fleet": many}
+    # The yardstick: what the server spends on one change against what the bare echo
+    # of the same load costs it (a change is a frame in and one out there; here a change, its
+    # decision and the worker's ack).
+    ratio = many["server_cpu_per_change_ms"] / floor["server_cpu_per_change_ms"]
+    print(
+        f"  server CPU per change: {many['server_cpu_per_change_ms']:.3f} ms, echo "
+        f"{floor['server_cpu_per_change_ms']:.3f} ms: {ratio:.2f}x the echo's (target <= 1.5x)",
+        flush=True,
+    )
+    return {
+        "baseline_echo": base,
+        "one_robot": solo,
+        "echo_fleet": floor,
+        "fleet": many,
+        "ratio_server_cpu_per_change_vs_echo": ratio,
+    }
 
 
 def _stalls(figures: dict[str, Any]) -> str:

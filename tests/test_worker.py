@@ -61,12 +61,12 @@ class Service:
 
     def decision(self, seq, motion, task, sensors=None) -> DecisionMessage:
         self.robot.decision_seq = seq
-        message = self.messages.message(self.robot, self.snapshot.decide(motion, task, sensors))
+        encoded = self.messages.encoded(self.robot, self.snapshot.decide(motion, task, sensors))
         session = self.robot.session
-        session.send(message, None)
+        session.send(encoded, None)
         while not session.outbox.empty():  # the connection's sender would take it
             session.outbox.get_nowait()
-        return message
+        return encoded.message
 
     def receive(self, messages) -> None:
         for message in messages:
