@@ -69,8 +69,9 @@ class DecisionMessages:
         Every field comes from the snapshot or the hub (names the knowledge base checked,
         parameters typed when it loaded), so nothing needs validating; and what only changes
         with the decision is encoded once per decision, not once per push: a push costs a
-        dict lookup, two short lists and one string join (building and dumping the pydantic
-        model cost about half the server's CPU per push)."""
+        dict lookup, two short lists and one string join (validating and dumping the model
+        cost about 28 us of the 210 us a change and its ack took in the hub, measured in
+        process on a loaded machine)."""
         detector = self._selected.get(("detector", decision.detector or ""))
         controller = self._selected.get(("controller", decision.controller or ""))
         wanted = [(s.name, parameters_key(s.parameters)) for s in (detector, controller) if s]
