@@ -286,8 +286,11 @@ def _serve(args: argparse.Namespace) -> int:
         # an earlier version is imported here, before the service answers anyone.
         open_robot_store(settings.state_file).close()
 
+    # The server that ``listening`` reports on (in a --workers child: that child's).
+    running: list[Server] = []
+
     def listening(host: str, port: int) -> None:
-        hub = server.hub
+        hub = running[-1].hub
         assert hub is not None  # the server listens only after start-up made the hub
         revision = getattr(hub.snapshot, "kb_revision", None)
         history = f"revision {revision}, " if revision is not None else ""
@@ -320,13 +323,13 @@ def _serve(args: argparse.Namespace) -> int:
         from slipkb.clients.cli.replicas import serve_workers
 
         def replica(replica_settings: Any, sockets: list[Any]) -> None:
-            nonlocal server  # the one that ``listening`` reports on, in this child
-            server = Server(replica_settings, options=options, on_ready=listening)
-            server.run(sockets=sockets)
+            running.append(Server(replica_settings, options=options, on_ready=listening))
+            running[-1].run(sockets=sockets)
 
         return serve_workers(settings, args.workers, replica)
     server = Server(settings, snapshot=None if history else snapshot, history=history,
                     options=options, on_ready=listening)
+    running.append(server)
     server.run()
     why = f" ({server.received[0].name})" if server.received else ""
     print(f"slipkb serve: stopped{why}", flush=True)
