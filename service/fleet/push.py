@@ -18,6 +18,9 @@ from slipkb.service.fleet.messages import DecisionMessages
 from slipkb.service.fleet.motion import noted
 from slipkb.service.fleet.robots import RobotRecord
 
+#: Noted decisions kept for reuse (then the dict starts again).
+NOTED_KEPT = 4096
+
 
 class Pusher:
     """The snapshot and strategy in force, and the push of each robot's changed decision.
@@ -39,6 +42,9 @@ class Pusher:
         _check_strategy(snapshot, self._strategy)
         self._snapshot = snapshot
         self._messages = DecisionMessages(snapshot.kb, snapshot.kb_revision)
+        #: (id of a decision, note) -> (that decision, its noted copy): every push of a robot
+        #: in the same context and note shares one copy instead of making its own.
+        self._noted: dict[tuple[int, str | None], tuple[Decision, Decision | None]] = {}
         self._stats = stats
         self._events = events
 
@@ -72,7 +78,7 @@ class Pusher:
 
         The decision's summary (and so the push's ``reason``) gets the robot's motion note
         in front (:func:`~.motion.noted`): set ``robot.motion_note`` before."""
-        decision = noted(decision, robot.motion_note)
+        decision = self._noted_copy(decision, robot.motion_note)
         messages = self._messages
         if not force and messages.key(decision) == messages.key(robot.decision):
             robot.decision = decision
@@ -90,6 +96,20 @@ class Pusher:
             data = DecisionEvent.model_validate(event).payload()
             self._events.publish(robot.name, "decision", data)
         return True
+
+    def _noted_copy(self, decision: Decision | None, note: str | None) -> Decision | None:
+        if decision is None or not note:
+            return decision
+        key = (id(decision), note)
+        cached = self._noted.get(key)
+        # The decision is kept in the entry, so its id cannot be reused while it is cached.
+        if cached is not None and cached[0] is decision:
+            return cached[1]
+        if len(self._noted) >= NOTED_KEPT:
+            self._noted.clear()
+        copy = noted(decision, note)
+        self._noted[key] = (decision, copy)
+        return copy
 
     def renote(self, robot: RobotRecord) -> Decision | None:
         """The robot's decision again, with its current motion note (what it runs is the

@@ -103,6 +103,10 @@ class ServerOptions:
     ssl_keyfile: str | None = None
     #: Proxies whose X-Forwarded-For/-Proto are believed (uvicorn's --forwarded-allow-ips).
     forwarded_allow_ips: str | None = None
+    #: permessage-deflate on WebSockets. Off: a worker's frames are a few hundred bytes of
+    #: JSON, which deflate hardly shrinks, and compressing and inflating each one was a large
+    #: part of the server's CPU per push (bench/bench_push.py; README, Speed).
+    ws_per_message_deflate: bool = False
 
 
 class Server(uvicorn.Server):
@@ -168,6 +172,7 @@ class Server(uvicorn.Server):
             ssl_certfile=opts.ssl_certfile,
             ssl_keyfile=opts.ssl_keyfile,
             forwarded_allow_ips=opts.forwarded_allow_ips,
+            ws_per_message_deflate=opts.ws_per_message_deflate,
         )
         super().__init__(config)
         self.received: list[signal.Signals] = []
