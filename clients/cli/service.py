@@ -85,6 +85,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "only (default: $SLIPKB_TOKENS_FILE)",
     )
     serve.add_argument(
+        "--tokens-in-store", action="store_true", default=None,
+        help="with --store: the tokens are the shared store's (slipkb token add --store URL), "
+        "the same on every replica; instead of --tokens FILE (default: "
+        "$SLIPKB_TOKENS_IN_STORE)",
+    )
+    serve.add_argument(
         "--allow-origin", action="append", default=None, metavar="ORIGIN",
         help="a browser origin (https://host:port) that may write and open the worker channel; "
         "repeat for more (default: $SLIPKB_ALLOWED_ORIGINS, none)",
@@ -236,6 +242,7 @@ def _serve(args: argparse.Namespace) -> int:
         "watch": args.watch,
         "watch_seconds": args.watch_seconds,
         "tokens_file": args.tokens,
+        "tokens_in_store": args.tokens_in_store,
         "allowed_origins": args.allow_origin,
         "allowed_hosts": args.allow_host,
         "anonymous_read": args.anonymous_read,
@@ -257,6 +264,13 @@ def _serve(args: argparse.Namespace) -> int:
         read_tokens(settings.tokens_file)  # missing or malformed: said before the slow load
     if settings.store is not None:
         _check_shared(settings, args.workers)
+    if settings.tokens_in_store:
+        from slipkb.service.replicas.token_store import PostgresTokenStore
+
+        store = PostgresTokenStore(settings.store, "serve")
+        if not store.records():
+            print(f"slipkb serve: no tokens in {store.where} yet: every call is refused until "
+                  "one is added (slipkb token add --store URL ...)", flush=True)
     elif args.workers != 1:
         raise SlipkbError("--workers N needs a shared store (--store postgresql://...): "
                           "replicas of one port share their robots and revisions through it")
@@ -306,7 +320,7 @@ def _serve(args: argparse.Namespace) -> int:
         )
         shown = f"[{host}]" if ":" in host else host
         print(f"slipkb serve: the operator's page is at {scheme}://{shown}:{port}/", flush=True)
-        if settings.tokens_file is None:
+        if settings.tokens_file is None and not settings.tokens_in_store:
             print(
                 "slipkb serve: no tokens configured (--tokens FILE): loopback only, and every "
                 "local caller may do everything",

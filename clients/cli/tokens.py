@@ -1,7 +1,9 @@
-"""``slipkb token add|list|remove``: the tokens file of ``slipkb serve --tokens FILE``.
+"""``slipkb token add|list|remove``: the tokens of ``slipkb serve --tokens FILE``, or of the
+replicas' shared store (``--store URL``, served with ``--tokens-in-store``).
 
-These edit the file directly (no service needed); a running service picks the change up
-within a second. The secret of a new token is printed once, and only its hash is stored.
+These change the file or the store directly (no service needed); a running service picks
+the change up within a second (a file) or on the news of it (every replica of the store).
+The secret of a new token is printed once, and only its hash is stored.
 """
 
 from __future__ import annotations
@@ -10,8 +12,12 @@ import argparse
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from slipkb.clients.cli.commands import add_command
+
+if TYPE_CHECKING:
+    from slipkb.service.access import TokenStore
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -43,19 +49,35 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _file_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--tokens", type=Path, default=None, metavar="FILE",
-                        help="the tokens file (default: $SLIPKB_TOKENS_FILE)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--tokens", type=Path, default=None, metavar="FILE",
+                       help="the tokens file (default: $SLIPKB_TOKENS_FILE)")
+    where.add_argument("--store", default=None, metavar="URL",
+                       help="the shared store of replicas (postgresql://...) whose tokens "
+                       "slipkb serve --store URL --tokens-in-store takes")
 
 
-def _path(args: argparse.Namespace) -> Path:
+def _store(args: argparse.Namespace) -> TokenStore:
+    """The store ``--tokens FILE`` or ``--store URL`` (or ``$SLIPKB_TOKENS_FILE``) names."""
     from slipkb.ontology.errors import SlipkbError
+    from slipkb.service.access import TokensFile
 
+    if args.store is not None:
+        from slipkb.service.replicas.database import is_store_url
+        from slipkb.service.replicas.token_store import PostgresTokenStore
+
+        if not is_store_url(args.store):
+            raise SlipkbError(f"--store {args.store!r}: expected a PostgreSQL URL "
+                              "(postgresql://user@host:port/db)")
+        # The news of a change say who made it: this command, not a replica.
+        return PostgresTokenStore(args.store, "slipkb-token")
     if args.tokens is not None:
-        return Path(args.tokens)
+        return TokensFile(Path(args.tokens))
     env = os.environ.get("SLIPKB_TOKENS_FILE")
     if not env:
-        raise SlipkbError("which tokens file? give --tokens FILE or set SLIPKB_TOKENS_FILE")
-    return Path(env)
+        raise SlipkbError("which tokens? give --tokens FILE (or set SLIPKB_TOKENS_FILE), or "
+                          "--store URL for the shared store of replicas")
+    return TokensFile(Path(env))
 
 
 def _split(text: str) -> list[str]:
@@ -63,33 +85,21 @@ def _split(text: str) -> list[str]:
 
 
 def _add(args: argparse.Namespace) -> int:
-    from slipkb.service.access import TokenRecord, new_token, update_tokens
-
-    path = _path(args)
+    store = _store(args)
     robots = None if args.robots is None else _split(args.robots)
-    made: list[tuple[TokenRecord, str]] = []
-
-    def add(records: list[TokenRecord]) -> list[TokenRecord]:
-        made.append(new_token(args.subject, _split(args.roles), robots, rate=args.rate,
-                              taken=[r.id for r in records]))
-        return [*records, made[0][0]]
-
-    update_tokens(path, add)
-    record, secret = made[0]
+    record, secret = store.add(args.subject, _split(args.roles), robots, rate=args.rate)
     if args.json:
         print(json.dumps({**record.public(), "secret": secret}, indent=2))
         return 0
     bound = f", robots {', '.join(record.robots)}" if record.robots is not None else ""
     print(f"token {record.id} for {record.subject} (roles {', '.join(record.roles)}{bound}) "
-          f"added to {path}")
+          f"added to {store.where}")
     print(f"secret (shown once, only its hash is kept): {secret}")
     return 0
 
 
 def _list(args: argparse.Namespace) -> int:
-    from slipkb.service.access import read_tokens
-
-    records = read_tokens(_path(args))
+    records = _store(args).records()
     if args.json:
         print(json.dumps([r.public() for r in records], indent=2))
         return 0
@@ -104,19 +114,7 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _remove(args: argparse.Namespace) -> int:
-    from slipkb.ontology.errors import SlipkbError
-    from slipkb.service.access import TokenRecord, read_tokens, update_tokens
-
-    path = _path(args)
-    read_tokens(path)  # a missing or malformed file is said as such, before any lock
-
-    def remove(records: list[TokenRecord]) -> list[TokenRecord]:
-        kept = [r for r in records if r.id != args.id]
-        if len(kept) == len(records):
-            known = ", ".join(r.id for r in records) or "none"
-            raise SlipkbError(f"{path}: no token {args.id!r} (ids: {known})")
-        return kept
-
-    update_tokens(path, remove)
-    print(f"token {args.id} removed from {path}")
+    store = _store(args)
+    store.remove(args.id)
+    print(f"token {args.id} removed from {store.where}")
     return 0

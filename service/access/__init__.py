@@ -4,6 +4,8 @@ One module per job:
 
 * ``roles`` -- :class:`~.roles.Principal`, the roles and what each implies;
 * ``tokens`` -- the tokens file (hashes only), new tokens and their secrets;
+* ``store`` -- where tokens are kept (:class:`~.store.TokenStore`: a file, or the shared
+  store of replicas in ``service/replicas/token_store.py``);
 * ``registry`` -- the tokens in force, re-read when the file changes;
 * ``rate`` -- a token bucket per token.
 
@@ -13,6 +15,7 @@ Domain code: no web framework here (``service/http/auth.py`` applies it to reque
 from slipkb.service.access.rate import RateLimiter
 from slipkb.service.access.registry import TokenRegistry
 from slipkb.service.access.roles import LOCAL, ROLES, Principal, anonymous, granted
+from slipkb.service.access.store import TokenNotFound, TokensFile, TokenStore
 from slipkb.service.access.tokens import (
     TokenInputError,
     TokenRecord,
@@ -29,8 +32,11 @@ __all__ = [
     "Principal",
     "RateLimiter",
     "TokenInputError",
+    "TokenNotFound",
     "TokenRecord",
     "TokenRegistry",
+    "TokenStore",
+    "TokensFile",
     "TokensFileError",
     "anonymous",
     "granted",

@@ -52,6 +52,7 @@ from slipkb.service.kb.files import FileLimits
 from slipkb.service.kb.revisions import RevisionStore
 from slipkb.service.replicas.replica import Replica
 from slipkb.service.replicas.stores import SharedStores, default_name, open_shared
+from slipkb.service.replicas.token_store import PostgresTokenStore
 
 log = logging.getLogger(__name__)
 
@@ -143,6 +144,10 @@ def create_app(
     if settings.tokens_file is not None:
         # Read now: a missing or malformed file stops the build with where it is bad.
         runtime.tokens = TokenRegistry(settings.tokens_file)
+    elif settings.tokens_in_store and settings.store is not None:
+        # Read now too; the replica's listener reloads them on every "tokens" news.
+        runtime.tokens = TokenRegistry(PostgresTokenStore(
+            settings.store, settings.replica or default_name(settings.port)))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -18,7 +18,8 @@ def _registry(runtime: RuntimeDep) -> Any:
         raise ProblemError(
             409, "no-tokens", "No tokens configured",
             "the service runs without tokens (loopback only, everyone local may do "
-            "everything); start it with --tokens FILE (SLIPKB_TOKENS_FILE)",
+            "everything); start it with --tokens FILE (SLIPKB_TOKENS_FILE), or with --store URL "
+            "--tokens-in-store",
         )
     return runtime.tokens
 
@@ -33,7 +34,8 @@ async def list_tokens(runtime: RuntimeDep) -> dict[str, Any]:
 
 @router.post(
     "/reload",
-    summary="Read the tokens file again now (it is also re-read within a second of a change)",
+    summary="Read the tokens again now (a file is also re-read within a second of a change, "
+    "the shared store's on the news of one)",
     responses={422: {"description": "the file does not read; the tokens in force stay"}},
     operation_id="reloadTokens",
 )

@@ -55,14 +55,18 @@ def check_exposure(settings: Settings) -> None:
     """Refuse to listen beyond loopback without tokens: there every caller may do everything.
 
     Raises:
-        SlipkbError: ``settings.host`` is not loopback and no tokens file is configured.
+        SlipkbError: ``settings.host`` is not loopback and no tokens are configured (neither
+            a tokens file nor the shared store's tokens).
     """
-    if settings.tokens_file is None and not is_loopback(settings.host):
+    if settings.tokens_file is None and not settings.tokens_in_store and not is_loopback(
+        settings.host
+    ):
         raise SlipkbError(
             f"refusing to listen on {settings.host} without tokens: anyone who reaches it could "
             "set tasks, swap the strategy and take over workers. Create tokens (slipkb token "
-            "add --tokens FILE ...) and start with --tokens FILE (SLIPKB_TOKENS_FILE), or "
-            "listen on 127.0.0.1"
+            "add --tokens FILE ...) and start with --tokens FILE (SLIPKB_TOKENS_FILE), or with "
+            "--store URL take them from the shared store (slipkb token add --store URL ...; "
+            "--tokens-in-store), or listen on 127.0.0.1"
         )
 
 
@@ -77,7 +81,8 @@ def guard_hosts(settings: Settings) -> Settings:
     another site whose name it re-points at 127.0.0.1 (DNS rebinding) would reach the service
     as a same-origin page. Its requests carry its own name as ``Host``, and are refused.
     """
-    if settings.tokens_file is not None or settings.allowed_hosts is not None:
+    if (settings.tokens_file is not None or settings.tokens_in_store
+            or settings.allowed_hosts is not None):
         return settings
     hosts = sorted({*LOOPBACK_HOSTS, settings.host.strip("[]").lower()})
     return settings.model_copy(update={"allowed_hosts": hosts})

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 #: An origin as browsers send it: scheme, host and an optional port; no path, no trailing slash.
@@ -134,6 +134,12 @@ class Settings(BaseSettings):
         description="the tokens file (slipkb token add); None = no tokens: the service listens "
         "on loopback only and every local caller may do everything",
     )
+    tokens_in_store: bool = Field(
+        default=False,
+        description="take the tokens from the shared store (slipkb token add --store URL), "
+        "so every replica has the same ones and a removed token is refused by all at once; "
+        "needs store, and replaces tokens_file",
+    )
     rate_limit: float = Field(
         default=100.0, gt=0, le=1e6,
         description="requests per second a token may make on average (a token's own rate "
@@ -172,6 +178,18 @@ class Settings(BaseSettings):
                 "without --store the service keeps its state in embedded stores"
             )
         return store
+
+    @model_validator(mode="after")
+    def _tokens_in_store(self) -> Settings:
+        # Said, not guessed: tokens switched on by whatever a store holds would surprise both
+        # ways (a replica suddenly refusing everyone, or one open while others are not).
+        if self.tokens_in_store and self.store is None:
+            raise ValueError("tokens_in_store takes the tokens from the shared store: give "
+                             "store (postgresql://...) too, or use tokens_file")
+        if self.tokens_in_store and self.tokens_file is not None:
+            raise ValueError("tokens_file and tokens_in_store both say where the tokens are: "
+                             "give one")
+        return self
 
     @field_validator("allowed_origins")
     @classmethod
