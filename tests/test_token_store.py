@@ -214,3 +214,24 @@ def test_tokens_in_store_needs_a_store(
     run = slipkb(capsys, "serve", "--tokens-in-store", "--port", "0")
     assert run.returncode == 2 and "give store (postgresql://...) too" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def test_tokens_in_store_count_as_tokens_for_listening_beyond_loopback() -> None:
+    from slipkb.ontology.errors import SlipkbError
+    from slipkb.service.http.server import check_exposure, guard_hosts
+    from slipkb.service.http.settings import Settings
+
+    store = "postgresql://slipkb@127.0.0.1:5432/fleet"
+    with pytest.raises(SlipkbError, match="--tokens-in-store"):
+        check_exposure(Settings(host="0.0.0.0", store=store))
+    shared = Settings(host="0.0.0.0", store=store, tokens_in_store=True)
+    check_exposure(shared)
+    assert guard_hosts(shared).allowed_hosts is None  # with tokens, any Host is answered
+
+
+def test_tokens_in_store_and_a_tokens_file_do_not_go_together(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = slipkb(capsys, "serve", "--store", "postgresql://slipkb@127.0.0.1:1/none",
+                 "--tokens-in-store", "--tokens", str(tmp_path / "t.json"), "--port", "0")
+    assert run.returncode == 2 and "give one" in run.stderr and "Traceback" not in run.stderr

@@ -264,6 +264,9 @@ def _serve(args: argparse.Namespace) -> int:
         read_tokens(settings.tokens_file)  # missing or malformed: said before the slow load
     if settings.store is not None:
         _check_shared(settings, args.workers)
+    elif args.workers != 1:
+        raise SlipkbError("--workers N needs a shared store (--store postgresql://...): "
+                          "replicas of one port share their robots and revisions through it")
     if settings.tokens_in_store:
         from slipkb.service.replicas.token_store import PostgresTokenStore
 
@@ -271,9 +274,6 @@ def _serve(args: argparse.Namespace) -> int:
         if not store.records():
             print(f"slipkb serve: no tokens in {store.where} yet: every call is refused until "
                   "one is added (slipkb token add --store URL ...)", flush=True)
-    elif args.workers != 1:
-        raise SlipkbError("--workers N needs a shared store (--store postgresql://...): "
-                          "replicas of one port share their robots and revisions through it")
     if settings.watch and (settings.kb_dir is None or not settings.kb_history):
         raise SlipkbError(
             "--watch needs a knowledge-base directory with a history (--kb DIR, "

@@ -5,7 +5,8 @@ One row per token, its secret's hash only (never the secret)::
     tokens (id text PRIMARY KEY, subject text NOT NULL, roles text[] NOT NULL,
             robots text[],  -- null: any robot
             hash text NOT NULL, created text NOT NULL,  -- ISO 8601, as the tokens file has it
-            rate double precision)
+            rate double precision,
+            added bigint GENERATED ALWAYS AS IDENTITY UNIQUE)  -- the order of adding
 
 ``add`` and ``remove`` are each one transaction that also sends the news ``{"kind":
 "tokens"}`` (:func:`~slipkb.service.replicas.database.notify`), so every replica hears of a
@@ -42,7 +43,9 @@ SCHEMA = (
         robots text[],
         hash text NOT NULL UNIQUE,
         created text NOT NULL,
-        rate double precision
+        rate double precision,
+        -- the order they were added in, as a tokens file lists them (created is in seconds)
+        added bigint GENERATED ALWAYS AS IDENTITY UNIQUE
     )
     """,
 )
@@ -72,7 +75,7 @@ class PostgresTokenStore:
         try:
             with self._lock, connect(self.url, autocommit=True) as conn:
                 rows = conn.execute(
-                    f"SELECT {_COLUMNS} FROM tokens ORDER BY created, id").fetchall()
+                    f"SELECT {_COLUMNS} FROM tokens ORDER BY added").fetchall()
         except psycopg.Error as exc:
             raise unavailable(self.url, exc) from exc
         return [_record(row) for row in rows]
@@ -122,7 +125,7 @@ class PostgresTokenStore:
                                    (token_id,)).fetchone()
                 if row is None:
                     known = [str(r[0]) for r in conn.execute(
-                        "SELECT id FROM tokens ORDER BY created, id")]
+                        "SELECT id FROM tokens ORDER BY added")]
                     raise TokenNotFound(self.where, token_id, known)
                 notify(conn, self.replica, "tokens", removed=token_id)
         except psycopg.Error as exc:
