@@ -145,6 +145,8 @@ class Replica:
         try:
             rows = {r.robot: r for r in self._robots.load()}
             strategy = self._strategy.get()
+            if self._tokens is not None:
+                self._tokens.reload()  # a token removed while this replica was cut off
         except StoreUnavailable as exc:
             log.warning("could not catch up with the shared store: %s", exc)
             return
