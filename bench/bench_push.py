@@ -23,7 +23,14 @@ service's own (``late_less_machine_stalls``, ``p99_ms_less_machine_stalls``). Th
 the pauses of the virtual CPU it runs on, not those of the other one alone: what it explains
 is a lower bound.
 
+With ``--replicas N --store URL`` the server is N ``slipkb serve --store`` replicas on one
+PostgreSQL database (a fresh one on the server ``URL`` names, dropped afterwards; without
+``--store`` a throwaway cluster is started the way the tests start theirs): the robots are
+spread over the replicas round-robin, their tasks are set through the first replica (each
+replica learns them through the store), and the server CPU is the replicas' sum.
+
     python bench/bench_push.py [--single 2000] [--robots 100] [--rate 10] [--seconds 10]
+    python bench/bench_push.py --replicas 3 --robots 1000 --rate 1 [--store postgresql://...]
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import bisect
+import contextlib
 import gc
 import json
 import random
@@ -40,6 +48,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -238,7 +247,8 @@ def attribute(flights: list[tuple[float, float]], probe: StallProbe) -> dict[str
     }
 
 
-async def echo_fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[str, Any]:
+async def echo_fleet(ws_urls: list[str], robots: int, rate: float,
+                     seconds: float) -> dict[str, Any]:
     """The fleet's load pattern on the bare echo route: the floor under the fleet figure."""
     latencies: list[float] = []
     flights: list[tuple[float, float]] = []
@@ -248,7 +258,7 @@ async def echo_fleet(ws_url: str, robots: int, rate: float, seconds: float) -> d
 
     async def robot(index: int) -> None:
         nonlocal connected
-        async with connect(f"{ws_url}/bench/echo") as ws:
+        async with connect(f"{ws_urls[index % len(ws_urls)]}/bench/echo") as ws:
             connected += 1
             if connected == robots:
                 clock["start"] = time.perf_counter() + 0.5
@@ -277,7 +287,7 @@ async def echo_fleet(ws_url: str, robots: int, rate: float, seconds: float) -> d
     return {**percentiles(latencies), **attribute(flights, probe), "machine": probe.summary()}
 
 
-async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[str, Any]:
+async def fleet(ws_urls: list[str], robots: int, rate: float, seconds: float) -> dict[str, Any]:
     latencies: list[float] = []
     flights: list[tuple[float, float]] = []
     by_second: dict[int, list[float]] = {}
@@ -292,7 +302,7 @@ async def fleet(ws_url: str, robots: int, rate: float, seconds: float) -> dict[s
         nonlocal connected
         name = f"robot{index:03d}"
         sends: list[tuple[str, float]] = []  # FIFO of (motion, time sent)
-        async with connect(f"{ws_url}/v1/robots/{name}/worker") as ws:
+        async with connect(f"{ws_urls[index % len(ws_urls)]}/v1/robots/{name}/worker") as ws:
             await ws.send(hello(MOTIONS[0]))
             first = decision(await ws.recv())
             await ws.send(ack(first))
@@ -395,8 +405,28 @@ def server_histogram(url: str) -> dict[str, float]:
     }
 
 
-async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
+def cpu_seconds(servers: list[Server]) -> float:
+    return sum(server.cpu_seconds() for server in servers)
+
+
+def wait_for_robots(servers: list[Server], robots: int, timeout: float = 120.0) -> float:
+    """Seconds until every replica has every robot (learnt through the store)."""
+    began = time.perf_counter()
+    for server in servers:
+        while True:
+            with urllib.request.urlopen(server.url + "/v1/ready", timeout=5) as response:
+                if json.load(response)["robots"] >= robots:
+                    break
+            if time.perf_counter() - began > timeout:
+                raise SystemExit(f"{server.url} had not every robot after {timeout:g} s")
+            time.sleep(0.05)
+    return time.perf_counter() - began
+
+
+async def run(args: argparse.Namespace, servers: list[Server]) -> dict[str, Any]:
+    server = servers[0]
     ws_url = server.url.replace("http://", "ws://")
+    ws_urls = [s.url.replace("http://", "ws://") for s in servers]
     base = await baseline(ws_url, args.single)
     print(f"baseline echo:  p50 {base['p50_ms']:.3f} ms  p99 {base['p99_ms']:.3f} ms", flush=True)
     solo = await single(server.url, ws_url, args.single)
@@ -405,9 +435,9 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
         f"(target p99 <= 2 ms; {solo['n']} changes)",
         flush=True,
     )
-    server_cpu, began = server.cpu_seconds(), time.perf_counter()
-    floor = await echo_fleet(ws_url, args.robots, args.rate, args.seconds)
-    echo_cpu = server.cpu_seconds() - server_cpu
+    server_cpu, began = cpu_seconds(servers), time.perf_counter()
+    floor = await echo_fleet(ws_urls, args.robots, args.rate, args.seconds)
+    echo_cpu = cpu_seconds(servers) - server_cpu
     floor["server_cpu_share"] = echo_cpu / (time.perf_counter() - began)
     floor["server_cpu_per_change_ms"] = echo_cpu * 1000 / floor["n"]
     print(
@@ -418,9 +448,13 @@ async def run(args: argparse.Namespace, server: Server) -> dict[str, Any]:
     )
     for i in range(args.robots):
         put_task(server.url, f"robot{i:03d}", ["pick", "carry", "place", "hand_over"][i % 4])
-    server_cpu, client_cpu = server.cpu_seconds(), time.process_time()
-    many = await fleet(ws_url, args.robots, args.rate, args.seconds)
-    fleet_cpu = server.cpu_seconds() - server_cpu
+    if len(servers) > 1:
+        learnt = wait_for_robots(servers, args.robots + 1)  # and the single run's robot
+        print(f"every replica had the {args.robots} robots {learnt:.2f} s after the last task "
+              "was set (through the first replica)", flush=True)
+    server_cpu, client_cpu = cpu_seconds(servers), time.process_time()
+    many = await fleet(ws_urls, args.robots, args.rate, args.seconds)
+    fleet_cpu = cpu_seconds(servers) - server_cpu
     many["server_cpu_share"] = fleet_cpu / many["wall_s"]
     many["server_cpu_per_change_ms"] = fleet_cpu * 1000 / max(1, many["changes_sent"])
     many["load_generator_cpu_share"] = (time.process_time() - client_cpu) / many["wall_s"]
@@ -468,6 +502,28 @@ def _stalls(figures: dict[str, Any]) -> str:
     )
 
 
+@contextlib.contextmanager
+def fresh_store(server: str | None) -> Iterator[str]:
+    """A fresh database for the replicas on ``server`` (or on a throwaway cluster), dropped
+    (and the cluster stopped) afterwards."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    import tempfile
+
+    from postgres import cluster, drop_database, fresh_database
+
+    with contextlib.ExitStack() as stack:
+        if server is None:
+            # Not under a folder private to root: the cluster runs as postgres.
+            started = stack.enter_context(
+                cluster(Path(tempfile.mkdtemp(prefix="slipkb-bench-postgres-"))))
+            server = started.url
+        url = fresh_database(server)
+        try:
+            yield url
+        finally:
+            drop_database(server, url)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--single", type=int, default=2000, help="changes for one robot")
@@ -477,6 +533,11 @@ def main() -> int:
     parser.add_argument(
         "--ws", default="auto", help="the server's WebSocket implementation (slipkb serve --ws)"
     )
+    parser.add_argument("--replicas", type=int, default=0,
+                        help="N replicas on one PostgreSQL store (0: one server, embedded stores)")
+    parser.add_argument("--store", default=None, metavar="URL",
+                        help="with --replicas: a PostgreSQL server whose user may create a "
+                        "database (default: a throwaway cluster started here)")
     parser.add_argument("--stall-probe", type=float, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.stall_probe is not None:  # the probe process (see StallProbe)
@@ -487,14 +548,28 @@ def main() -> int:
 
         uvloop.install()
     extra = ["--ws", args.ws] if args.ws != "auto" else []
-    with Server(free_port(), env={"SLIPKB_BENCH_ROUTES": "1"}, extra=extra) as server:
-        figures = asyncio.run(run(args, server))
-        figures["server_histogram"] = server_histogram(server.url)
-        command = server.command
+    env = {"SLIPKB_BENCH_ROUTES": "1"}
+    with contextlib.ExitStack() as stack:
+        servers: list[Server] = []
+        if args.replicas:
+            url = stack.enter_context(fresh_store(args.store))
+            for i in range(args.replicas):
+                # Started one after another: the first imports the knowledge base.
+                servers.append(stack.enter_context(Server(
+                    free_port(), env=env,
+                    extra=[*extra, "--store", url, "--replica", f"bench-{i + 1}"])))
+        else:
+            servers.append(stack.enter_context(Server(free_port(), env=env, extra=extra)))
+        figures = asyncio.run(run(args, servers))
+        figures["server_histogram"] = server_histogram(servers[0].url)
+        command = servers[0].command
+    shape = (f"{args.replicas} replicas on one PostgreSQL store" if args.replicas
+             else "one uvicorn worker, embedded stores")
     report = {
         "benchmark": "bench_push",
         "machine": machine(),
-        "server": command + "  (env SLIPKB_BENCH_ROUTES=1; one uvicorn worker)",
+        "server": command + f"  (env SLIPKB_BENCH_ROUTES=1; {shape})",
+        "replicas": args.replicas,
         "load_generator": "this script in its own process: asyncio websockets "
         + ("on uvloop" if has_module("uvloop") else "on asyncio"),
         "command": "python bench/bench_push.py " + " ".join(sys.argv[1:]),
