@@ -218,6 +218,19 @@ class RevisionStore(Protocol):
     def close(self) -> None: ...
 
 
+def commit_at_once(
+    store: RevisionStore, changes: FileChanges, *, expect: int, kb_hash: str, author: str,
+    message: str,
+) -> Revision:
+    """:meth:`RevisionStore.commit` in the three steps every store has: prepare, publish,
+    finish."""
+    pending = store.prepare(changes, expect=expect, kb_hash=kb_hash, author=author,
+                            message=message)
+    revision = store.publish(pending)
+    store.finish(pending)
+    return revision
+
+
 class GitRevisionStore:
     """The revisions of the knowledge base in ``root``, a git working tree (see the module).
 
@@ -419,11 +432,8 @@ class GitRevisionStore:
     def commit(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
     ) -> Revision:
-        pending = self.prepare(changes, expect=expect, kb_hash=kb_hash, author=author,
-                               message=message)
-        revision = self.publish(pending)
-        self.finish(pending)
-        return revision
+        return commit_at_once(self, changes, expect=expect, kb_hash=kb_hash, author=author,
+                              message=message)
 
     def prepare(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str

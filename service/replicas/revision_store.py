@@ -46,6 +46,7 @@ from slipkb.service.kb.revisions import (
     RevisionError,
     StaleRevision,
     check_path,
+    commit_at_once,
     epoch_seconds,
     iso_time,
     new_revision,
@@ -212,11 +213,8 @@ class PostgresRevisionStore:
     def commit(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
     ) -> Revision:
-        pending = self.prepare(changes, expect=expect, kb_hash=kb_hash, author=author,
-                               message=message)
-        revision = self.publish(pending)
-        self.finish(pending)
-        return revision
+        return commit_at_once(self, changes, expect=expect, kb_hash=kb_hash, author=author,
+                              message=message)
 
     def prepare(
         self, changes: FileChanges, *, expect: int, kb_hash: str, author: str, message: str
