@@ -84,7 +84,11 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     service = Service(root / "serve.log", "--kb", str(copy_kb(root)), "--tokens",
                       str(root / "tokens.json"))
     with service:
-        service.start()
+        # The page is what these tests are about: HermiT's check of each edit (tested with the
+        # gate) took more than the sandbox's 30 s beside the rest of the suite on 2 cores.
+        with pytest.MonkeyPatch.context() as env:
+            env.setenv("SLIPKB_OWL_CHECK", "false")  # read by the child at its start only
+            service.start()
         result = Stack(service, secrets, root=root)
         with result.planner() as planner:
             planner.set_task("cob3", "carry")
