@@ -22,6 +22,11 @@ from slipkb.ontology.errors import SlipkbError
 CONNECT_TIMEOUT = 3
 #: The advisory lock every schema change is made under (any fixed number of ours).
 _SCHEMA_LOCK = 0x511B_0001
+#: A statement that waits this long (a lock another replica holds, a stuck server) fails
+#: instead of holding its caller: a revision's commit point runs on the event loop. And TCP
+#: keepalives (below): a server that vanishes without closing the connection is noticed
+#: within about 11 s.
+_OPTIONS = "-c statement_timeout=10000 -c lock_timeout=5000"
 _SCHEME = re.compile(r"postgres(?:ql)?://")
 _PASSWORD = re.compile(r"(://[^:/@]*:)[^@]*@")
 
@@ -48,7 +53,8 @@ def connect(url: str, *, autocommit: bool = False) -> psycopg.Connection:
     """
     try:
         return psycopg.connect(url, autocommit=autocommit, connect_timeout=CONNECT_TIMEOUT,
-                               application_name="slipkb")
+                               application_name="slipkb", options=_OPTIONS, keepalives=1,
+                               keepalives_idle=5, keepalives_interval=2, keepalives_count=3)
     except psycopg.Error as exc:
         raise StoreUnavailable(f"the shared store {redacted(url)} is unreachable: "
                                f"{_first_line(exc)}") from exc
