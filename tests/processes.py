@@ -203,23 +203,24 @@ def worker_process(log: Path, robot: str, services: Sequence[str], source: str =
     )
 
 
-def served_by(client: PlannerClient, robot: str, detector: str | None,
-              after_seq: int = 0) -> Callable[[], bool]:
+def served_by(client: PlannerClient, robot: str, detector: str | None = None,
+              after_seq: int = 0, *, task: str | None = None) -> Callable[[], bool]:
     """A check: ``client``'s service sees ``robot``'s worker connected, its decision is
-    ``detector`` and the worker acknowledged that very decision (numbered after
-    ``after_seq``): the worker runs what this service decided."""
+    ``detector`` (or, given ``task``, any decision for that task: a simulated world's motion
+    moves on meanwhile, and with it the detector) and the worker acknowledged that very
+    decision (numbered after ``after_seq``): the worker runs what this service decided."""
 
     def check() -> bool:
         state = client.robot(robot)
-        ack = state.acknowledged
+        ack, decision = state.acknowledged, state.decision
         return (
             state.worker_connected
-            and state.decision is not None
-            and state.decision.detector == detector
+            and decision is not None
+            and (decision.task == task if task is not None else decision.detector == detector)
             and ack is not None
             and ack.decision_seq == state.decision_seq
             and ack.decision_seq > after_seq
-            and ack.detector == detector
+            and ack.detector == decision.detector
         )
 
     return check

@@ -255,7 +255,7 @@ def test_workers_n_runs_n_replicas_on_one_port(tmp_path: Path,
 
 
 def test_kill_9_of_a_replica_loses_no_acknowledged_change_and_its_worker_is_served_by_another(
-    tmp_path: Path, postgres_url: str, snapshot: Any,  # noqa: F811
+    tmp_path: Path, postgres_url: str,  # noqa: F811
 ) -> None:
     import signal
 
@@ -263,9 +263,6 @@ def test_kill_9_of_a_replica_loses_no_acknowledged_change_and_its_worker_is_serv
     from slipkb.clients.planner import PlannerClient
 
     robot = "failover_robot"
-    carry = snapshot.decide("hold", "carry").detector
-    hand_over = snapshot.decide("hold", "hand_over").detector
-    assert carry != hand_over  # so the decision shows which task is served
     a, b = replica(tmp_path, postgres_url, "a"), replica(tmp_path, postgres_url, "b")
     with a, b, PlannerClient(a.url, timeout=5.0) as on_a, \
             PlannerClient(b.url, timeout=5.0) as on_b:
@@ -274,7 +271,7 @@ def test_kill_9_of_a_replica_loses_no_acknowledged_change_and_its_worker_is_serv
         on_a.set_task(robot, "hand_over")
         with worker_process(tmp_path / "worker.log", robot, [a.url, b.url]) as worker:
             worker.start()
-            wait_for("the worker to run A's decision", served_by(on_a, robot, hand_over))
+            wait_for("the worker to run A's decision", served_by(on_a, robot, task="hand_over"))
             wait_for("B to show the worker on A", lambda: httpx.get(
                 f"{b.url}/v1/robots/{robot}").json()["worker_replica"] == "a")
             # Acknowledged by A, then A is killed at once: the change is B's to serve.
@@ -283,13 +280,14 @@ def test_kill_9_of_a_replica_loses_no_acknowledged_change_and_its_worker_is_serv
             assert a.stop(signal.SIGKILL) == -signal.SIGKILL
 
             def served_by_b() -> bool:
+                # By the task: the simulated world's motion (and so the detector) moves on.
                 shown = httpx.get(f"{b.url}/v1/robots/{robot}").json()
                 return bool(shown["worker_replica"] == "b" and shown["decision"]
-                            and shown["decision"]["detector"] == carry)
+                            and shown["decision"]["task"] == "carry")
 
             wait_for("B to serve the worker", served_by_b, timeout=30.0, interval=0.02)
             served = time.monotonic() - killed
-            wait_for("the worker to run B's decision", served_by(on_b, robot, carry),
+            wait_for("the worker to run B's decision", served_by(on_b, robot, task="carry"),
                      timeout=30.0, interval=0.02)
             converged = time.monotonic() - killed
             print(f"replica failover: B serves the worker {served:.3f} s after kill -9 of A, "

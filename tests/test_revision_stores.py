@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -15,7 +16,7 @@ import psycopg
 import pytest
 from cli_runner import slipkb
 from kb_fixtures import copy_kb
-from postgres import postgres_server, postgres_url  # noqa: F401
+from postgres import cluster, fresh_database, postgres_server, postgres_url  # noqa: F401
 from slipkb.service.engine.gate import gate
 from slipkb.service.kb.revisions import (
     BadPath,
@@ -289,25 +290,42 @@ def test_the_news_of_a_revision_is_sent_on_its_commit_only(
         b.close()
 
 
-def test_a_gone_server_refuses_writes_clearly_and_reads_go_on(
-    tmp_path: Path, db: str
+def _drop_every_connection(url: str) -> None:
+    """What a server restart does to the connections a store keeps."""
+    with psycopg.connect(url, autocommit=True) as admin:
+        admin.execute("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE "
+                      "application_name = 'slipkb' AND datname = current_database()")
+
+
+def test_a_dropped_connection_is_made_again_and_a_gone_server_refuses_writes_clearly(
+    tmp_path: Path,
 ) -> None:
     kb = copy_kb(tmp_path)
-    store = shared_store(db, kb)
-    try:
-        with psycopg.connect(db, autocommit=True) as admin:
-            admin.execute("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE "
-                          "application_name = 'slipkb' AND datname = current_database()")
-        assert store.files(1) == kb_files(kb)  # kept: no server needed
-        with pytest.raises(StoreUnavailable, match=r"the shared store postgresql://.* failed"):
-            store.commit({"rules/note.lp": b"% x\n"}, expect=1, kb_hash="h", author="a",
-                         message="m")
-        # Once the server answers again, the next write goes through (a new connection).
-        assert store.commit({"rules/note.lp": b"% x\n"}, expect=1, kb_hash="h", author="a",
-                            message="m").number == 2
-        assert store.files(2) == {**kb_files(kb), "rules/note.lp": b"% x\n"}
-    finally:
-        store.close()
+    change = {"rules/note.lp": b"% x\n"}
+    # A server of this test's own: it is stopped and started again.
+    with cluster(Path(tempfile.mkdtemp(prefix="slipkb-postgres-revisions-"))) as server:
+        url = fresh_database(server.url)
+        store = shared_store(url, kb)
+        try:
+            # The first read and the first write after the server dropped the store's
+            # connection are served, not refused: the server is there.
+            _drop_every_connection(url)
+            assert store.refresh() == []
+            _drop_every_connection(url)
+            assert store.commit(change, expect=1, kb_hash="h", author="a",
+                                message="m").number == 2
+            server.stop("immediate")
+            assert store.files(2) == {**kb_files(kb), **change}  # kept: no server needed
+            with pytest.raises(StoreUnavailable,
+                               match=r"the shared store postgresql://.* is unreachable"):
+                store.commit({"rules/note.lp": b"% y\n"}, expect=2, kb_hash="h2",
+                             author="a", message="m")
+            assert store.count() == 2  # nothing of the refused write
+            server.start()
+            assert store.commit({"rules/note.lp": b"% y\n"}, expect=2, kb_hash="h2",
+                                author="a", message="m").number == 3
+        finally:
+            store.close()
     with pytest.raises(StoreUnavailable, match=r"postgresql://slipkb:\*\*\*@127.0.0.1:9/x is "
                        "unreachable"):
         PostgresRevisionStore.open("postgresql://slipkb:secret@127.0.0.1:9/x", "a")

@@ -14,7 +14,6 @@ import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 from processes import served_by, serving_replicas, wait_for, worker_process
@@ -29,11 +28,10 @@ FAILOVER_SECONDS = 2.0
 
 
 def test_a_worker_is_served_by_the_other_service_within_2_s_of_a_kill_9(
-    tmp_path: Path, snapshot: Any
+    tmp_path: Path,
 ) -> None:
-    carry = snapshot.decide("hold", "carry").detector
-    hand_over = snapshot.decide("hold", "hand_over").detector
-    assert carry != hand_over  # so the decision tells the services apart
+    # Told apart by the task of their decisions (not the detector: the simulated world's
+    # motion moves on from grasp to lift to hold, and with it the detector).
     with (
         serving_replicas(tmp_path, 2) as (a, b),
         PlannerClient(a.url, timeout=5.0) as on_a,
@@ -43,7 +41,7 @@ def test_a_worker_is_served_by_the_other_service_within_2_s_of_a_kill_9(
         on_b.set_task(ROBOT, "hand_over")
         with worker_process(tmp_path / "worker.log", ROBOT, [a.url, b.url]) as worker:
             worker.start()
-            wait_for("the worker to run A's decision", served_by(on_a, ROBOT, carry))
+            wait_for("the worker to run A's decision", served_by(on_a, ROBOT, task="carry"))
             assert not on_b.robot(ROBOT).worker_connected
 
             killed = time.monotonic()
@@ -51,12 +49,12 @@ def test_a_worker_is_served_by_the_other_service_within_2_s_of_a_kill_9(
             # Served: B sees the worker connected and has decided for what its hello said.
             # Polled past the bound, so a slow failover reports its time rather than a bare
             # timeout; the bound itself is asserted on the time measured from the kill.
-            wait_for("B to serve the worker", connected_with(on_b, hand_over), timeout=30.0,
+            wait_for("B to serve the worker", connected_with(on_b, "hand_over"), timeout=30.0,
                      interval=0.02)
             served = time.monotonic() - killed
             # Converged: the worker runs B's decision and acknowledged it (this includes the
             # worker building the new detector, so it is reported, bounded generously).
-            wait_for("the worker to run B's decision", served_by(on_b, ROBOT, hand_over),
+            wait_for("the worker to run B's decision", served_by(on_b, ROBOT, task="hand_over"),
                      timeout=30.0, interval=0.02)
             converged = time.monotonic() - killed
             print(f"failover: B serves the worker {served:.3f} s after kill -9 of A; the worker "
@@ -69,12 +67,12 @@ def test_a_worker_is_served_by_the_other_service_within_2_s_of_a_kill_9(
             assert log.count("link: connected") == 2, log
 
 
-def connected_with(client: PlannerClient, detector: str | None) -> Callable[[], bool]:
-    """``client``'s service sees the robot's worker connected and decided ``detector``."""
+def connected_with(client: PlannerClient, task: str) -> Callable[[], bool]:
+    """``client``'s service sees the robot's worker connected and decided for ``task``."""
 
     def check() -> bool:
         state = client.robot(ROBOT)
         return (state.worker_connected and state.decision is not None
-                and state.decision.detector == detector)
+                and state.decision.task == task)
 
     return check

@@ -15,7 +15,7 @@ crash between the two lost. What a replica learns is only *which* rows changed; 
 When the connection breaks (the server restarts) the bus says so (``on_state(False)``), tries
 again every :data:`RETRY_SECONDS`, and once back it listens *first* and then says
 ``on_state(True)``, whose handler re-reads everything: no change made while it was away is
-missed.
+missed. Only once that re-read is done is the replica available again (takes writes).
 """
 
 from __future__ import annotations
@@ -69,7 +69,8 @@ class Bus:
         replica: this replica's name (its own news are not delivered back to it).
         deliver: called in the listener thread with each news item of another replica.
         on_state: called in the listener thread with True once listening (at start and after
-            every reconnect: the moment to re-read everything) and False when the store is lost.
+            every reconnect: the moment to re-read everything; :attr:`available` turns True
+            once it returned, and stays False when it raised) and False when the store is lost.
         on_gone: called in the listener thread, after each heartbeat, with the replicas not
             seen for :data:`GONE_SECONDS` (killed, or cut off from the store).
         public_url: where this replica answers, kept in its row for the others to show.
@@ -130,10 +131,16 @@ class Bus:
     def _set(self, available: bool) -> None:
         if available == self.available:
             return
-        self.available = available
         if available:
+            # Caught up first, then available: a write is taken only by a replica that holds
+            # what the store holds. A catch-up that fails (the server went again) leaves the
+            # replica unavailable, and the next connection tries again.
+            self._on_state(True)
+            self.available = True
             log.info("listening to the other replicas on %s", redacted(self.url))
-        self._on_state(available)
+        else:
+            self.available = False
+            self._on_state(False)
 
     def _beat(self, conn: psycopg.Connection) -> None:
         conn.execute(

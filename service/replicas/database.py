@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import psycopg
 from slipkb.ontology.errors import SlipkbError
@@ -29,6 +31,7 @@ _SCHEMA_LOCK = 0x511B_0001
 _OPTIONS = "-c statement_timeout=10000 -c lock_timeout=5000"
 _SCHEME = re.compile(r"postgres(?:ql)?://")
 _PASSWORD = re.compile(r"(://[^:/@]*:)[^@]*@")
+T = TypeVar("T")
 
 
 class StoreUnavailable(SlipkbError):
@@ -63,6 +66,94 @@ def connect(url: str, *, autocommit: bool = False) -> psycopg.Connection:
 def unavailable(url: str, exc: psycopg.Error) -> StoreUnavailable:
     """The :class:`StoreUnavailable` that says why a statement on ``url`` failed."""
     return StoreUnavailable(f"the shared store {redacted(url)} failed: {_first_line(exc)}")
+
+
+class Link:
+    """One kept connection to ``url`` under a lock, made again when the server dropped it.
+
+    A kept connection outlives a server restart without knowing it: the first statement on
+    it fails. So a read (:meth:`query`) is tried once more on a new connection, and a write
+    starts with ``BEGIN`` alone (:meth:`begin`), which fails before anything of the caller's
+    was sent. Either way the first request after a restart is served, not refused.
+    """
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        #: Reentrant: a store may read (``query``) while it holds the lock for a write.
+        self.lock = threading.RLock()
+        self._conn: psycopg.Connection | None = None
+
+    def fresh(self) -> psycopg.Connection:
+        """A connection that has not been used: made now (raises ``StoreUnavailable``)."""
+        self.drop()
+        self._conn = connect(self.url, autocommit=True)
+        try:
+            # Durable once committed is the store's promise: a server whose default is
+            # synchronous_commit=off would acknowledge a commit it may still lose.
+            if self._conn.execute("SHOW synchronous_commit").fetchone() == ("off",):
+                self._conn.execute("SET synchronous_commit = on")
+        except psycopg.Error as exc:
+            self.drop()
+            raise unavailable(self.url, exc) from exc
+        return self._conn
+
+    def begin(self) -> psycopg.Connection:
+        """A connection in a new transaction (the caller holds :attr:`lock`, and ends it with
+        ``COMMIT`` or :meth:`abandon`)."""
+        kept = self._conn
+        if kept is not None and not kept.closed:
+            try:
+                kept.execute("BEGIN")
+                return kept
+            except psycopg.OperationalError:
+                pass  # dropped while idle: a new connection below
+        conn = self.fresh()
+        try:
+            conn.execute("BEGIN")
+        except psycopg.Error as exc:
+            self.drop()
+            raise unavailable(self.url, exc) from exc
+        return conn
+
+    def abandon(self, conn: psycopg.Connection) -> None:
+        """Leave ``conn``'s failed transaction (or drop it when broken, for a new one next
+        time)."""
+        try:
+            if not conn.closed:
+                conn.execute("ROLLBACK")
+        except psycopg.Error:
+            self.drop()
+        if conn.closed:
+            self.drop()
+
+    def query(self, work: Callable[[psycopg.Connection], T]) -> T:
+        """``work`` (reads only) on this link's connection, under its lock; tried once more on
+        a new one when the kept one fails to reach the server (a read twice changes nothing).
+
+        Raises:
+            StoreUnavailable: the server is not there or fails.
+        """
+        with self.lock:
+            kept = self._conn
+            if kept is not None and not kept.closed:
+                try:
+                    return work(kept)
+                except psycopg.OperationalError:
+                    self.drop()
+                except psycopg.Error as exc:
+                    raise unavailable(self.url, exc) from exc
+            conn = self.fresh()
+            try:
+                return work(conn)
+            except psycopg.Error as exc:
+                if conn.closed:
+                    self.drop()
+                raise unavailable(self.url, exc) from exc
+
+    def drop(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
 
 
 def ensure_schema(conn: psycopg.Connection, part: str, steps: Sequence[str]) -> None:

@@ -140,18 +140,22 @@ class Replica:
             log.warning("could not read the news %s: %s", kind, exc)
 
     def catch_up(self) -> None:
-        """Read everything again: every robot, the newest revision, the strategy."""
+        """Read everything again: every robot, the newest revision, the strategy.
+
+        Raises:
+            StoreUnavailable: the store went away meanwhile (the bus tries again).
+        """
         started = time.time()
         try:
             rows = {r.robot: r for r in self._robots.load()}
             strategy = self._strategy.get()
             if self._tokens is not None:
                 self._tokens.reload()  # a token removed while this replica was cut off
+            self._on_loop(self._apply_all, rows, started)
+            self._revision(None)
         except StoreUnavailable as exc:
             log.warning("could not catch up with the shared store: %s", exc)
-            return
-        self._on_loop(self._apply_all, rows, started)
-        self._revision(None)
+            raise
         if strategy:
             self._on_loop(self._swap_strategy, strategy)
 

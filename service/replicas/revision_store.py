@@ -30,10 +30,7 @@ reads while the server is gone. :meth:`head` is the newest revision this replica
 from __future__ import annotations
 
 import hashlib
-import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import psycopg
@@ -52,7 +49,7 @@ from slipkb.service.kb.revisions import (
     new_revision,
 )
 from slipkb.service.replicas.database import (
-    connect,
+    Link,
     ensure_schema,
     notify,
     redacted,
@@ -101,11 +98,11 @@ class PostgresRevisionStore:
     writes): one connection, used by one thread at a time.
     """
 
-    def __init__(self, url: str, replica: str, conn: psycopg.Connection) -> None:
+    def __init__(self, url: str, replica: str) -> None:
         self.url = url
         self.replica = replica
-        self._conn: psycopg.Connection | None = conn
-        self._lock = threading.RLock()
+        self._link = Link(url)
+        self._lock = self._link.lock
         self._revisions: dict[int, Revision] = {}
         self._head = 0
         self._files: dict[int, dict[str, bytes]] = {}  # oldest first, and the newest
@@ -119,22 +116,21 @@ class PostgresRevisionStore:
         Raises:
             StoreUnavailable: the server is not there or fails.
         """
-        conn = connect(url, autocommit=True)
-        store = cls(url, replica, conn)
+        store = cls(url, replica)
         try:
-            with store._using() as c:
-                ensure_schema(c, PART, STEPS)
+            with store._lock:
+                ensure_schema(store._link.fresh(), PART, STEPS)
             store.refresh()
-        except BaseException:
+        except BaseException as exc:
             store.close()
+            if isinstance(exc, psycopg.Error):
+                raise unavailable(url, exc) from exc
             raise
         return store
 
     def close(self) -> None:
         with self._lock:
-            if self._conn is not None:
-                self._conn.close()
-                self._conn = None
+            self._link.drop()
 
     # --- reading -------------------------------------------------------------------------------
 
@@ -173,12 +169,11 @@ class PostgresRevisionStore:
         with self._lock:
             found = self._files.get(number)
             if found is None:
-                with self._using() as c:
-                    rows = c.execute(
-                        "SELECT f.path, b.content FROM slipkb_revision_files f "
-                        "JOIN slipkb_blobs b ON b.sha256 = f.blob WHERE f.revision = %s",
-                        (number,),
-                    ).fetchall()
+                rows = self._link.query(lambda c: c.execute(
+                    "SELECT f.path, b.content FROM slipkb_revision_files f "
+                    "JOIN slipkb_blobs b ON b.sha256 = f.blob WHERE f.revision = %s",
+                    (number,),
+                ).fetchall())
                 found = {str(path): bytes(content) for path, content in rows}
                 self._files[number] = found
                 self._trim()
@@ -192,11 +187,10 @@ class PostgresRevisionStore:
             StoreUnavailable: the server is not there or fails.
         """
         with self._lock:
-            with self._using() as c:
-                rows = c.execute(
-                    f"SELECT {_COLUMNS} FROM slipkb_revisions WHERE number > %s ORDER BY number",
-                    (self._head,),
-                ).fetchall()
+            rows = self._link.query(lambda c: c.execute(
+                f"SELECT {_COLUMNS} FROM slipkb_revisions WHERE number > %s ORDER BY number",
+                (self._head,),
+            ).fetchall())
             found = [_revision(row) for row in rows]
             for revision in found:
                 self._revisions[revision.number] = revision
@@ -261,49 +255,53 @@ class PostgresRevisionStore:
         number = revision.number
         touched = [p for p in revision.files if p in files]
         with self._lock:
+            c = self._link.begin()
             try:
-                with self._using(reraise=True) as c, c.transaction():
-                    # Queued first, delivered by PostgreSQL at the commit only: a loser's news
-                    # goes with the rest of its transaction.
-                    notify(c, self.replica, "revision", number=number)
-                    c.execute(
-                        "INSERT INTO slipkb_revisions (number, parent, kb_hash, created, author, "
-                        "message, changed, commit_id, replica) "
-                        "VALUES (%s, %s, %s, to_timestamp(%s), %s, %s, %s, %s, %s)",
-                        (number, number - 1 if number > 1 else None, revision.kb_hash,
-                         epoch_seconds(revision.time), revision.author, revision.message,
-                         list(revision.files), revision.commit, self.replica),
+                # Queued first, delivered by PostgreSQL at the commit only: a loser's news
+                # goes with the rest of its transaction.
+                notify(c, self.replica, "revision", number=number)
+                c.execute(
+                    "INSERT INTO slipkb_revisions (number, parent, kb_hash, created, author, "
+                    "message, changed, commit_id, replica) "
+                    "VALUES (%s, %s, %s, to_timestamp(%s), %s, %s, %s, %s, %s)",
+                    (number, number - 1 if number > 1 else None, revision.kb_hash,
+                     epoch_seconds(revision.time), revision.author, revision.message,
+                     list(revision.files), revision.commit, self.replica),
+                )
+                blobs = {_sha(files[p]): files[p] for p in touched}
+                with c.cursor() as cur:
+                    cur.executemany(
+                        "INSERT INTO slipkb_blobs (sha256, content) VALUES (%s, %s) "
+                        "ON CONFLICT (sha256) DO NOTHING",
+                        sorted(blobs.items()),
                     )
-                    blobs = {_sha(files[p]): files[p] for p in touched}
-                    with c.cursor() as cur:
-                        cur.executemany(
-                            "INSERT INTO slipkb_blobs (sha256, content) VALUES (%s, %s) "
-                            "ON CONFLICT (sha256) DO NOTHING",
-                            sorted(blobs.items()),
-                        )
-                    if number > 1:
-                        # The files it leaves as they were: the parent's rows, on the server.
-                        c.execute(
-                            "INSERT INTO slipkb_revision_files (revision, path, blob) "
-                            "SELECT %s, path, blob FROM slipkb_revision_files "
-                            "WHERE revision = %s AND NOT (path = ANY(%s))",
-                            (number, number - 1, list(revision.files)),
-                        )
-                    with c.cursor() as cur:
-                        cur.executemany(
-                            "INSERT INTO slipkb_revision_files (revision, path, blob) "
-                            "VALUES (%s, %s, %s)",
-                            [(number, p, _sha(files[p])) for p in touched],
-                        )
+                if number > 1:
+                    # The files it leaves as they were: the parent's rows, on the server.
+                    c.execute(
+                        "INSERT INTO slipkb_revision_files (revision, path, blob) "
+                        "SELECT %s, path, blob FROM slipkb_revision_files "
+                        "WHERE revision = %s AND NOT (path = ANY(%s))",
+                        (number, number - 1, list(revision.files)),
+                    )
+                with c.cursor() as cur:
+                    cur.executemany(
+                        "INSERT INTO slipkb_revision_files (revision, path, blob) "
+                        "VALUES (%s, %s, %s)",
+                        [(number, p, _sha(files[p])) for p in touched],
+                    )
+                c.execute("COMMIT")
             except (pg_errors.UniqueViolation, pg_errors.ForeignKeyViolation,
                     pg_errors.CheckViolation):
                 # The number was taken by another replica (or the one before it is not there
                 # yet): that replica won; learn what it made.
+                self._link.abandon(c)
                 self.refresh()
                 raise StaleRevision(number - 1, self._head) from None
-            except psycopg.Error as exc:
-                self._drop_broken()
-                raise unavailable(self.url, exc) from exc
+            except BaseException as exc:
+                self._link.abandon(c)
+                if isinstance(exc, psycopg.Error):
+                    raise unavailable(self.url, exc) from exc
+                raise
             self._revisions[number] = revision
             self._head = max(self._head, number)
             self._files[number] = dict(files)
@@ -317,27 +315,6 @@ class PostgresRevisionStore:
         """Nothing to undo: nothing was written before the commit point."""
 
     # --- helpers -------------------------------------------------------------------------------
-
-    @contextmanager
-    def _using(self, *, reraise: bool = False) -> Iterator[psycopg.Connection]:
-        """The connection (made again when the last one broke), under the lock; a driver
-        error becomes :class:`StoreUnavailable` (unless ``reraise``: the caller sorts it)."""
-        with self._lock:
-            if self._conn is None or self._conn.closed:
-                self._conn = connect(self.url, autocommit=True)
-            try:
-                yield self._conn
-            except psycopg.Error as exc:
-                if reraise:
-                    raise
-                self._drop_broken()
-                raise unavailable(self.url, exc) from exc
-
-    def _drop_broken(self) -> None:
-        # A connection the server dropped (a restart) is made again at the next use.
-        if self._conn is not None and self._conn.broken:
-            self._conn.close()
-            self._conn = None
 
     def _trim(self) -> None:
         # The newest revision's files stay: they serve reads while the server is gone.

@@ -26,9 +26,8 @@ dropped (a restart) is made again by the next call; every psycopg error is
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from collections.abc import Sequence
+from typing import Any
 
 import psycopg
 from slipkb.service.fleet.robot_store import (
@@ -42,7 +41,7 @@ from slipkb.service.fleet.robot_store import (
     WorkerMoved,
 )
 from slipkb.service.replicas.database import (
-    connect,
+    Link,
     ensure_schema,
     notify,
     redacted,
@@ -92,7 +91,6 @@ _STATEMENTS: dict[type, str] = {
                  "WHERE r.robot = c.robot AND (c.attached OR r.worker = c.worker)",
 }
 
-T = TypeVar("T")
 Row = tuple[Any, ...]
 
 
@@ -148,77 +146,6 @@ def _robot(row: Row) -> StoredRobot:
     return StoredRobot(robot, registered, task, command, worker)
 
 
-class _Link:
-    """One connection to ``url`` under a lock, made again when the server dropped the last."""
-
-    def __init__(self, url: str) -> None:
-        self.url = url
-        self.lock = threading.Lock()
-        self._conn: psycopg.Connection | None = None
-
-    def fresh(self) -> psycopg.Connection:
-        """A connection that has not been used: made now (raises ``StoreUnavailable``)."""
-        self.drop()
-        self._conn = connect(self.url, autocommit=True)
-        try:
-            # Durable once committed is the store's promise: a server whose default is
-            # synchronous_commit=off would acknowledge a commit it may still lose.
-            if self._conn.execute("SHOW synchronous_commit").fetchone() == ("off",):
-                self._conn.execute("SET synchronous_commit = on")
-        except psycopg.Error as exc:
-            self.drop()
-            raise unavailable(self.url, exc) from exc
-        return self._conn
-
-    def begin(self) -> psycopg.Connection:
-        """A connection in a new transaction.
-
-        ``BEGIN`` is sent on its own: a kept connection the server dropped while it was idle
-        (a restart) fails there, before anything of the caller's was sent, so one new
-        connection is tried at once instead of failing a write the server could take.
-        """
-        kept = self._conn
-        if kept is not None and not kept.closed:
-            try:
-                kept.execute("BEGIN")
-                return kept
-            except psycopg.OperationalError:
-                pass  # dropped while idle: a new connection below
-        conn = self.fresh()
-        try:
-            conn.execute("BEGIN")
-        except psycopg.Error as exc:
-            self.drop()
-            raise unavailable(self.url, exc) from exc
-        return conn
-
-    def query(self, work: Callable[[psycopg.Connection], T]) -> T:
-        """``work`` (reads only) on this link's connection; tried once more on a new one when
-        the kept one fails to reach the server (it was dropped while idle; a read twice
-        changes nothing)."""
-        with self.lock:
-            kept = self._conn
-            if kept is not None and not kept.closed:
-                try:
-                    return work(kept)
-                except psycopg.OperationalError:
-                    self.drop()
-                except psycopg.Error as exc:
-                    raise unavailable(self.url, exc) from exc
-            conn = self.fresh()
-            try:
-                return work(conn)
-            except psycopg.Error as exc:
-                if conn.closed:
-                    self.drop()
-                raise unavailable(self.url, exc) from exc
-
-    def drop(self) -> None:
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
-
-
 class PostgresRobotStore:
     """A :class:`~slipkb.service.fleet.robot_store.RobotStore` in a PostgreSQL database that
     several replicas share.
@@ -235,8 +162,8 @@ class PostgresRobotStore:
     def __init__(self, url: str, replica: str) -> None:
         self.url = url
         self.replica = replica
-        self._writer = _Link(url)
-        self._reader = _Link(url)
+        self._writer = Link(url)
+        self._reader = Link(url)
         with self._writer.lock:
             conn = self._writer.fresh()
             try:
@@ -297,20 +224,10 @@ class PostgresRobotStore:
                            robots=sorted({change.robot for change in changes}))
                     conn.execute("COMMIT")
             except BaseException as exc:
-                self._abandon(conn)
+                self._writer.abandon(conn)
                 if isinstance(exc, psycopg.Error):
                     raise unavailable(self.url, exc) from exc
                 raise
-
-    def _abandon(self, conn: psycopg.Connection) -> None:
-        """Leave the failed transaction (or the broken connection, for a new one next time)."""
-        try:
-            if not conn.closed:
-                conn.execute("ROLLBACK")
-        except psycopg.Error:
-            self._writer.drop()
-        if conn.closed:
-            self._writer.drop()
 
     def close(self) -> None:
         for link in (self._writer, self._reader):
