@@ -338,7 +338,8 @@ def _git(root: Path, *args: str) -> str:
 
 
 def test_the_export_is_a_git_repository_of_the_same_revisions_added_to_incrementally(
-    tmp_path: Path, db: str, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, db: str, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     store = shared_store(db, copy_kb(tmp_path))
     mirror = tmp_path / "mirror"
@@ -368,7 +369,10 @@ def test_the_export_is_a_git_repository_of_the_same_revisions_added_to_increment
         store.commit({"rules/note.lp": b"% 4\n"}, expect=3, kb_hash="h4", author="cy",
                      message="again")
         before = {n: store.get(n).commit for n in (1, 2, 3)}
-        assert [r.number for r in export(db, mirror)] == [4]
+        # The store from $SLIPKB_STORE, as for slipkb serve.
+        monkeypatch.setenv("SLIPKB_STORE", db)
+        run = slipkb(capsys, "kb", "export", str(mirror))
+        assert run.returncode == 0 and "revisions 4 to 4 exported" in run.stdout, run.stderr
         assert export(db, mirror) == []  # up to date
         read = GitRevisionStore.read(mirror)
         try:
@@ -390,6 +394,9 @@ def test_the_export_is_a_git_repository_of_the_same_revisions_added_to_increment
     assert not (tmp_path / "full" / ".git").exists()
     run = slipkb(capsys, "kb", "export", "--store", "http://x", str(tmp_path / "n"))
     assert run.returncode == 2 and "not a PostgreSQL URL" in run.stderr
+    monkeypatch.delenv("SLIPKB_STORE")
+    run = slipkb(capsys, "kb", "export", str(tmp_path / "n"))
+    assert run.returncode == 2 and "which store? give --store" in run.stderr
 
 
 # --- through the service ------------------------------------------------------------------

@@ -208,6 +208,29 @@ def test_serve_tokens_in_store_refuses_a_token_removed_with_slipkb_token(
         assert httpx.get(url, headers=auth).status_code == 401
 
 
+def test_slipkb_token_finds_the_store_where_slipkb_serve_does(
+    capsys: pytest.CaptureFixture[str], postgres_url: str,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("SLIPKB_TOKENS_FILE", raising=False)
+    monkeypatch.setenv("SLIPKB_STORE", postgres_url)
+    # The store holds the tokens only where serve is told so: not by itself.
+    run = slipkb(capsys, "token", "list")
+    assert run.returncode == 2 and "SLIPKB_TOKENS_IN_STORE is not true" in run.stderr
+    monkeypatch.setenv("SLIPKB_TOKENS_IN_STORE", "maybe")
+    run = slipkb(capsys, "token", "list")
+    assert run.returncode == 2 and "SLIPKB_TOKENS_IN_STORE='maybe'" in run.stderr
+    monkeypatch.setenv("SLIPKB_TOKENS_IN_STORE", "true")
+    added = slipkb(capsys, "token", "add", "--subject", "dash", "--roles", "read", "--json")
+    assert added.returncode == 0, added.stderr
+    token = json.loads(added.stdout)
+    listed = slipkb(capsys, "token", "list", "--store", postgres_url)  # it is in the store
+    assert f"{token['id']}  dash  roles read" in listed.stdout
+    monkeypatch.setenv("SLIPKB_STORE", "http://not-a-database")
+    run = slipkb(capsys, "token", "list")
+    assert run.returncode == 2 and "SLIPKB_STORE 'http://not-a-database'" in run.stderr
+
+
 def test_tokens_in_store_needs_a_store(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

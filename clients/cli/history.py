@@ -75,8 +75,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="kb export --store URL DIR: every revision of the shared store as a commit "
         "of DIR's main branch (git -C DIR log reads it); run again to add the new ones",
     )
-    export.add_argument("--store", required=True, metavar="URL",
-                        help="the shared store, postgresql://USER@HOST/DB")
+    export.add_argument("--store", default=None, metavar="URL",
+                        help="the shared store, postgresql://USER@HOST/DB (default: "
+                        "$SLIPKB_STORE)")
     export.add_argument("dir", type=Path, metavar="DIR",
                         help="a new or empty folder, or one an earlier export made")
     export.add_argument("--json", action="store_true", help="print the revisions added as JSON")
@@ -223,10 +224,16 @@ def _export(args: argparse.Namespace) -> int:
     from slipkb.service.replicas.database import is_store_url
     from slipkb.service.replicas.export import export
 
-    if not is_store_url(args.store):
-        raise SlipkbError(f"--store {args.store!r} is not a PostgreSQL URL; expected "
+    url, said = args.store, "--store"
+    if url is None:
+        url, said = os.environ.get("SLIPKB_STORE"), "SLIPKB_STORE"
+    if not url:
+        raise SlipkbError("which store? give --store postgresql://USER@HOST[:PORT]/DATABASE "
+                          "(or set SLIPKB_STORE, as for slipkb serve)")
+    if not is_store_url(url):
+        raise SlipkbError(f"{said} {url!r} is not a PostgreSQL URL; expected "
                           "postgresql://USER@HOST[:PORT]/DATABASE")
-    added = export(args.store, args.dir)
+    added = export(url, args.dir)
     if args.json:
         _dump({"dir": str(args.dir), "added": [r.to_json() for r in added]})
     elif added:

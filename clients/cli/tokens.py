@@ -54,30 +54,53 @@ def _file_option(parser: argparse.ArgumentParser) -> None:
                        help="the tokens file (default: $SLIPKB_TOKENS_FILE)")
     where.add_argument("--store", default=None, metavar="URL",
                        help="the shared store of replicas (postgresql://...) whose tokens "
-                       "slipkb serve --store URL --tokens-in-store takes")
+                       "slipkb serve --store URL --tokens-in-store takes (default: "
+                       "$SLIPKB_STORE where $SLIPKB_TOKENS_IN_STORE is true)")
 
 
 def _store(args: argparse.Namespace) -> TokenStore:
-    """The store ``--tokens FILE`` or ``--store URL`` (or ``$SLIPKB_TOKENS_FILE``) names."""
+    """The store ``--tokens FILE`` or ``--store URL`` names; without either, the one
+    ``slipkb serve`` would take from the same environment: ``$SLIPKB_TOKENS_FILE``, or
+    ``$SLIPKB_STORE`` where ``$SLIPKB_TOKENS_IN_STORE`` is true."""
     from slipkb.ontology.errors import SlipkbError
     from slipkb.service.access import TokensFile
 
-    if args.store is not None:
+    url, said = args.store, "--store"
+    if url is None and args.tokens is None and not os.environ.get("SLIPKB_TOKENS_FILE"):
+        url, said = _store_of_the_environment(), "SLIPKB_STORE"
+    if url is not None:
         from slipkb.service.replicas.database import is_store_url
         from slipkb.service.replicas.token_store import PostgresTokenStore
 
-        if not is_store_url(args.store):
-            raise SlipkbError(f"--store {args.store!r}: expected a PostgreSQL URL "
+        if not is_store_url(url):
+            raise SlipkbError(f"{said} {url!r}: expected a PostgreSQL URL "
                               "(postgresql://user@host:port/db)")
         # The news of a change say who made it: this command, not a replica.
-        return PostgresTokenStore(args.store, "slipkb-token")
+        return PostgresTokenStore(url, "slipkb-token")
     if args.tokens is not None:
         return TokensFile(Path(args.tokens))
-    env = os.environ.get("SLIPKB_TOKENS_FILE")
-    if not env:
-        raise SlipkbError("which tokens? give --tokens FILE (or set SLIPKB_TOKENS_FILE), or "
-                          "--store URL for the shared store of replicas")
-    return TokensFile(Path(env))
+    return TokensFile(Path(os.environ["SLIPKB_TOKENS_FILE"]))
+
+
+def _store_of_the_environment() -> str:
+    """``$SLIPKB_STORE`` when ``$SLIPKB_TOKENS_IN_STORE`` says the tokens are there (as it
+    says to ``slipkb serve``); a clear error otherwise."""
+    from pydantic import TypeAdapter, ValidationError
+    from slipkb.ontology.errors import SlipkbError
+
+    url = os.environ.get("SLIPKB_STORE")
+    flag = os.environ.get("SLIPKB_TOKENS_IN_STORE", "false")
+    try:
+        in_store = TypeAdapter(bool).validate_python(flag)
+    except ValidationError:
+        raise SlipkbError(f"SLIPKB_TOKENS_IN_STORE={flag!r}: expected true or false") from None
+    if url and in_store:
+        return url
+    hint = (" (SLIPKB_STORE is set, but SLIPKB_TOKENS_IN_STORE is not true: slipkb serve "
+            "does not take its tokens from there either)" if url else "")
+    raise SlipkbError("which tokens? give --tokens FILE (or set SLIPKB_TOKENS_FILE), or "
+                      "--store URL for the shared store of replicas (or set SLIPKB_STORE "
+                      f"and SLIPKB_TOKENS_IN_STORE=true){hint}")
 
 
 def _split(text: str) -> list[str]:
