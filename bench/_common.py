@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import shutil
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import time
@@ -46,6 +48,17 @@ def machine() -> dict[str, Any]:
         # The machine is shared; the load says how much else ran during the measurement.
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
+
+
+def fit_exponent(sizes: list[int], costs: list[float]) -> float:
+    """k of cost ~ size^k, least squares on the logarithms (0: the same at every size, 1:
+    proportional to it)."""
+    xs = [math.log(n) for n in sizes]
+    ys = [math.log(c) for c in costs]
+    mx, my = statistics.fmean(xs), statistics.fmean(ys)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum(
+        (x - mx) ** 2 for x in xs
+    )
 
 
 def free_port() -> int:

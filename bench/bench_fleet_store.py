@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import http.client
 import json
-import math
 import os
 import random
 import shutil
@@ -53,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, Server, free_port, machine
+from _common import RESULTS, Server, fit_exponent, free_port, machine
 from slipkb.service.fleet.journal import MAX_BATCH
 from slipkb.service.fleet.robot_store import (
     Change,
@@ -106,14 +105,6 @@ class Planner:
     def close(self) -> None:
         self.conn.close()
 
-
-def fit_exponent(sizes: list[int], costs: list[float]) -> float:
-    xs = [math.log(n) for n in sizes]
-    ys = [math.log(c) for c in costs]
-    mx, my = statistics.fmean(xs), statistics.fmean(ys)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum(
-        (x - mx) ** 2 for x in xs
-    )
 
 
 def store_commit_seconds(

@@ -28,7 +28,6 @@ import argparse
 import asyncio
 import math
 import shutil
-import statistics
 import sys
 import time
 import urllib.request
@@ -36,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import Server, free_port, machine, write_results
+from _common import Server, fit_exponent, free_port, machine, write_results
 from playwright.async_api import Page, async_playwright
 from slipkb.ontology.protocol import Hello, MotionChange
 from websockets.asyncio.client import ClientConnection, connect
@@ -143,14 +142,6 @@ def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
-
-def fit_exponent(sizes: list[int], seconds: list[float]) -> float:
-    """k of seconds ~ size^k, least squares on the logarithms."""
-    xs = [math.log(s) for s in sizes]
-    ys = [math.log(t) for t in seconds]
-    mx, my = statistics.fmean(xs), statistics.fmean(ys)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum(
-        (x - mx) ** 2 for x in xs)
 
 
 async def first_render(page: Page, url: str, robots: int) -> dict[str, float]:
