@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from slipkb.clients.cli.commands import add_command
-from slipkb.clients.cli.options import add_token, add_url, default_url
+from slipkb.clients.cli.options import add_token, add_url, default_url, shared_store_url
 from slipkb.clients.cli.render import (
     edit_outcome,
     impact_lines,
@@ -221,7 +221,6 @@ def _init(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     from slipkb.ontology.errors import SlipkbError
-    from slipkb.service.replicas.database import is_store_url
     from slipkb.service.replicas.export import export
 
     url, said = args.store, "--store"
@@ -230,10 +229,7 @@ def _export(args: argparse.Namespace) -> int:
     if not url:
         raise SlipkbError("which store? give --store postgresql://USER@HOST[:PORT]/DATABASE "
                           "(or set SLIPKB_STORE, as for slipkb serve)")
-    if not is_store_url(url):
-        raise SlipkbError(f"{said} {url!r} is not a PostgreSQL URL; expected "
-                          "postgresql://USER@HOST[:PORT]/DATABASE")
-    added = export(url, args.dir)
+    added = export(shared_store_url(url, said), args.dir)
     if args.json:
         _dump({"dir": str(args.dir), "added": [r.to_json() for r in added]})
     elif added:

@@ -18,6 +18,18 @@ def default_url() -> str:
     return os.environ.get("SLIPKB_URL", DEFAULT_URL)
 
 
+def shared_store_url(url: str, said: str) -> str:
+    """``url`` when it names a PostgreSQL database; a clear error naming where it came from
+    (``said``: ``--store`` or ``SLIPKB_STORE``) otherwise."""
+    from slipkb.ontology.errors import SlipkbError
+    from slipkb.service.replicas.database import is_store_url
+
+    if not is_store_url(url):
+        raise SlipkbError(f"{said} {url!r} is not a PostgreSQL URL; expected "
+                          "postgresql://USER@HOST[:PORT]/DATABASE")
+    return url
+
+
 def add_url(parser: argparse.ArgumentParser) -> None:
     """Add ``--url`` (default: :func:`default_url`, read when the parser is built) and
     ``--token``."""

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from slipkb.clients.cli.commands import add_command
+from slipkb.clients.cli.options import shared_store_url
 
 if TYPE_CHECKING:
     from slipkb.service.access import TokenStore
@@ -62,21 +63,16 @@ def _store(args: argparse.Namespace) -> TokenStore:
     """The store ``--tokens FILE`` or ``--store URL`` names; without either, the one
     ``slipkb serve`` would take from the same environment: ``$SLIPKB_TOKENS_FILE``, or
     ``$SLIPKB_STORE`` where ``$SLIPKB_TOKENS_IN_STORE`` is true."""
-    from slipkb.ontology.errors import SlipkbError
     from slipkb.service.access import TokensFile
 
     url, said = args.store, "--store"
     if url is None and args.tokens is None and not os.environ.get("SLIPKB_TOKENS_FILE"):
         url, said = _store_of_the_environment(), "SLIPKB_STORE"
     if url is not None:
-        from slipkb.service.replicas.database import is_store_url
         from slipkb.service.replicas.token_store import PostgresTokenStore
 
-        if not is_store_url(url):
-            raise SlipkbError(f"{said} {url!r}: expected a PostgreSQL URL "
-                              "(postgresql://user@host:port/db)")
         # The news of a change say who made it: this command, not a replica.
-        return PostgresTokenStore(url, "slipkb-token")
+        return PostgresTokenStore(shared_store_url(url, said), "slipkb-token")
     if args.tokens is not None:
         return TokensFile(Path(args.tokens))
     return TokensFile(Path(os.environ["SLIPKB_TOKENS_FILE"]))
