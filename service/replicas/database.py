@@ -185,6 +185,19 @@ def ensure_schema(conn: psycopg.Connection, part: str, steps: Sequence[str]) -> 
             )
 
 
+def ensure_schema_at(url: str, part: str, steps: Sequence[str]) -> None:
+    """:func:`ensure_schema` on a connection of its own, for a store that connects per call.
+
+    Raises:
+        StoreUnavailable: the server is not there or fails, or its ``part`` is newer.
+    """
+    with connect(url) as conn:
+        try:
+            ensure_schema(conn, part, steps)
+        except psycopg.Error as exc:
+            raise unavailable(url, exc) from exc
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__

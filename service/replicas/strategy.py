@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 
 import psycopg
-from slipkb.service.replicas.database import connect, ensure_schema, notify, unavailable
+from slipkb.service.replicas.database import connect, ensure_schema_at, notify, unavailable
 
 SCHEMA = ("CREATE TABLE fleet_settings (key text PRIMARY KEY, value text NOT NULL)",)
 _KEY = "strategy"
@@ -26,11 +26,7 @@ class SharedStrategy:
     def __init__(self, url: str, replica: str) -> None:
         self.url, self.replica = url, replica
         self._lock = threading.Lock()
-        with connect(url) as conn:
-            try:
-                ensure_schema(conn, "fleet_settings", SCHEMA)
-            except psycopg.Error as exc:
-                raise unavailable(url, exc) from exc
+        ensure_schema_at(url, "fleet_settings", SCHEMA)
 
     def get(self) -> str | None:
         """The fleet's strategy (None: none written yet)."""

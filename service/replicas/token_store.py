@@ -27,7 +27,7 @@ import psycopg
 from slipkb.service.access import TokenNotFound, TokenRecord, new_token
 from slipkb.service.replicas.database import (
     connect,
-    ensure_schema,
+    ensure_schema_at,
     notify,
     redacted,
     unavailable,
@@ -64,11 +64,7 @@ class PostgresTokenStore:
         self.url, self.replica = url, replica
         self.where = f"the shared store {redacted(url)}"
         self._lock = threading.Lock()
-        with connect(url) as conn:
-            try:
-                ensure_schema(conn, "tokens", SCHEMA)
-            except psycopg.Error as exc:
-                raise unavailable(url, exc) from exc
+        ensure_schema_at(url, "tokens", SCHEMA)
 
     def records(self) -> list[TokenRecord]:
         """The tokens, oldest first."""
