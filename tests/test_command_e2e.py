@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import re
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,31 @@ def service(tmp_path: Path) -> Iterator[Service]:
         yield svc
 
 
+StartWorker = Callable[..., SlipkbProcess]
+
+
+@pytest.fixture
+def start_worker(service: Service, tmp_path: Path) -> Iterator[StartWorker]:
+    """Starts the robot's ``slipkb worker`` on ``sim:SCRIPT`` against the service (more
+    options after the script); it is stopped and reaped when the test ends, whether or not
+    the test got as far as stopping it, so no process outlives a failed test."""
+    started: list[SlipkbProcess] = []
+
+    def start(script: str, *options: str) -> SlipkbProcess:
+        worker = SlipkbProcess(
+            ["worker", "--robot", ROBOT, "--source", f"sim:{script}", "--service", service.url,
+             *options],
+            tmp_path / "worker.log",
+        )
+        started.append(worker)
+        worker.start()
+        return worker
+
+    yield start
+    for worker in started:
+        worker.stop()
+
+
 def follow(url: str) -> list[Any]:
     """The robot's events as they come (a daemon thread fills the list)."""
     events: list[Any] = []
@@ -52,16 +77,12 @@ def rows(log: str) -> list[tuple[float, str, str]]:
     return [(float(m[1]), m[2], m[3]) for line in log.splitlines() if (m := ROW.match(line))]
 
 
-def drive(service: Service, tmp_path: Path, script: str) -> tuple[SlipkbProcess, list[Any]]:
+def drive(service: Service, start_worker: StartWorker,
+          script: str) -> tuple[SlipkbProcess, list[Any]]:
     """Pick, then carry: the robot drives its base once the task is ``carry``; returns the
     worker once it has run past the drive's command and what the service published."""
     events = follow(service.url)
-    worker = SlipkbProcess(
-        ["worker", "--robot", ROBOT, "--source", f"sim:{script}", "--service", service.url,
-         "--fast", "--duration", "30"],
-        tmp_path / "worker.log",
-    )
-    worker.start()
+    worker = start_worker(script, "--fast", "--duration", "30")
     with PlannerClient(service.url, timeout=5.0) as planner:
         wait_for("the worker to connect", lambda: planner.robot(ROBOT).worker_connected)
         planner.set_task(ROBOT, "pick")
@@ -83,9 +104,9 @@ def commanded_rows(log: str) -> tuple[float, float]:
 
 
 def test_a_commanded_move_base_is_decided_before_the_base_moves(
-    service: Service, tmp_path: Path
+    service: Service, start_worker: StartWorker
 ) -> None:
-    worker, events = drive(service, tmp_path, "hand_over")
+    worker, events = drive(service, start_worker, "hand_over")
     log = worker.wait_for_output(
         "the monitor to confirm the base command",
         lambda text: "command move_base from base_controller confirmed by the monitor" in text,
@@ -110,7 +131,6 @@ def test_a_commanded_move_base_is_decided_before_the_base_moves(
         assert f"decision #{seq} [move_base/carry]" in log
         wait_for("an ack of it or a later decision", lambda: (
             (ack := planner.robot(ROBOT).acknowledged) is not None and ack.decision_seq >= seq))
-    worker.stop()
 
 
 def command_to_motion_lag(threshold: float = 0.01) -> float:
@@ -130,9 +150,9 @@ def command_to_motion_lag(threshold: float = 0.01) -> float:
 
 
 def test_a_contradicted_command_falls_back_to_the_monitor_and_so_does_the_decision(
-    service: Service, tmp_path: Path, snapshot: Any
+    service: Service, start_worker: StartWorker, snapshot: Any
 ) -> None:
-    worker, events = drive(service, tmp_path, "hand_over?stall=move_base@0")
+    worker, events = drive(service, start_worker, "hand_over?stall=move_base@0")
     log = worker.wait_for_output(
         "the command to be contradicted",
         lambda text: "-> hold (from the monitor" in text.split("[move_base/carry]", 1)[-1]
@@ -161,22 +181,17 @@ def test_a_contradicted_command_falls_back_to_the_monitor_and_so_does_the_decisi
         "the worker to apply the hold/carry decision",
         lambda text: "[hold/carry]" in text.split("from base_controller contradicted", 1)[-1],
     )
-    worker.stop()
 
 
 def test_a_planner_s_announced_motion_is_pushed_at_once_and_contradicted_by_a_still_base(
-    service: Service, tmp_path: Path, snapshot: Any
+    service: Service, start_worker: StartWorker, snapshot: Any
 ) -> None:
     """The planner's path: PUT /v1/robots/R/motion on a robot whose worker holds still
     (``sim:hold``): the move_base decision is pushed at once, the worker's arbiter takes the
     command, and when the monitor has not seen the base move within ``confirm_within`` the
     context falls back to hold, with the note saying so."""
     events = follow(service.url)
-    worker = SlipkbProcess(
-        ["worker", "--robot", ROBOT, "--source", "sim:hold", "--service", service.url],
-        tmp_path / "worker.log",
-    )
-    worker.start()
+    worker = start_worker("hold")
     with PlannerClient(service.url, timeout=5.0) as planner:
         wait_for("the worker to connect", lambda: planner.robot(ROBOT).worker_connected)
         planner.set_task(ROBOT, "carry")
@@ -203,14 +218,19 @@ def test_a_planner_s_announced_motion_is_pushed_at_once_and_contradicted_by_a_st
         robot = planner.robot(ROBOT)
         assert robot.motion_note is not None and "contradicted" in robot.motion_note
         assert robot.command is not None and robot.command.state == "contradicted"
+
+    def motions() -> list[str]:
+        return [e.data["motion"] for e in list(events) if e.type == "decision"]
+
+    # The robot's state says hold as soon as the service decided it; the event stream brings
+    # that decision a moment later (CI once read it before it came).
+    wait_for("the hold decision after move_base to be published", lambda: (
+        "move_base" in (seen := motions()) and "hold" in seen[seen.index("move_base"):]))
     decisions = [e.data for e in list(events) if e.type == "decision"]
-    motions = [d["motion"] for d in decisions]
-    first = motions.index("move_base")
-    assert "hold" in motions[first:], motions
+    first = [d["motion"] for d in decisions].index("move_base")
     assert "commanded by planner" in decisions[first]["reason"]
     confirm_within = snapshot.kb.motion_arbitration.confirm_within
     entries = rows(log)
     t_cmd = next(t for t, _, text in entries if "command move_base from planner" in text)
     t_back = next(t for t, _, text in entries if "from planner contradicted" in text)
     assert confirm_within <= t_back - t_cmd <= confirm_within + 0.2, log
-    worker.stop()
