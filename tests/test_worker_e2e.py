@@ -284,7 +284,21 @@ def test_a_dead_wrench_gets_a_decision_without_it_within_one_push_and_force_back
     assert "wrench_sensor not healthy: wrench_sensor: every value is 0.0" in worker.output()
     # Within one push: the first decision after the wrench was reported unhealthy runs without
     # it, and the first after it recovered brings the force detector back.
-    kinds = [(e.type, e.data) for e in list(events) if e.type in ("sensors", "decision")]
+
+    def stream() -> list[tuple[str, Any]]:
+        return [(e.type, e.data) for e in list(events) if e.type in ("sensors", "decision")]
+
+    def recovered_and_decided() -> bool:
+        # The robot's state changes before its events reach the stream: wait for them.
+        seen = stream()
+        dead = [i for i, (kind, data) in enumerate(seen)
+                if kind == "sensors" and "wrench_sensor" in data["sensor_health"]]
+        back = [i for i, (kind, data) in enumerate(seen)
+                if dead and i > dead[0] and kind == "sensors" and data["sensor_health"] == {}]
+        return bool(back) and any(kind == "decision" for kind, _ in seen[back[0]:])
+
+    wait_for("the recovery and the decision after it to be published", recovered_and_decided)
+    kinds = stream()
     dead = next(i for i, (kind, data) in enumerate(kinds)
                 if kind == "sensors" and "wrench_sensor" in data["sensor_health"])
     first_after = next(data for kind, data in kinds[dead:] if kind == "decision")
