@@ -8,6 +8,8 @@
   ``/v1/ready`` answers;
 * :func:`serving` starts a service and stops it at the end of the ``with`` block, whatever
   happened inside; :func:`serving_replicas` starts several (the replicas of a failover test);
+* :class:`Started` holds the processes a test starts as it goes, and stops them all when its
+  block ends, so that none outlives a test that failed half-way;
 * :func:`worker_process` is ``slipkb worker`` for one robot against one or more services, and
   :func:`served_by` checks that a service sees a robot's worker connected and running that
   service's decision (what a worker that moved to another replica converges to).
@@ -134,6 +136,32 @@ class SlipkbProcess:
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
+
+
+class Started:
+    """The processes a test starts as it goes (:meth:`start`), stopped and reaped, the last
+    started first, when the ``with`` block ends, whatever happened inside: a test that fails
+    before it stops a process leaves none running (whose ``Popen``, collected later, would fail
+    another test with a ``ResourceWarning``)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.processes: list[SlipkbProcess] = []
+
+    def start(self, args: Sequence[str], name: str) -> SlipkbProcess:
+        """``slipkb ARGS``, started, with its output in ``folder/NAME.log``."""
+        process = SlipkbProcess(list(args), self.folder / f"{name}.log")
+        self.processes.append(process)
+        process.start()
+        return process
+
+    def __enter__(self) -> Started:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        for process in reversed(self.processes):
+            process.stop()
 
 
 class Service(SlipkbProcess):

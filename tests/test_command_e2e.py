@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from processes import Service, SlipkbProcess, serving, wait_for
+from processes import Service, SlipkbProcess, Started, serving, wait_for
 from slipkb.clients.planner import PlannerClient
 from slipkb.detectors.algorithms.arbiter import MotionCommand
 from slipkb.detectors.algorithms.frames import JointFrame
@@ -41,23 +41,14 @@ StartWorker = Callable[..., SlipkbProcess]
 @pytest.fixture
 def start_worker(service: Service, tmp_path: Path) -> Iterator[StartWorker]:
     """Starts the robot's ``slipkb worker`` on ``sim:SCRIPT`` against the service (more
-    options after the script); it is stopped and reaped when the test ends, whether or not
-    the test got as far as stopping it, so no process outlives a failed test."""
-    started: list[SlipkbProcess] = []
+    options after the script); it is stopped and reaped when the test ends, failed or not."""
+    with Started(tmp_path) as started:
 
-    def start(script: str, *options: str) -> SlipkbProcess:
-        worker = SlipkbProcess(
-            ["worker", "--robot", ROBOT, "--source", f"sim:{script}", "--service", service.url,
-             *options],
-            tmp_path / "worker.log",
-        )
-        started.append(worker)
-        worker.start()
-        return worker
+        def start(script: str, *options: str) -> SlipkbProcess:
+            return started.start(["worker", "--robot", ROBOT, "--source", f"sim:{script}",
+                                  "--service", service.url, *options], "worker")
 
-    yield start
-    for worker in started:
-        worker.stop()
+        yield start
 
 
 def follow(url: str) -> list[Any]:

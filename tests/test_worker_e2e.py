@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from processes import Service, SlipkbProcess, serving, wait_for
+from processes import Service, SlipkbProcess, Started, serving, wait_for
 from slipkb.clients.planner import PlannerClient
 
 pytestmark = pytest.mark.e2e
@@ -120,21 +120,13 @@ def proxy(service: Service) -> Iterator[Proxy]:
 def start_worker(tmp_path: Path) -> Iterator[StartWorker]:
     """Starts ``slipkb worker`` processes (output in ``tmp_path/NAME.log``); all are stopped
     and reaped when the test ends, before the service is."""
-    started: list[SlipkbProcess] = []
+    with Started(tmp_path) as started:
 
-    def start(url: str, source: str, name: str = "worker") -> SlipkbProcess:
-        worker = SlipkbProcess(
-            ["worker", "--robot", ROBOT, "--source", source, "--service", url, "--realtime",
-             "--duration", "90"],
-            tmp_path / f"{name}.log",
-        )
-        started.append(worker)
-        worker.start()
-        return worker
+        def start(url: str, source: str, name: str = "worker") -> SlipkbProcess:
+            return started.start(["worker", "--robot", ROBOT, "--source", source, "--service",
+                                  url, "--realtime", "--duration", "90"], name)
 
-    yield start
-    for worker in started:
-        worker.stop()
+        yield start
 
 
 def settled(client: PlannerClient, motion: str, task: str, detector: str | None,
